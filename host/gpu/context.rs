@@ -1,0 +1,415 @@
+//! Instance, device selection, queue, allocator: the `Context` every GPU object hangs off.
+
+use super::vk_call;
+use crate::error::{Error, Result};
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+use std::ffi::{c_void, CStr};
+use std::mem::ManuallyDrop;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// Validation-layer messages of severity ERROR seen by this process (all contexts).
+static VALIDATION_ERRORS: AtomicU32 = AtomicU32::new(0);
+
+/// How many validation errors the Khronos layer has reported in this process so far.
+/// Always 0 when validation is off (see [`ContextOptions::validation`]).
+pub fn validation_error_count() -> u32 {
+    VALIDATION_ERRORS.load(Ordering::SeqCst)
+}
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+const INSTALL_HINT: &str = "install a Vulkan loader and driver; on Debian or Ubuntu without a GPU: \
+     `apt-get install libvulkan1 mesa-vulkan-drivers` (Mesa's lavapipe, a CPU Vulkan driver), \
+     or run `ci/setup.sh` from the raywave repository";
+
+/// Which device to use.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum DeviceChoice {
+    /// A discrete GPU first, then integrated, virtual, and CPU (lavapipe) last.
+    #[default]
+    Best,
+    /// The N-th device in `raywave devices` order.
+    Index(usize),
+    /// The first device whose name contains this text (case-insensitive).
+    Name(String),
+}
+
+impl std::str::FromStr for DeviceChoice {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
+        Ok(match s.parse::<usize>() {
+            Ok(i) => DeviceChoice::Index(i),
+            Err(_) => DeviceChoice::Name(s.to_string()),
+        })
+    }
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct ContextOptions {
+    pub device: DeviceChoice,
+    /// Enable the Khronos validation layer and count its errors. `None` reads the
+    /// environment variable `RAYWAVE_VALIDATION` (`1` enables).
+    pub validation: Option<bool>,
+}
+
+/// What a device is, as `raywave devices` prints it.
+#[derive(Clone, Debug)]
+pub struct DeviceInfo {
+    pub index: usize,
+    pub name: String,
+    pub device_type: vk::PhysicalDeviceType,
+    pub api_version: u32,
+    pub driver: String,
+    pub max_storage_buffer_range: u32,
+    pub max_compute_workgroup_count: [u32; 3],
+    pub timestamp_period_ns: f32,
+    pub shader_float64: bool,
+    /// Devices below Vulkan 1.3 or without a compute queue are listed but not usable.
+    pub usable: bool,
+}
+
+impl DeviceInfo {
+    pub fn type_name(&self) -> &'static str {
+        match self.device_type {
+            vk::PhysicalDeviceType::DISCRETE_GPU => "discrete GPU",
+            vk::PhysicalDeviceType::INTEGRATED_GPU => "integrated GPU",
+            vk::PhysicalDeviceType::VIRTUAL_GPU => "virtual GPU",
+            vk::PhysicalDeviceType::CPU => "CPU",
+            _ => "other",
+        }
+    }
+
+    pub fn api_version_string(&self) -> String {
+        let v = self.api_version;
+        format!(
+            "{}.{}.{}",
+            vk::api_version_major(v),
+            vk::api_version_minor(v),
+            vk::api_version_patch(v)
+        )
+    }
+
+    fn rank(&self) -> u32 {
+        match self.device_type {
+            vk::PhysicalDeviceType::DISCRETE_GPU => 0,
+            vk::PhysicalDeviceType::INTEGRATED_GPU => 1,
+            vk::PhysicalDeviceType::VIRTUAL_GPU => 2,
+            vk::PhysicalDeviceType::CPU => 3,
+            _ => 4,
+        }
+    }
+}
+
+pub(super) struct Inner {
+    _entry: ash::Entry, // keeps the loader library loaded
+    pub instance: ash::Instance,
+    debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+    _physical: vk::PhysicalDevice,
+    pub device: ash::Device,
+    pub queue: Mutex<vk::Queue>,
+    pub queue_family: u32,
+    pub allocator: ManuallyDrop<Mutex<Allocator>>,
+    pub info: DeviceInfo,
+}
+
+impl Drop for Inner {
+    fn drop(&mut self) {
+        // SAFETY: every object created from this device holds an Arc<Inner>, so none is
+        // alive now; wait for the queue, then destroy in reverse order of creation.
+        unsafe {
+            let _ = self.device.device_wait_idle();
+            ManuallyDrop::drop(&mut self.allocator);
+            self.device.destroy_device(None);
+            if let Some((loader, messenger)) = self.debug.take() {
+                loader.destroy_debug_utils_messenger(messenger, None);
+            }
+            self.instance.destroy_instance(None);
+        }
+    }
+}
+
+/// The Vulkan instance, one device and its compute queue. Cheap to clone.
+#[derive(Clone)]
+pub struct Context {
+    pub(super) inner: Arc<Inner>,
+}
+
+unsafe extern "system" fn debug_callback(
+    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
+    _types: vk::DebugUtilsMessageTypeFlagsEXT,
+    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
+    _user: *mut c_void,
+) -> vk::Bool32 {
+    // SAFETY: the layer passes a valid callback-data pointer whose message is a C string.
+    let message = unsafe {
+        data.as_ref()
+            .and_then(|d| d.message_as_c_str())
+            .map(|m| m.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) {
+        VALIDATION_ERRORS.fetch_add(1, Ordering::SeqCst);
+        eprintln!("vulkan validation error: {message}");
+    } else {
+        eprintln!("vulkan validation warning: {message}");
+    }
+    vk::FALSE
+}
+
+fn load_entry() -> Result<ash::Entry> {
+    // SAFETY: loading the system Vulkan loader; it is not unloaded while the Entry lives.
+    unsafe { ash::Entry::load() }
+        .map_err(|e| Error::NoDevice(format!("no Vulkan loader found ({e}): {INSTALL_HINT}")))
+}
+
+fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
+    let app = vk::ApplicationInfo::default()
+        .application_name(c"raywave")
+        .engine_name(c"raywave")
+        .api_version(vk::API_VERSION_1_3);
+    let mut layers = Vec::new();
+    let mut extensions = Vec::new();
+    if validation {
+        // SAFETY: plain enumeration call on a loaded entry.
+        let available = unsafe { entry.enumerate_instance_layer_properties() }
+            .map_err(vk_call("vkEnumerateInstanceLayerProperties"))?;
+        let found = available
+            .iter()
+            .any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == VALIDATION_LAYER));
+        if !found {
+            return Err(Error::NoDevice(
+                "validation was requested (RAYWAVE_VALIDATION=1) but VK_LAYER_KHRONOS_validation \
+                 is not installed: `apt-get install vulkan-validationlayers`"
+                    .into(),
+            ));
+        }
+        layers.push(VALIDATION_LAYER.as_ptr());
+        extensions.push(ash::ext::debug_utils::NAME.as_ptr());
+    }
+    let info = vk::InstanceCreateInfo::default()
+        .application_info(&app)
+        .enabled_layer_names(&layers)
+        .enabled_extension_names(&extensions);
+    // SAFETY: the create info and the arrays it points to outlive the call.
+    unsafe { entry.create_instance(&info, None) }.map_err(|e| match e {
+        vk::Result::ERROR_INCOMPATIBLE_DRIVER => Error::NoDevice(format!(
+            "no Vulkan driver found (vkCreateInstance: {e}): {INSTALL_HINT}"
+        )),
+        _ => Error::Vulkan { call: "vkCreateInstance", result: e },
+    })
+}
+
+fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> DeviceInfo {
+    // SAFETY: queries on a physical device enumerated from this instance.
+    unsafe {
+        let mut driver = vk::PhysicalDeviceDriverProperties::default();
+        let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut driver);
+        instance.get_physical_device_properties2(pd, &mut props2);
+        let props = props2.properties;
+        let features = instance.get_physical_device_features(pd);
+        let has_compute = instance
+            .get_physical_device_queue_family_properties(pd)
+            .iter()
+            .any(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE));
+        let name = props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned());
+        let driver_name = driver
+            .driver_info_as_c_str()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        DeviceInfo {
+            index,
+            name: name.unwrap_or_else(|_| "unnamed device".into()),
+            device_type: props.device_type,
+            api_version: props.api_version,
+            driver: driver_name,
+            max_storage_buffer_range: props.limits.max_storage_buffer_range,
+            max_compute_workgroup_count: props.limits.max_compute_work_group_count,
+            timestamp_period_ns: props.limits.timestamp_period,
+            shader_float64: features.shader_float64 == vk::TRUE,
+            usable: has_compute && props.api_version >= vk::API_VERSION_1_3,
+        }
+    }
+}
+
+/// Every Vulkan device on this machine, usable or not, in enumeration order.
+pub fn list_devices() -> Result<Vec<DeviceInfo>> {
+    let entry = load_entry()?;
+    let instance = create_instance(&entry, false)?;
+    // SAFETY: the instance is destroyed before returning and nothing else uses it.
+    let result = unsafe { instance.enumerate_physical_devices() }
+        .map_err(vk_call("vkEnumeratePhysicalDevices"))
+        .map(|pds| pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect());
+    unsafe { instance.destroy_instance(None) };
+    result
+}
+
+fn choose(devices: &[DeviceInfo], choice: &DeviceChoice) -> Result<usize> {
+    let listing = || {
+        devices
+            .iter()
+            .map(|d| format!("  {}: {} ({}, Vulkan {})", d.index, d.name, d.type_name(), d.api_version_string()))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    let pick = match choice {
+        DeviceChoice::Best => devices.iter().filter(|d| d.usable).min_by_key(|d| d.rank()),
+        DeviceChoice::Index(i) => devices.get(*i),
+        DeviceChoice::Name(n) => {
+            let n = n.to_lowercase();
+            devices.iter().find(|d| d.name.to_lowercase().contains(&n))
+        }
+    };
+    match pick {
+        Some(d) if d.usable => Ok(d.index),
+        Some(d) => Err(Error::NoDevice(format!(
+            "device {} ({}) cannot be used: raywave needs Vulkan 1.3 and a compute queue",
+            d.index, d.name
+        ))),
+        None if devices.is_empty() => Err(Error::NoDevice(format!(
+            "the Vulkan loader found no device: {INSTALL_HINT}"
+        ))),
+        None => Err(Error::NoDevice(format!(
+            "no usable device matches {choice:?}; devices:\n{}",
+            listing()
+        ))),
+    }
+}
+
+impl Context {
+    pub fn new(options: &ContextOptions) -> Result<Context> {
+        let validation = options
+            .validation
+            .unwrap_or_else(|| std::env::var("RAYWAVE_VALIDATION").is_ok_and(|v| v == "1"));
+        let entry = load_entry()?;
+        let instance = create_instance(&entry, validation)?;
+        // From here on a failure must destroy the instance: build step by step.
+        match Self::with_instance(entry, instance.clone(), validation, &options.device) {
+            Ok(ctx) => Ok(ctx),
+            Err(e) => {
+                // SAFETY: with_instance destroyed whatever it created before failing.
+                unsafe { instance.destroy_instance(None) };
+                Err(e)
+            }
+        }
+    }
+
+    fn with_instance(
+        entry: ash::Entry,
+        instance: ash::Instance,
+        validation: bool,
+        choice: &DeviceChoice,
+    ) -> Result<Context> {
+        // SAFETY: all calls below use handles created here, in order; on failure what was
+        // created is destroyed before returning.
+        unsafe {
+            let debug = if validation {
+                let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
+                let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+                    .message_severity(
+                        vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                            | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
+                    )
+                    .message_type(
+                        vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                            | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL,
+                    )
+                    .pfn_user_callback(Some(debug_callback));
+                let messenger = loader
+                    .create_debug_utils_messenger(&info, None)
+                    .map_err(vk_call("vkCreateDebugUtilsMessengerEXT"))?;
+                Some((loader, messenger))
+            } else {
+                None
+            };
+            let destroy_debug = |debug: &Option<(ash::ext::debug_utils::Instance, _)>| {
+                if let Some((loader, m)) = debug {
+                    loader.destroy_debug_utils_messenger(*m, None);
+                }
+            };
+            let pds = match instance.enumerate_physical_devices() {
+                Ok(p) => p,
+                Err(e) => {
+                    destroy_debug(&debug);
+                    return Err(Error::Vulkan { call: "vkEnumeratePhysicalDevices", result: e });
+                }
+            };
+            let infos: Vec<DeviceInfo> =
+                pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect();
+            let index = match choose(&infos, choice) {
+                Ok(i) => i,
+                Err(e) => {
+                    destroy_debug(&debug);
+                    return Err(e);
+                }
+            };
+            let physical = pds[index];
+            let info = infos[index].clone();
+            let queue_family = instance
+                .get_physical_device_queue_family_properties(physical)
+                .iter()
+                .position(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE))
+                .expect("usable devices have a compute queue") as u32;
+            let priorities = [1.0f32];
+            let queue_info = [vk::DeviceQueueCreateInfo::default()
+                .queue_family_index(queue_family)
+                .queue_priorities(&priorities)];
+            let features = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64);
+            let device_info = vk::DeviceCreateInfo::default()
+                .queue_create_infos(&queue_info)
+                .enabled_features(&features);
+            let device = match instance.create_device(physical, &device_info, None) {
+                Ok(d) => d,
+                Err(e) => {
+                    destroy_debug(&debug);
+                    return Err(Error::Vulkan { call: "vkCreateDevice", result: e });
+                }
+            };
+            let queue = device.get_device_queue(queue_family, 0);
+            let allocator = match Allocator::new(&AllocatorCreateDesc {
+                instance: instance.clone(),
+                device: device.clone(),
+                physical_device: physical,
+                debug_settings: Default::default(),
+                buffer_device_address: false,
+                allocation_sizes: Default::default(),
+            }) {
+                Ok(a) => a,
+                Err(e) => {
+                    device.destroy_device(None);
+                    destroy_debug(&debug);
+                    return Err(Error::Allocation(e.to_string()));
+                }
+            };
+            Ok(Context {
+                inner: Arc::new(Inner {
+                    _entry: entry,
+                    instance,
+                    debug,
+                    _physical: physical,
+                    device,
+                    queue: Mutex::new(queue),
+                    queue_family,
+                    allocator: ManuallyDrop::new(Mutex::new(allocator)),
+                    info,
+                }),
+            })
+        }
+    }
+
+    pub fn info(&self) -> &DeviceInfo {
+        &self.inner.info
+    }
+
+    /// Whether the validation layer is on for this context.
+    pub fn validation_enabled(&self) -> bool {
+        self.inner.debug.is_some()
+    }
+
+    /// Bytes of GPU memory this context's allocator holds now (all live buffers).
+    pub fn allocated_bytes(&self) -> u64 {
+        let alloc = self.inner.allocator.lock().expect("allocator lock");
+        alloc.generate_report().total_allocated_bytes
+    }
+}

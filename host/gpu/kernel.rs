@@ -1,0 +1,338 @@
+//! Compute kernels and the recording and submission of their dispatches.
+
+use super::{vk_call, Buffer, Context, Inner, RawBuffer};
+use crate::error::{Error, Result};
+use ash::vk;
+use bytemuck::Pod;
+use std::ffi::CString;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// A compute pipeline whose interface is `bindings` storage buffers at set 0, bindings
+/// 0..bindings, and `push_bytes` bytes of push constants (WGSL `var<immediate>`).
+pub struct Kernel {
+    ctx: Arc<Inner>,
+    pub name: String,
+    set_layout: vk::DescriptorSetLayout,
+    layout: vk::PipelineLayout,
+    pipeline: vk::Pipeline,
+    bindings: u32,
+    push_bytes: u32,
+    pub workgroup_size: u32,
+    /// Time vkCreateComputePipelines took (the driver's compile, on most drivers).
+    pub create_time: Duration,
+}
+
+impl Drop for Kernel {
+    fn drop(&mut self) {
+        // SAFETY: recordings wait for completion, so the pipeline is idle.
+        unsafe {
+            let d = &self.ctx.device;
+            d.destroy_pipeline(self.pipeline, None);
+            d.destroy_pipeline_layout(self.layout, None);
+            d.destroy_descriptor_set_layout(self.set_layout, None);
+        }
+    }
+}
+
+impl Kernel {
+    /// Create a kernel from SPIR-V words and the name of its entry point.
+    pub fn new(
+        ctx: &Context,
+        name: &str,
+        spirv: &[u32],
+        entry: &str,
+        bindings: u32,
+        push_bytes: u32,
+        workgroup_size: u32,
+    ) -> Result<Kernel> {
+        let d = &ctx.inner.device;
+        let entry_c = CString::new(entry).map_err(|_| Error::Shader {
+            file: name.into(),
+            msg: "entry point name contains NUL".into(),
+        })?;
+        // SAFETY: handles are created in order and destroyed on each error path.
+        unsafe {
+            let module = d
+                .create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None)
+                .map_err(vk_call("vkCreateShaderModule"))?;
+            let binding_info: Vec<_> = (0..bindings)
+                .map(|b| {
+                    vk::DescriptorSetLayoutBinding::default()
+                        .binding(b)
+                        .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                        .descriptor_count(1)
+                        .stage_flags(vk::ShaderStageFlags::COMPUTE)
+                })
+                .collect();
+            let set_layout = match d.create_descriptor_set_layout(
+                &vk::DescriptorSetLayoutCreateInfo::default().bindings(&binding_info),
+                None,
+            ) {
+                Ok(l) => l,
+                Err(e) => {
+                    d.destroy_shader_module(module, None);
+                    return Err(Error::Vulkan { call: "vkCreateDescriptorSetLayout", result: e });
+                }
+            };
+            let ranges = [vk::PushConstantRange::default()
+                .stage_flags(vk::ShaderStageFlags::COMPUTE)
+                .size(push_bytes)];
+            let set_layouts = [set_layout];
+            let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
+            if push_bytes > 0 {
+                layout_info = layout_info.push_constant_ranges(&ranges);
+            }
+            let layout = match d.create_pipeline_layout(&layout_info, None) {
+                Ok(l) => l,
+                Err(e) => {
+                    d.destroy_descriptor_set_layout(set_layout, None);
+                    d.destroy_shader_module(module, None);
+                    return Err(Error::Vulkan { call: "vkCreatePipelineLayout", result: e });
+                }
+            };
+            let stage = vk::PipelineShaderStageCreateInfo::default()
+                .stage(vk::ShaderStageFlags::COMPUTE)
+                .module(module)
+                .name(&entry_c);
+            let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
+            let start = Instant::now();
+            let result = d.create_compute_pipelines(vk::PipelineCache::null(), &info, None);
+            let create_time = start.elapsed();
+            d.destroy_shader_module(module, None);
+            let pipeline = match result {
+                Ok(p) => p[0],
+                Err((_, e)) => {
+                    d.destroy_pipeline_layout(layout, None);
+                    d.destroy_descriptor_set_layout(set_layout, None);
+                    return Err(Error::Vulkan { call: "vkCreateComputePipelines", result: e });
+                }
+            };
+            Ok(Kernel {
+                ctx: ctx.inner.clone(),
+                name: name.into(),
+                set_layout,
+                layout,
+                pipeline,
+                bindings,
+                push_bytes,
+                workgroup_size,
+                create_time,
+            })
+        }
+    }
+}
+
+/// Something a kernel can bind: any typed buffer.
+pub trait Bind {
+    fn raw(&self) -> &RawBuffer;
+}
+
+impl<T: Pod> Bind for Buffer<T> {
+    fn raw(&self) -> &RawBuffer {
+        &self.raw
+    }
+}
+
+/// The greatest number of workgroups in one dimension of one dispatch that kernels
+/// are written for; larger dispatches use the y dimension (see `shaders/lib/index.wgsl`).
+pub const MAX_GROUPS_X: u32 = 65535;
+
+/// A command buffer being recorded: dispatches separated by full compute barriers,
+/// submitted at once by [`Recording::submit`], which waits for completion.
+pub struct Recording {
+    ctx: Context,
+    pool: vk::CommandPool,
+    cmd: vk::CommandBuffer,
+    descriptor_pool: vk::DescriptorPool,
+    dispatches: u32,
+}
+
+impl Drop for Recording {
+    fn drop(&mut self) {
+        // SAFETY: submit waits for the fence; an unsubmitted recording was never run.
+        unsafe {
+            let d = &self.ctx.inner.device;
+            d.destroy_descriptor_pool(self.descriptor_pool, None);
+            d.destroy_command_pool(self.pool, None);
+        }
+    }
+}
+
+/// Descriptor sets one recording can hold; a recording that needs more is split by
+/// its user (the render loop submits per sample pass).
+const MAX_SETS: u32 = 1024;
+const MAX_DESCRIPTORS: u32 = 16 * MAX_SETS;
+
+impl Recording {
+    pub fn new(ctx: &Context) -> Result<Recording> {
+        let d = &ctx.inner.device;
+        // SAFETY: plain creation calls; destroyed in Drop or on the error path.
+        unsafe {
+            let pool = d
+                .create_command_pool(
+                    &vk::CommandPoolCreateInfo::default()
+                        .queue_family_index(ctx.inner.queue_family)
+                        .flags(vk::CommandPoolCreateFlags::TRANSIENT),
+                    None,
+                )
+                .map_err(vk_call("vkCreateCommandPool"))?;
+            let sizes = [vk::DescriptorPoolSize::default()
+                .ty(vk::DescriptorType::STORAGE_BUFFER)
+                .descriptor_count(MAX_DESCRIPTORS)];
+            let descriptor_pool = match d.create_descriptor_pool(
+                &vk::DescriptorPoolCreateInfo::default().max_sets(MAX_SETS).pool_sizes(&sizes),
+                None,
+            ) {
+                Ok(p) => p,
+                Err(e) => {
+                    d.destroy_command_pool(pool, None);
+                    return Err(Error::Vulkan { call: "vkCreateDescriptorPool", result: e });
+                }
+            };
+            let mut recording = Recording { ctx: ctx.clone(), pool, cmd: vk::CommandBuffer::null(), descriptor_pool, dispatches: 0 };
+            let cmd = d
+                .allocate_command_buffers(
+                    &vk::CommandBufferAllocateInfo::default()
+                        .command_pool(pool)
+                        .level(vk::CommandBufferLevel::PRIMARY)
+                        .command_buffer_count(1),
+                )
+                .map_err(vk_call("vkAllocateCommandBuffers"))?[0];
+            d.begin_command_buffer(
+                cmd,
+                &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )
+            .map_err(vk_call("vkBeginCommandBuffer"))?;
+            recording.cmd = cmd;
+            Ok(recording)
+        }
+    }
+
+    fn barrier(&self, dst_stage: vk::PipelineStageFlags, dst_access: vk::AccessFlags) {
+        let barrier = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
+            .dst_access_mask(dst_access)];
+        // SAFETY: recording state; the barrier struct outlives the call.
+        unsafe {
+            self.ctx.inner.device.cmd_pipeline_barrier(
+                self.cmd,
+                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+                dst_stage,
+                vk::DependencyFlags::empty(),
+                &barrier,
+                &[],
+                &[],
+            );
+        }
+    }
+
+    /// Record `kernel` over `threads` invocations (1-D; split into x and y workgroup counts
+    /// as `shaders/lib/index.wgsl` expects), with `buffers` at bindings 0.. and `push`
+    /// as its push constants. Later commands see this dispatch's writes.
+    pub fn dispatch<P: Pod>(&mut self, kernel: &Kernel, buffers: &[&dyn Bind], push: &P, threads: u32) -> Result<()> {
+        assert_eq!(buffers.len() as u32, kernel.bindings, "kernel {} binding count", kernel.name);
+        assert_eq!(size_of::<P>() as u32, kernel.push_bytes, "kernel {} push-constant size", kernel.name);
+        if threads == 0 {
+            return Ok(());
+        }
+        if self.dispatches >= MAX_SETS {
+            return Err(Error::Unsupported(format!("more than {MAX_SETS} dispatches in one submission")));
+        }
+        self.dispatches += 1;
+        let groups = threads.div_ceil(kernel.workgroup_size);
+        let (gx, gy) = if groups <= MAX_GROUPS_X { (groups, 1) } else { (MAX_GROUPS_X, groups.div_ceil(MAX_GROUPS_X)) };
+        let d = &self.ctx.inner.device;
+        // SAFETY: the set is allocated from this recording's pool and written before use;
+        // the buffers outlive the submission because `submit` waits for it.
+        unsafe {
+            let layouts = [kernel.set_layout];
+            let set = d
+                .allocate_descriptor_sets(
+                    &vk::DescriptorSetAllocateInfo::default()
+                        .descriptor_pool(self.descriptor_pool)
+                        .set_layouts(&layouts),
+                )
+                .map_err(vk_call("vkAllocateDescriptorSets"))?[0];
+            let infos: Vec<[vk::DescriptorBufferInfo; 1]> = buffers
+                .iter()
+                .map(|b| [vk::DescriptorBufferInfo::default().buffer(b.raw().buffer).offset(0).range(vk::WHOLE_SIZE)])
+                .collect();
+            let writes: Vec<_> = infos
+                .iter()
+                .enumerate()
+                .map(|(i, info)| {
+                    vk::WriteDescriptorSet::default()
+                        .dst_set(set)
+                        .dst_binding(i as u32)
+                        .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                        .buffer_info(info)
+                })
+                .collect();
+            d.update_descriptor_sets(&writes, &[]);
+            d.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, kernel.pipeline);
+            d.cmd_bind_descriptor_sets(self.cmd, vk::PipelineBindPoint::COMPUTE, kernel.layout, 0, &[set], &[]);
+            if kernel.push_bytes > 0 {
+                d.cmd_push_constants(self.cmd, kernel.layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(push));
+            }
+            d.cmd_dispatch(self.cmd, gx, gy, 1);
+        }
+        self.barrier(
+            vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_READ | vk::AccessFlags::TRANSFER_WRITE,
+        );
+        Ok(())
+    }
+
+    /// Fill a whole buffer with a repeated 32-bit word.
+    pub fn fill(&mut self, buffer: &dyn Bind, word: u32) {
+        // SAFETY: recording state; the buffer outlives the submission.
+        unsafe {
+            self.ctx.inner.device.cmd_fill_buffer(self.cmd, buffer.raw().buffer, 0, vk::WHOLE_SIZE, word);
+        }
+        self.barrier(
+            vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
+        );
+    }
+
+    pub(super) fn copy(&mut self, src: &RawBuffer, dst: &RawBuffer, bytes: u64) {
+        let region = [vk::BufferCopy::default().size(bytes)];
+        // SAFETY: recording state; both buffers are at least `bytes` long.
+        unsafe { self.ctx.inner.device.cmd_copy_buffer(self.cmd, src.buffer, dst.buffer, &region) };
+        self.barrier(vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_READ);
+    }
+
+    /// Submit and wait; returns the time from submission to completion.
+    pub fn submit(self) -> Result<Duration> {
+        self.barrier(vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ);
+        let inner = &self.ctx.inner;
+        let d = &inner.device;
+        // SAFETY: the command buffer is complete; the fence is waited on and destroyed here.
+        unsafe {
+            d.end_command_buffer(self.cmd).map_err(vk_call("vkEndCommandBuffer"))?;
+            let fence = d.create_fence(&vk::FenceCreateInfo::default(), None).map_err(vk_call("vkCreateFence"))?;
+            let cmds = [self.cmd];
+            let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
+            let start = Instant::now();
+            let result = {
+                let queue = inner.queue.lock().expect("queue lock");
+                d.queue_submit(*queue, &submit, fence)
+            }
+            .map_err(vk_call("vkQueueSubmit"))
+            .and_then(|_| d.wait_for_fences(&[fence], true, u64::MAX).map_err(vk_call("vkWaitForFences")));
+            let elapsed = start.elapsed();
+            d.destroy_fence(fence, None);
+            result.map(|_| elapsed)
+        }
+    }
+}
+
+impl Context {
+    /// Copy between two buffers and wait.
+    pub(super) fn copy_now(&self, src: &RawBuffer, dst: &RawBuffer, bytes: u64) -> Result<()> {
+        let mut rec = Recording::new(self)?;
+        rec.copy(src, dst, bytes);
+        rec.submit().map(|_| ())
+    }
+}

@@ -1,0 +1,19 @@
+//! The Vulkan facade: every `unsafe` block of raywave lives in this module, behind safe
+//! types ([`Context`], [`Buffer`], [`Kernel`], [`Recording`]). It knows nothing of scenes.
+
+mod buffer;
+mod context;
+mod kernel;
+
+pub use buffer::{Buffer, BufferLocation, RawBuffer};
+pub use context::{list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo};
+use context::Inner;
+pub use kernel::{Bind, Kernel, Recording, MAX_GROUPS_X};
+
+use crate::error::Error;
+use ash::vk;
+
+/// Map a failed Vulkan result to an error naming the call.
+pub(crate) fn vk_call(call: &'static str) -> impl Fn(vk::Result) -> Error {
+    move |result| Error::Vulkan { call, result }
+}

@@ -1,0 +1,212 @@
+//! Every struct shared with WGSL, `#[repr(C)]` + Pod, sizes asserted at compile time.
+//! The WGSL twins live in `shaders/lib/layout.wgsl`; a unit test below parses that file
+//! with naga and compares every member offset and struct size with these.
+//!
+//! `vec3<f32>` in a WGSL storage buffer is 16-byte aligned, so each is written here as
+//! `[f32; 3]` followed by a named 4-byte word that fills the lane.
+
+use bytemuck::{Pod, Zeroable};
+
+/// A ray: points `origin + t * dir` for `t` in [tmin, tmax]. `dir` need not be unit
+/// length (t is then in units of |dir|). repr(C), Pod, 32 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Ray {
+    pub origin: [f32; 3],
+    pub tmin: f32,
+    pub dir: [f32; 3],
+    pub tmax: f32, // may be +inf
+}
+const _: () = assert!(size_of::<Ray>() == 32);
+
+/// `Hit::object` of a ray that hit nothing.
+pub const NO_HIT: u32 = u32::MAX;
+
+/// The closest hit of a ray. repr(C), Pod, 48 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Hit {
+    pub t: f32,        // ray parameter of the hit; undefined on a miss
+    pub prim: u32,     // primitive index within its object (triangle index in its mesh, else 0)
+    pub object: u32,   // object id (see `Scene::object_id`), NO_HIT on a miss
+    pub material: u32, // material index of the object
+    pub point: [f32; 3], // world-space hit point, origin + t * dir
+    pub u: f32,          // surface parameter: barycentric b1 on triangles
+    pub normal: [f32; 3], // unit geometric normal, outward (front side for triangles: CCW)
+    pub v: f32,           // surface parameter: barycentric b2 on triangles
+}
+const _: () = assert!(size_of::<Hit>() == 48);
+
+impl Hit {
+    pub fn is_hit(&self) -> bool {
+        self.object != NO_HIT
+    }
+}
+
+/// Bit set in a BVH child word when the child is a leaf.
+pub const LEAF_BIT: u32 = 1 << 31;
+/// A leaf word holds `count - 1` in 4 bits at this shift and the first primitive in the low bits.
+pub const LEAF_COUNT_SHIFT: u32 = 27;
+/// The most primitives one leaf may hold.
+pub const MAX_LEAF_PRIMS: u32 = 16;
+/// The first primitive of a leaf must fit below this.
+pub const MAX_LEAF_FIRST: u32 = 1 << LEAF_COUNT_SHIFT;
+
+/// An inner node of a binary BVH storing both children's boxes, so that one fetch tests
+/// two boxes (Aila and Laine 2009). Child words: an inner child is its node index; a leaf
+/// child is `LEAF_BIT | (count - 1) << LEAF_COUNT_SHIFT | first` where primitives
+/// `first..first + count` are contiguous in the primitive buffer. repr(C), Pod, 64 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct BvhNode {
+    pub left_min: [f32; 3],
+    pub left: u32, // child word of the left child
+    pub left_max: [f32; 3],
+    pub right: u32, // child word of the right child
+    pub right_min: [f32; 3],
+    pub pad0: u32,
+    pub right_max: [f32; 3],
+    pub pad1: u32,
+}
+const _: () = assert!(size_of::<BvhNode>() == 64);
+
+/// A triangle, vertices in world space. repr(C), Pod, 48 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Triangle {
+    pub v0: [f32; 3],
+    pub prim: u32, // index of the triangle within its mesh
+    pub v1: [f32; 3],
+    pub object: u32, // object id of its mesh
+    pub v2: [f32; 3],
+    pub material: u32, // material index
+}
+const _: () = assert!(size_of::<Triangle>() == 48);
+
+/// A sphere. repr(C), Pod, 32 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Sphere {
+    pub center: [f32; 3],
+    pub radius: f32,
+    pub object: u32,
+    pub material: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+}
+const _: () = assert!(size_of::<Sphere>() == 32);
+
+/// An infinite plane: points p with dot(normal, p) == offset. repr(C), Pod, 32 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Plane {
+    pub normal: [f32; 3], // unit normal
+    pub offset: f32,      // dot(normal, any point of the plane)
+    pub object: u32,
+    pub material: u32,
+    pub pad0: u32,
+    pub pad1: u32,
+}
+const _: () = assert!(size_of::<Plane>() == 32);
+
+/// A material. repr(C), Pod, 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Material {
+    pub albedo: [f32; 3], // Lambertian reflectance, linear RGB
+    pub pad0: u32,
+}
+const _: () = assert!(size_of::<Material>() == 16);
+
+/// A point light. repr(C), Pod, 32 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct PointLight {
+    pub position: [f32; 3],
+    pub pad0: u32,
+    pub intensity: [f32; 3], // W/sr per channel
+    pub pad1: u32,
+}
+const _: () = assert!(size_of::<PointLight>() == 32);
+
+/// The camera and image, as the generate kernel reads it. repr(C), Pod, 64 bytes.
+/// A sample at image position (x, y) (pixels, y down) gets the direction
+/// `forward + (2 (x / width) - 1) * right - (2 (y / height) - 1) * up`, normalised.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct CameraParams {
+    pub eye: [f32; 3],
+    pub width: u32,
+    pub forward: [f32; 3], // unit view direction
+    pub height: u32,
+    pub right: [f32; 3], // half the image plane's width at distance 1, along camera x
+    pub jitter: u32,     // 1: jitter samples in the pixel, 0: pixel centres
+    pub up: [f32; 3],    // half the image plane's height at distance 1, along camera y
+    pub pad0: u32,
+}
+const _: () = assert!(size_of::<CameraParams>() == 64);
+
+/// Push constants of every render kernel: the pass being rendered. repr(C), Pod, 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct PassParams {
+    pub count: u32,  // threads that do work: rays, pixels or shadow-ray slots
+    pub sample: u32, // index of the sample pass, 0..spp
+    pub seed: u32,   // user seed of the RNG
+    pub first: u32,  // index of the first pixel of this tile (render kernels)
+}
+const _: () = assert!(size_of::<PassParams>() == 16);
+
+/// Every shared struct, by its WGSL name, with its Rust size and member offsets.
+pub fn shared_structs() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
+    use std::mem::offset_of;
+    macro_rules! layout {
+        ($t:ident { $($f:ident),* }) => {
+            (stringify!($t), size_of::<$t>(), vec![$((stringify!($f), offset_of!($t, $f))),*])
+        };
+    }
+    vec![
+        layout!(Ray { origin, tmin, dir, tmax }),
+        layout!(Hit { t, prim, object, material, point, u, normal, v }),
+        layout!(BvhNode { left_min, left, left_max, right, right_min, pad0, right_max, pad1 }),
+        layout!(Triangle { v0, prim, v1, object, v2, material }),
+        layout!(Sphere { center, radius, object, material, pad0, pad1 }),
+        layout!(Plane { normal, offset, object, material, pad0, pad1 }),
+        layout!(Material { albedo, pad0 }),
+        layout!(PointLight { position, pad0, intensity, pad1 }),
+        layout!(CameraParams { eye, width, forward, height, right, jitter, up, pad0 }),
+        layout!(PassParams { count, sample, seed, first }),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Parse `shaders/lib/layout.wgsl` with naga and compare each shared struct's member
+    /// names, offsets and span with Rust's.
+    #[test]
+    fn wgsl_layout_matches_rust() {
+        let src = crate::shaders::source("lib/layout.wgsl").expect("layout.wgsl is embedded");
+        let module = naga::front::wgsl::parse_str(src).expect("layout.wgsl parses");
+        let mut checked = 0;
+        for (name, size, fields) in shared_structs() {
+            let ty = module
+                .types
+                .iter()
+                .find(|(_, t)| t.name.as_deref() == Some(name))
+                .unwrap_or_else(|| panic!("struct {name} is missing from layout.wgsl"));
+            let naga::TypeInner::Struct { members, span } = &ty.1.inner else {
+                panic!("{name} is not a struct in WGSL");
+            };
+            assert_eq!(*span as usize, size, "size of {name}");
+            assert_eq!(members.len(), fields.len(), "member count of {name}");
+            for (m, (field, offset)) in members.iter().zip(&fields) {
+                assert_eq!(m.name.as_deref(), Some(*field), "member order of {name}");
+                assert_eq!(m.offset as usize, *offset, "offset of {name}.{field}");
+            }
+            checked += 1;
+        }
+        assert_eq!(checked, 10);
+    }
+}

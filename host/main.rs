@@ -1,0 +1,156 @@
+//! The `raywave` command line: a thin layer over the library.
+
+use anyhow::{bail, Context as _, Result};
+use clap::{Parser, Subcommand};
+use raywave::bvh::BvhPreset;
+use raywave::gpu::{Context, ContextOptions, DeviceChoice};
+use raywave::render::{RenderOptions, Renderer};
+use std::path::PathBuf;
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(name = "raywave", version, about = "A ray tracer running as Vulkan compute shaders")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene file (or the built-in default scene) to PNG or EXR.
+    Render(RenderArgs),
+    /// List the Vulkan devices.
+    Devices,
+}
+
+#[derive(clap::Args)]
+struct RenderArgs {
+    /// Scene file (TOML); the built-in default scene when absent.
+    scene: Option<PathBuf>,
+    /// Output image: .png (sRGB 8-bit) or .exr (linear f32).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Jittered samples per pixel (default: the scene's, else 1).
+    #[arg(long)]
+    spp: Option<u32>,
+    /// Image width in pixels (default: the scene's).
+    #[arg(long)]
+    width: Option<u32>,
+    /// Image height in pixels (default: the scene's).
+    #[arg(long)]
+    height: Option<u32>,
+    /// RNG seed (default: the scene's, else 0).
+    #[arg(long)]
+    seed: Option<u32>,
+    /// Device index or part of its name (see `raywave devices`).
+    #[arg(long)]
+    device: Option<DeviceChoice>,
+    /// BVH builder preset.
+    #[arg(long, value_enum, default_value_t = BvhPreset::MediumBuild)]
+    bvh: BvhPreset,
+    /// No progress bar or summary.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+fn main() {
+    if let Err(e) = run(Cli::parse()) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Devices => devices(),
+        Command::Render(args) => render(args),
+    }
+}
+
+fn devices() -> Result<()> {
+    for d in raywave::gpu::list_devices()? {
+        println!(
+            "{}: {} ({}, Vulkan {}, {}){}",
+            d.index,
+            d.name,
+            d.type_name(),
+            d.api_version_string(),
+            d.driver,
+            if d.usable { "" } else { " [unusable: needs Vulkan 1.3]" }
+        );
+    }
+    Ok(())
+}
+
+static BAR: OnceLock<indicatif::ProgressBar> = OnceLock::new();
+
+fn progress(done: u64, total: u64) {
+    if let Some(bar) = BAR.get() {
+        bar.set_length(total);
+        bar.set_position(done);
+    }
+}
+
+fn ms(d: Duration) -> String {
+    format!("{:.1} ms", d.as_secs_f64() * 1e3)
+}
+
+fn render(args: RenderArgs) -> Result<()> {
+    let start = Instant::now();
+    // Check the output path before any work: a bad extension fails at once.
+    raywave::output::Format::from_path(&args.output)?;
+    let scene = match &args.scene {
+        Some(path) => raywave::scene::load_scene(path)?,
+        None => raywave::scene::default_scene(),
+    };
+    let mut options = RenderOptions::from_scene(&scene);
+    options.spp = args.spp.unwrap_or(options.spp);
+    options.seed = args.seed.unwrap_or(options.seed);
+    options.width = args.width.unwrap_or(options.width);
+    options.height = args.height.unwrap_or(options.height);
+    options.preset = args.bvh;
+    if options.spp == 0 || options.width == 0 || options.height == 0 {
+        bail!("--spp, --width and --height must be at least 1");
+    }
+    let ctx = Context::new(&ContextOptions { device: args.device.clone().unwrap_or_default(), validation: None })
+        .context("starting Vulkan")?;
+    let mut renderer = Renderer::new(&ctx, &scene, options.preset)?;
+    let bar = indicatif::ProgressBar::new(u64::from(options.spp));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} rendering [{bar:30}] {pos}/{len} passes, {elapsed}")
+            .expect("valid template"),
+    );
+    // The bar only appears on renders longer than a moment.
+    if args.quiet {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    } else {
+        bar.enable_steady_tick(Duration::from_millis(250));
+    }
+    let _ = BAR.set(bar.clone());
+    options.progress = Some(progress);
+    let (image, stats) = renderer.render(&options)?;
+    bar.finish_and_clear();
+    raywave::output::save(&image, &args.output)?;
+    if !args.quiet {
+        let info = ctx.info();
+        println!("wrote {} ({}x{}, {} spp) on {}", args.output.display(), options.width, options.height, options.spp, info.name);
+        println!(
+            "  BVH build {} | shader compile {} ({} cached) + pipelines {} | trace {} | {} rays, {:.2} Mrays/s",
+            ms(stats.bvh_build),
+            ms(stats.compile.compose_and_translate),
+            stats.compile.cache_hits,
+            ms(stats.compile.pipeline_create),
+            ms(stats.trace),
+            stats.rays,
+            stats.mrays_per_second()
+        );
+        println!(
+            "  GPU memory: scene {:.2} MiB, queues {:.2} MiB | total {}",
+            stats.scene_bytes as f64 / 1048576.0,
+            stats.working_bytes as f64 / 1048576.0,
+            ms(start.elapsed())
+        );
+    }
+    Ok(())
+}

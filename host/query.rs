@@ -1,0 +1,108 @@
+//! Batch ray queries: the render's intersect kernel over a caller's rays.
+
+use crate::bvh::BvhPreset;
+use crate::error::Result;
+use crate::gpu::{Bind, Buffer, Context, ContextOptions, Recording};
+use crate::layout::{Hit, PassParams, Ray};
+use crate::render::{bind_list, CompileStats, GpuScene, SceneData, StageKernels};
+use crate::scene::Scene;
+use crate::shaders::Stage;
+use std::time::Duration;
+
+/// Rays per submission: keeps every buffer well under lavapipe's 128 MiB storage range.
+const CHUNK: usize = 1 << 21;
+
+/// A scene on the device with its intersect kernels: closest hit and any hit.
+pub struct Tracer {
+    ctx: Context,
+    scene: GpuScene,
+    intersect: StageKernels,
+    pub compile: CompileStats,
+    pub bvh_build: Duration,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Query {
+    Closest,
+    Any,
+}
+
+impl Tracer {
+    pub fn new(ctx: &Context, scene: &Scene, preset: BvhPreset) -> Result<Tracer> {
+        Self::from_data(ctx, &SceneData::new(scene, preset))
+    }
+
+    pub fn from_data(ctx: &Context, data: &SceneData) -> Result<Tracer> {
+        let gpu = GpuScene::upload(ctx, data)?;
+        let mut compile = CompileStats::default();
+        let intersect = StageKernels::new(ctx, Stage::Intersect, &gpu.features, &["closest", "occlusion"], &mut compile)?;
+        Ok(Tracer { ctx: ctx.clone(), scene: gpu, intersect, compile, bvh_build: data.bvh_build_time() })
+    }
+
+    pub fn context(&self) -> &Context {
+        &self.ctx
+    }
+
+    /// Device bytes held by the scene's buffers.
+    pub fn scene_bytes(&self) -> u64 {
+        self.scene.size_bytes()
+    }
+
+    /// The closest hit of each ray (`Hit::object == NO_HIT` on a miss).
+    pub fn trace(&self, rays: &[Ray]) -> Result<Vec<Hit>> {
+        Ok(self.trace_timed(rays)?.0)
+    }
+
+    /// Closest hits and the device time of the intersect dispatches alone.
+    pub fn trace_timed(&self, rays: &[Ray]) -> Result<(Vec<Hit>, Duration)> {
+        let mut hits = Vec::with_capacity(rays.len());
+        let mut time = Duration::ZERO;
+        for chunk in rays.chunks(CHUNK) {
+            let (h, _, t) = self.run(chunk, Query::Closest)?;
+            hits.extend(h);
+            time += t;
+        }
+        Ok((hits, time))
+    }
+
+    /// Whether anything blocks each ray within (tmin, tmax).
+    pub fn occluded(&self, rays: &[Ray]) -> Result<Vec<bool>> {
+        Ok(self.occluded_timed(rays)?.0)
+    }
+
+    pub fn occluded_timed(&self, rays: &[Ray]) -> Result<(Vec<bool>, Duration)> {
+        let mut out = Vec::with_capacity(rays.len());
+        let mut time = Duration::ZERO;
+        for chunk in rays.chunks(CHUNK) {
+            let (_, o, t) = self.run(chunk, Query::Any)?;
+            out.extend(o.into_iter().map(|w| w != 0));
+            time += t;
+        }
+        Ok((out, time))
+    }
+
+    fn run(&self, rays: &[Ray], query: Query) -> Result<(Vec<Hit>, Vec<u32>, Duration)> {
+        let ctx = &self.ctx;
+        let ray_buf = Buffer::from_slice(ctx, rays, "query rays")?;
+        let n = rays.len();
+        let mut hits = Buffer::<Hit>::new(ctx, if query == Query::Closest { n } else { 0 }, "query hits")?;
+        let mut occluded = Buffer::<u32>::new(ctx, if query == Query::Any { n } else { 0 }, "query occluded")?;
+        let extra: [(&str, &dyn Bind); 3] = [("rays", &ray_buf), ("hits", &hits), ("occluded", &occluded)];
+        let buffers = bind_list(&self.intersect.composition.bindings, &self.scene, &extra);
+        let kernel = &self.intersect.kernels[if query == Query::Closest { 0 } else { 1 }];
+        let mut rec = Recording::new(ctx)?;
+        rec.dispatch(kernel, &buffers, &PassParams { count: n as u32, ..Default::default() }, n as u32)?;
+        let time = rec.submit()?;
+        Ok(match query {
+            Query::Closest => (hits.read(ctx)?, Vec::new(), time),
+            Query::Any => (Vec::new(), occluded.read(ctx)?, time),
+        })
+    }
+}
+
+/// The closest hit of each ray in `scene`, on the default device: a convenience for
+/// one-off queries (build a [`Tracer`] to query a scene repeatedly).
+pub fn trace(scene: &Scene, rays: &[Ray]) -> Result<Vec<Hit>> {
+    let ctx = Context::new(&ContextOptions::default())?;
+    Tracer::new(&ctx, scene, BvhPreset::default())?.trace(rays)
+}

@@ -1,0 +1,1355 @@
+//! The TOML scene file (format: `docs/scene-format.md`): parsing, validation and
+//! conversion to [`Scene`].
+//!
+//! The text is first deserialised into `*Table` structs that mirror the file's layout and
+//! keep the byte span of every value they may later complain about (`toml::Spanned`);
+//! conversion then validates each value and reports problems as [`Error::Scene`] located
+//! at the offending value. Numbers are read through [`Finite`], so NaN and infinities are
+//! rejected where they are read, with their own position.
+
+use super::{Camera, Material, Mesh, Plane, PointLight, RenderSettings, Scene, Sphere};
+use crate::error::{Error, Result};
+use glam::Vec3;
+use serde::de::{self, Deserializer, IgnoredAny, SeqAccess, Visitor};
+use serde::Deserialize;
+use std::collections::HashMap;
+use std::fmt;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// Reads and parses the scene file at `path`; relative mesh paths are resolved against
+/// the file's directory.
+pub fn load_scene(path: &Path) -> Result<Scene> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    parse_scene(&text, path)
+}
+
+/// Parses scene text `src`. `path` names the file in error messages, and its parent
+/// directory is the base for relative mesh paths.
+pub fn parse_scene(src: &str, path: &Path) -> Result<Scene> {
+    let source = Source { text: src, path };
+    let file: SceneFile = toml::from_str(src).map_err(|e| source.toml_error(&e))?;
+    file.into_scene(&source)
+}
+
+/// 1-based line and column (counted in characters) of byte `offset` in `text`. Offsets
+/// past the end or inside a character are clamped back to the previous character.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let mut offset = offset.min(text.len());
+    while !text.is_char_boundary(offset) {
+        offset -= 1;
+    }
+    let before = &text[..offset];
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let line = before.matches('\n').count() + 1;
+    let col = before[line_start..].chars().count() + 1;
+    (line, col)
+}
+
+/// The scene text being parsed and its file, for turning byte spans into errors.
+struct Source<'a> {
+    text: &'a str,
+    path: &'a Path,
+}
+
+impl Source<'_> {
+    /// An [`Error::Scene`] located at the start of `span`.
+    fn error(&self, span: Range<usize>, msg: impl Into<String>) -> Error {
+        let (line, col) = line_col(self.text, span.start);
+        Error::Scene {
+            path: self.path.to_path_buf(),
+            line,
+            col,
+            msg: msg.into(),
+        }
+    }
+
+    /// toml's own errors (syntax, unknown keys, wrong types, missing keys and our
+    /// [`Finite`] checks); errors without a span are put at the start of the file.
+    fn toml_error(&self, error: &toml::de::Error) -> Error {
+        self.error(error.span().unwrap_or(0..0), error.message().trim_end())
+    }
+
+    /// The directory relative mesh paths are resolved against.
+    fn base_dir(&self) -> &Path {
+        self.path.parent().unwrap_or(Path::new(""))
+    }
+}
+
+/// A number from the file: an integer or a float, finite and within `f32` range.
+#[derive(Clone, Copy, Debug)]
+struct Finite(f32);
+
+/// Converts a number read as `f64` to a finite `f32`, or says why it cannot.
+fn finite<E: de::Error>(value: f64) -> Result<f32, E> {
+    if value.is_nan() {
+        return Err(E::custom("expected a finite number, found nan"));
+    }
+    if value.is_infinite() {
+        let sign = if value < 0.0 { "-" } else { "" };
+        return Err(E::custom(format!(
+            "expected a finite number, found {sign}inf"
+        )));
+    }
+    let single = value as f32;
+    if single.is_finite() {
+        Ok(single)
+    } else {
+        Err(E::custom(format!(
+            "number {value:e} is outside the range of a 32-bit float"
+        )))
+    }
+}
+
+struct FiniteVisitor;
+
+impl Visitor<'_> for FiniteVisitor {
+    type Value = f32;
+
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a number")
+    }
+
+    fn visit_i64<E: de::Error>(self, v: i64) -> Result<f32, E> {
+        Ok(v as f32)
+    }
+
+    fn visit_u64<E: de::Error>(self, v: u64) -> Result<f32, E> {
+        Ok(v as f32)
+    }
+
+    fn visit_f64<E: de::Error>(self, v: f64) -> Result<f32, E> {
+        finite(v)
+    }
+}
+
+impl<'de> Deserialize<'de> for Finite {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_f64(FiniteVisitor).map(Finite)
+    }
+}
+
+/// A number together with its position in the file.
+type Number = Spanned<Finite>;
+/// A 3-component array (`[x, y, z]` or `[r, g, b]`), each component with its position.
+type Vector = Spanned<[Number; 3]>;
+
+fn number(n: &Number) -> f32 {
+    n.get_ref().0
+}
+
+fn vec3(v: &Vector) -> Vec3 {
+    let [x, y, z] = v.get_ref();
+    Vec3::new(number(x), number(y), number(z))
+}
+
+/// Checks every component of `v` with `ok`; the error names the first failing one.
+fn check_components(
+    source: &Source,
+    v: &Vector,
+    ok: impl Fn(f32) -> bool,
+    requirement: &str,
+) -> Result<()> {
+    match v.get_ref().iter().find(|c| !ok(number(c))) {
+        Some(c) => Err(source.error(c.span(), format!("{requirement}, got {}", number(c)))),
+        None => Ok(()),
+    }
+}
+
+/// A light's intensity: one number for a grey light, or an `[r, g, b]` array.
+#[derive(Debug)]
+enum Intensity {
+    Grey(f32),
+    Rgb([Number; 3]),
+}
+
+struct IntensityVisitor;
+
+impl<'de> Visitor<'de> for IntensityVisitor {
+    type Value = Intensity;
+
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a number or an [r, g, b] array of numbers")
+    }
+
+    fn visit_i64<E: de::Error>(self, v: i64) -> Result<Intensity, E> {
+        FiniteVisitor.visit_i64(v).map(Intensity::Grey)
+    }
+
+    fn visit_u64<E: de::Error>(self, v: u64) -> Result<Intensity, E> {
+        FiniteVisitor.visit_u64(v).map(Intensity::Grey)
+    }
+
+    fn visit_f64<E: de::Error>(self, v: f64) -> Result<Intensity, E> {
+        FiniteVisitor.visit_f64(v).map(Intensity::Grey)
+    }
+
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Intensity, A::Error> {
+        let mut next = |i: usize| {
+            seq.next_element::<Number>()?
+                .ok_or_else(|| de::Error::invalid_length(i, &"an array of length 3"))
+        };
+        let rgb = [next(0)?, next(1)?, next(2)?];
+        if seq.next_element::<IgnoredAny>()?.is_some() {
+            return Err(de::Error::custom(
+                "expected an array of length 3, found more elements",
+            ));
+        }
+        Ok(Intensity::Rgb(rgb))
+    }
+}
+
+impl<'de> Deserialize<'de> for Intensity {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_any(IntensityVisitor)
+    }
+}
+
+/// The whole file. Arrays of tables keep file order within each kind.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    camera: Spanned<CameraTable>,
+    render: Option<RenderTable>,
+    #[serde(default)]
+    material: Vec<MaterialTable>,
+    #[serde(default)]
+    light: Vec<LightTable>,
+    #[serde(default)]
+    sphere: Vec<SphereTable>,
+    #[serde(default)]
+    plane: Vec<PlaneTable>,
+    #[serde(default)]
+    triangles: Vec<TrianglesTable>,
+    #[serde(default)]
+    mesh: Vec<MeshTable>,
+}
+
+/// `[camera]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraTable {
+    eye: Vector,
+    look_at: Vector,
+    up: Option<Vector>,           // default [0, 1, 0]
+    fov: Number,                  // vertical field of view, degrees
+    width: Option<Spanned<u32>>,  // pixels, default 640
+    height: Option<Spanned<u32>>, // pixels, default 480
+    jitter: Option<bool>,         // default true
+}
+
+/// `[render]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RenderTable {
+    spp: Option<Spanned<u32>>,  // samples per pixel, default 1
+    seed: Option<u32>,          // default 0
+    background: Option<Vector>, // radiance of escaping rays, default black
+}
+
+/// `[[material]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MaterialTable {
+    name: Spanned<String>,
+    albedo: Vector,
+}
+
+/// `[[light]]`: a point light.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LightTable {
+    position: Vector,
+    intensity: Spanned<Intensity>, // W/sr
+}
+
+/// `[[sphere]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SphereTable {
+    center: Vector,
+    radius: Number,
+    material: Spanned<String>,
+}
+
+/// `[[plane]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlaneTable {
+    point: Vector,
+    normal: Vector, // any non-zero length
+    material: Spanned<String>,
+}
+
+/// `[[triangles]]`: inline triangle data.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrianglesTable {
+    vertices: Spanned<Vec<Vector>>,
+    indices: Option<Spanned<Vec<[Spanned<u32>; 3]>>>, // default: consecutive triples
+    material: Spanned<String>,
+}
+
+/// `[[mesh]]`: an OBJ file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MeshTable {
+    file: Spanned<String>, // relative to the scene file's directory
+    material: Spanned<String>,
+}
+
+impl SceneFile {
+    fn into_scene(self, source: &Source) -> Result<Scene> {
+        let camera = camera(&self.camera, source)?;
+        let settings = match &self.render {
+            Some(render) => render_settings(render, source)?,
+            None => RenderSettings::default(),
+        };
+        let (materials, by_name) = materials(&self.material, source)?;
+        let lights = self
+            .light
+            .iter()
+            .map(|light| point_light(light, source))
+            .collect::<Result<_>>()?;
+        let spheres = self
+            .sphere
+            .iter()
+            .map(|sphere| {
+                let radius = number(&sphere.radius);
+                if radius <= 0.0 {
+                    let msg = format!("radius must be > 0, got {radius}");
+                    return Err(source.error(sphere.radius.span(), msg));
+                }
+                Ok(Sphere {
+                    center: vec3(&sphere.center),
+                    radius,
+                    material: by_name.resolve(&sphere.material, source)?,
+                })
+            })
+            .collect::<Result<_>>()?;
+        let planes = self
+            .plane
+            .iter()
+            .map(|plane| {
+                let normal = vec3(&plane.normal).normalize_or_zero();
+                if normal == Vec3::ZERO {
+                    return Err(source.error(plane.normal.span(), "normal must be non-zero"));
+                }
+                Ok(Plane {
+                    point: vec3(&plane.point),
+                    normal,
+                    material: by_name.resolve(&plane.material, source)?,
+                })
+            })
+            .collect::<Result<_>>()?;
+        // Inline triangles first, then OBJ meshes, each in file order (TOML does not
+        // keep the relative order of differently named arrays of tables).
+        let mut meshes = Vec::with_capacity(self.triangles.len() + self.mesh.len());
+        for triangles in &self.triangles {
+            let material = by_name.resolve(&triangles.material, source)?;
+            meshes.push(inline_mesh(triangles, material, source)?);
+        }
+        for mesh in &self.mesh {
+            let material = by_name.resolve(&mesh.material, source)?;
+            meshes.push(obj_mesh(mesh, material, source)?);
+        }
+        Ok(Scene {
+            camera,
+            lights,
+            materials,
+            spheres,
+            planes,
+            meshes,
+            settings,
+        })
+    }
+}
+
+fn camera(table: &Spanned<CameraTable>, source: &Source) -> Result<Camera> {
+    let camera = table.get_ref();
+    let eye = vec3(&camera.eye);
+    let look_at = vec3(&camera.look_at);
+    let view = (look_at - eye).normalize_or_zero();
+    if view == Vec3::ZERO {
+        let msg = "look_at must differ from eye (the view direction is zero)";
+        return Err(source.error(camera.look_at.span(), msg));
+    }
+    let (up, up_span) = match &camera.up {
+        Some(up) => (vec3(up), up.span()),
+        None => (Vec3::Y, table.span()),
+    };
+    let up_unit = up.normalize_or_zero();
+    if up_unit == Vec3::ZERO {
+        return Err(source.error(up_span, "up must be non-zero"));
+    }
+    // sin of the angle between up and the view direction.
+    if view.cross(up_unit).length() < 1e-5 {
+        let msg = "up is parallel to the view direction (look_at - eye)";
+        return Err(source.error(up_span, msg));
+    }
+    let fov = number(&camera.fov);
+    if !(fov > 0.0 && fov < 180.0) {
+        let msg = format!("fov must be in (0, 180) degrees, got {fov}");
+        return Err(source.error(camera.fov.span(), msg));
+    }
+    let size = |value: &Option<Spanned<u32>>, key: &str, default: u32| match value {
+        Some(v) if *v.get_ref() == 0 => {
+            Err(source.error(v.span(), format!("{key} must be at least 1 pixel")))
+        }
+        Some(v) => Ok(*v.get_ref()),
+        None => Ok(default),
+    };
+    Ok(Camera {
+        eye,
+        look_at,
+        up,
+        vfov_degrees: fov,
+        width: size(&camera.width, "width", 640)?,
+        height: size(&camera.height, "height", 480)?,
+        jitter: camera.jitter.unwrap_or(true),
+    })
+}
+
+fn render_settings(render: &RenderTable, source: &Source) -> Result<RenderSettings> {
+    let defaults = RenderSettings::default();
+    let spp = match &render.spp {
+        Some(spp) if *spp.get_ref() == 0 => {
+            return Err(source.error(spp.span(), "spp must be at least 1"));
+        }
+        Some(spp) => *spp.get_ref(),
+        None => defaults.spp,
+    };
+    let background = match &render.background {
+        Some(background) => {
+            let requirement = "background components must be >= 0";
+            check_components(source, background, |c| c >= 0.0, requirement)?;
+            vec3(background)
+        }
+        None => defaults.background,
+    };
+    Ok(RenderSettings {
+        spp,
+        seed: render.seed.unwrap_or(defaults.seed),
+        background,
+    })
+}
+
+/// Material names mapped to their index in `Scene::materials`.
+struct MaterialNames<'a>(HashMap<&'a str, u32>);
+
+impl MaterialNames<'_> {
+    fn resolve(&self, name: &Spanned<String>, source: &Source) -> Result<u32> {
+        if let Some(&index) = self.0.get(name.get_ref().as_str()) {
+            return Ok(index);
+        }
+        let mut known: Vec<&str> = self.0.keys().copied().collect();
+        known.sort_unstable();
+        let msg = if known.is_empty() {
+            format!(
+                "unknown material \"{}\" (no [[material]] is defined)",
+                name.get_ref()
+            )
+        } else {
+            format!(
+                "unknown material \"{}\" (defined: {})",
+                name.get_ref(),
+                known.join(", ")
+            )
+        };
+        Err(source.error(name.span(), msg))
+    }
+}
+
+fn materials<'a>(
+    tables: &'a [MaterialTable],
+    source: &Source,
+) -> Result<(Vec<Material>, MaterialNames<'a>)> {
+    let mut materials = Vec::with_capacity(tables.len());
+    let mut by_name: HashMap<&str, u32> = HashMap::with_capacity(tables.len());
+    for (index, table) in tables.iter().enumerate() {
+        let name = table.name.get_ref();
+        if let Some(&first) = by_name.get(name.as_str()) {
+            let (line, _) = line_col(source.text, tables[first as usize].name.span().start);
+            let msg = format!("duplicate material name \"{name}\" (first defined on line {line})");
+            return Err(source.error(table.name.span(), msg));
+        }
+        let requirement = "albedo components must be in [0, 1]";
+        check_components(
+            source,
+            &table.albedo,
+            |c| (0.0..=1.0).contains(&c),
+            requirement,
+        )?;
+        by_name.insert(name, index as u32);
+        materials.push(Material {
+            name: name.clone(),
+            albedo: vec3(&table.albedo),
+        });
+    }
+    Ok((materials, MaterialNames(by_name)))
+}
+
+fn point_light(light: &LightTable, source: &Source) -> Result<PointLight> {
+    let intensity = match light.intensity.get_ref() {
+        Intensity::Grey(grey) => {
+            if *grey < 0.0 {
+                let msg = format!("intensity must be >= 0, got {grey}");
+                return Err(source.error(light.intensity.span(), msg));
+            }
+            Vec3::splat(*grey)
+        }
+        Intensity::Rgb(rgb) => {
+            let vector = Spanned::new(light.intensity.span(), rgb.clone());
+            let requirement = "intensity components must be >= 0";
+            check_components(source, &vector, |c| c >= 0.0, requirement)?;
+            vec3(&vector)
+        }
+    };
+    Ok(PointLight {
+        position: vec3(&light.position),
+        intensity,
+    })
+}
+
+fn inline_mesh(table: &TrianglesTable, material: u32, source: &Source) -> Result<Mesh> {
+    let positions: Vec<Vec3> = table.vertices.get_ref().iter().map(vec3).collect();
+    let indices = match &table.indices {
+        Some(indices) => {
+            let mut triangles = Vec::with_capacity(indices.get_ref().len());
+            for triangle in indices.get_ref() {
+                let mut resolved = [0; 3];
+                for (slot, index) in resolved.iter_mut().zip(triangle) {
+                    if *index.get_ref() as usize >= positions.len() {
+                        let msg = format!(
+                            "index {} is out of range: there are {} vertices",
+                            index.get_ref(),
+                            positions.len()
+                        );
+                        return Err(source.error(index.span(), msg));
+                    }
+                    *slot = *index.get_ref();
+                }
+                triangles.push(resolved);
+            }
+            if triangles.is_empty() {
+                let msg = "indices must list at least one triangle";
+                return Err(source.error(indices.span(), msg));
+            }
+            triangles
+        }
+        None => {
+            if !positions.len().is_multiple_of(3) {
+                let msg = format!(
+                    "vertex count {} is not a multiple of 3 (without indices, each three \
+                     vertices form a triangle)",
+                    positions.len()
+                );
+                return Err(source.error(table.vertices.span(), msg));
+            }
+            if positions.is_empty() {
+                let msg = "vertices must list at least one triangle";
+                return Err(source.error(table.vertices.span(), msg));
+            }
+            let count = u32::try_from(positions.len())
+                .map_err(|_| source.error(table.vertices.span(), "too many vertices"))?;
+            (0..count / 3)
+                .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+                .collect()
+        }
+    };
+    Ok(Mesh {
+        name: "triangles".into(),
+        positions,
+        indices,
+        material,
+        source: None,
+    })
+}
+
+fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
+    let at = table.file.span();
+    let path: PathBuf = source.base_dir().join(table.file.get_ref());
+    let fail = |what: String| source.error(at.clone(), what);
+    let bytes = std::fs::read(&path)
+        .map_err(|e| fail(format!("cannot read mesh file {}: {e}", path.display())))?;
+    // Triangulated, one index per vertex, points and lines dropped. Materials (mtllib)
+    // are ignored: the scene assigns the material. tobj can overflow an index
+    // computation on some malformed face lines (e.g. "f 1/-5 2/-5 3/-5" with one texture
+    // coordinate), which panics in debug builds; that is a bad file, not a bug of ours,
+    // so it is reported like any other parse failure.
+    let options = tobj::GPU_LOAD_OPTIONS;
+    let parsed = std::panic::catch_unwind(|| {
+        tobj::load_obj_buf(&mut &bytes[..], &options, |_| {
+            Err(tobj::LoadError::OpenFileFailed)
+        })
+    });
+    let models = match parsed {
+        Ok(Ok((models, _materials))) => models,
+        Ok(Err(e)) => {
+            return Err(fail(format!(
+                "cannot parse OBJ file {}: {e}",
+                path.display()
+            )))
+        }
+        Err(_) => return Err(fail(format!("cannot parse OBJ file {}", path.display()))),
+    };
+
+    let mut positions = Vec::new();
+    let mut indices = Vec::new();
+    for model in &models {
+        let mesh = &model.mesh;
+        let base = u32::try_from(positions.len())
+            .map_err(|_| fail(format!("OBJ file {} has too many vertices", path.display())))?;
+        let count = mesh.positions.len() / 3;
+        positions.extend(
+            mesh.positions
+                .chunks_exact(3)
+                .map(|p| Vec3::new(p[0], p[1], p[2])),
+        );
+        for triangle in mesh.indices.chunks_exact(3) {
+            if triangle.iter().any(|&i| i as usize >= count) {
+                let msg = format!(
+                    "OBJ file {} has a face with a missing vertex",
+                    path.display()
+                );
+                return Err(fail(msg));
+            }
+            indices.push([base + triangle[0], base + triangle[1], base + triangle[2]]);
+        }
+    }
+    if !positions.iter().all(|p| p.is_finite()) {
+        let msg = format!(
+            "OBJ file {} has a non-finite vertex position",
+            path.display()
+        );
+        return Err(fail(msg));
+    }
+    if indices.is_empty() {
+        return Err(fail(format!(
+            "OBJ file {} contains no triangles",
+            path.display()
+        )));
+    }
+    let name = path.file_name().map_or_else(
+        || table.file.get_ref().clone(),
+        |name| name.to_string_lossy().into_owned(),
+    );
+    Ok(Mesh {
+        name,
+        positions,
+        indices,
+        material,
+        source: Some(path),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CAMERA: &str = "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = 45\n";
+
+    fn scene_path() -> PathBuf {
+        PathBuf::from("/scenes/test.toml")
+    }
+
+    fn parse(src: &str) -> Result<Scene> {
+        parse_scene(src, &scene_path())
+    }
+
+    /// The (line, column, message) of the error `src` must produce.
+    fn error(src: &str) -> (usize, usize, String) {
+        match parse(src) {
+            Err(Error::Scene {
+                path,
+                line,
+                col,
+                msg,
+            }) => {
+                assert_eq!(path, scene_path());
+                (line, col, msg)
+            }
+            other => panic!("expected a scene error, got {other:?}"),
+        }
+    }
+
+    /// `CAMERA` plus a material "a" (lines 1-7), then `rest` from line 8.
+    fn with_material(rest: &str) -> String {
+        format!("{CAMERA}[[material]]\nname = \"a\"\nalbedo = [0.5, 0.5, 0.5]\n{rest}")
+    }
+
+    /// Asserts that `src` fails with `expected`, written "line:col: message".
+    fn assert_error(src: &str, expected: &str) {
+        let (line, col, msg) = error(src);
+        assert_eq!(format!("{line}:{col}: {msg}"), expected, "source:\n{src}");
+    }
+
+    /// A fresh directory for files a test writes.
+    fn scratch_dir(test: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("raywave-scene-{}-{test}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn scenes_dir() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes")
+    }
+
+    #[test]
+    fn line_col_counts_characters_from_one() {
+        let text = "ab\ncé\u{1F600}x\n";
+        assert_eq!(line_col(text, 0), (1, 1));
+        assert_eq!(line_col(text, 2), (1, 3));
+        assert_eq!(line_col(text, 3), (2, 1));
+        assert_eq!(line_col(text, text.find('x').unwrap()), (2, 4));
+        assert_eq!(line_col(text, text.find('x').unwrap() - 1), (2, 3)); // inside the emoji
+        assert_eq!(line_col(text, 1000), (3, 1));
+    }
+
+    #[test]
+    fn parses_a_complete_scene_with_defaults() {
+        let src = r#"
+[camera]
+eye = [0, 1, 5]
+look_at = [0, 0, 0]
+fov = 45
+
+[[material]]
+name = "red"
+albedo = [1, 0, 0]
+
+[[material]]
+name = "floor"
+albedo = [0.5, 0.5, 0.5]
+
+[[light]]
+position = [0, 5, 0]
+intensity = 50
+
+[[light]]
+position = [1, 5, 0]
+intensity = [1, 2, 3.5]
+
+[[mesh]]
+file = "meshes/house.obj"
+material = "floor"
+
+[[sphere]]
+center = [0, 1, 0]
+radius = 1
+material = "red"
+
+[[plane]]
+point = [0, 0, 0]
+normal = [0, 2, 0]
+material = "floor"
+
+[[triangles]]
+vertices = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 1], [2, 1, 1], [1, 2, 1]]
+material = "red"
+
+[[triangles]]
+vertices = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]
+indices = [[0, 1, 2], [2, 1, 3], [0, 0, 0]]
+material = "floor"
+"#;
+        let scene = parse_scene(src, &scenes_dir().join("inline.toml")).unwrap();
+        let camera = &scene.camera;
+        assert_eq!(
+            (camera.eye, camera.look_at, camera.up),
+            (Vec3::new(0.0, 1.0, 5.0), Vec3::ZERO, Vec3::Y)
+        );
+        assert_eq!(
+            (
+                camera.vfov_degrees,
+                camera.width,
+                camera.height,
+                camera.jitter
+            ),
+            (45.0, 640, 480, true)
+        );
+        assert_eq!(scene.settings, RenderSettings::default());
+        let names: Vec<&str> = scene.materials.iter().map(|m| m.name.as_str()).collect();
+        assert_eq!(names, ["red", "floor"]);
+        assert_eq!(scene.materials[0].albedo, Vec3::X);
+        assert_eq!(scene.lights[0].intensity, Vec3::splat(50.0));
+        assert_eq!(scene.lights[1].intensity, Vec3::new(1.0, 2.0, 3.5));
+        assert_eq!(
+            scene.spheres,
+            [Sphere {
+                center: Vec3::Y,
+                radius: 1.0,
+                material: 0
+            }]
+        );
+        assert_eq!(
+            scene.planes,
+            [Plane {
+                point: Vec3::ZERO,
+                normal: Vec3::Y,
+                material: 1
+            }]
+        );
+        // Inline triangles first, then OBJ meshes, whatever their order in the file.
+        let mesh_names: Vec<&str> = scene.meshes.iter().map(|m| m.name.as_str()).collect();
+        assert_eq!(mesh_names, ["triangles", "triangles", "house.obj"]);
+        assert_eq!(scene.meshes[0].indices, [[0, 1, 2], [3, 4, 5]]);
+        assert_eq!(scene.meshes[0].material, 0);
+        // Degenerate triangles are kept.
+        assert_eq!(scene.meshes[1].indices, [[0, 1, 2], [2, 1, 3], [0, 0, 0]]);
+        assert_eq!(scene.meshes[1].source, None);
+        assert_eq!(
+            scene.meshes[2].source,
+            Some(scenes_dir().join("meshes/house.obj"))
+        );
+        assert_eq!(scene.meshes[2].material, 1);
+    }
+
+    #[test]
+    fn parses_camera_and_render_options() {
+        let src = "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nup = [0, 0, -1]\nfov = 30.5\n\
+                   width = 320\nheight = 200\njitter = false\n\
+                   [render]\nspp = 16\nseed = 7\nbackground = [0.1, 0.2, 0.3]\n";
+        let scene = parse(src).unwrap();
+        let camera = &scene.camera;
+        assert_eq!((camera.up, camera.vfov_degrees), (Vec3::NEG_Z, 30.5));
+        assert_eq!(
+            (camera.width, camera.height, camera.jitter),
+            (320, 200, false)
+        );
+        let expected = RenderSettings {
+            spp: 16,
+            seed: 7,
+            background: Vec3::new(0.1, 0.2, 0.3),
+        };
+        assert_eq!(scene.settings, expected);
+        assert!(scene.lights.is_empty() && scene.object_count() == 0);
+    }
+
+    #[test]
+    fn syntax_error() {
+        assert_error(
+            "[camera\neye = [0, 1, 5]\n",
+            "1:8: unclosed table, expected `]`",
+        );
+        assert_error(&format!("{CAMERA}fov = 30\n"), "5:1: duplicate key");
+    }
+
+    #[test]
+    fn unknown_key_in_camera() {
+        let msg = "unknown field `colour`, expected one of `eye`, `look_at`, `up`, `fov`, \
+                   `width`, `height`, `jitter`";
+        assert_error(&format!("{CAMERA}colour = 1\n"), &format!("5:1: {msg}"));
+    }
+
+    #[test]
+    fn unknown_key_in_sphere() {
+        let src = with_material(
+            "[[sphere]]\ncenter = [0, 0, 0]\nradius = 1\nmaterial = \"a\"\ncolour = 1\n",
+        );
+        let msg = "unknown field `colour`, expected one of `center`, `radius`, `material`";
+        assert_error(&src, &format!("12:1: {msg}"));
+    }
+
+    #[test]
+    fn unknown_top_level_key() {
+        let msg = "unknown field `shadows`, expected one of `camera`, `render`, `material`, \
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`";
+        assert_error(&format!("shadows = true\n{CAMERA}"), &format!("1:1: {msg}"));
+        let msg = "unknown field `spheres`, expected one of `camera`, `render`, `material`, \
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`";
+        assert_error(
+            &format!("{CAMERA}[[spheres]]\nradius = 1\n"),
+            &format!("5:3: {msg}"),
+        );
+    }
+
+    #[test]
+    fn wrong_types() {
+        assert_error(
+            &format!("{CAMERA}width = \"wide\"\n"),
+            "5:9: invalid type: string \"wide\", expected u32",
+        );
+        assert_error(
+            &format!("{CAMERA}up = [0, \"y\", 0]\n"),
+            "5:10: invalid type: string \"y\", expected a number",
+        );
+        assert_error(
+            &format!("{CAMERA}width = -5\n"),
+            "5:9: invalid value: integer `-5`, expected u32",
+        );
+        assert_error(
+            &format!("{CAMERA}width = 640.0\n"),
+            "5:9: invalid type: floating point `640.0`, expected u32",
+        );
+        assert_error(
+            &format!("{CAMERA}jitter = 1\n"),
+            "5:10: invalid type: integer `1`, expected a boolean",
+        );
+        let msg =
+            "invalid type: string \"bright\", expected a number or an [r, g, b] array of numbers";
+        assert_error(
+            &format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = \"bright\"\n"),
+            &format!("7:13: {msg}"),
+        );
+        assert_error(
+            &format!("{CAMERA}[material]\nname = \"a\"\n"),
+            "5:1: invalid type: map, expected a sequence",
+        );
+    }
+
+    #[test]
+    fn wrong_vector_lengths() {
+        let light = |position: &str, intensity: &str| {
+            format!("{CAMERA}[[light]]\nposition = {position}\nintensity = {intensity}\n")
+        };
+        assert_error(
+            &light("[0, 1]", "1"),
+            "6:12: invalid length 2, expected an array of length 3",
+        );
+        assert_error(
+            &light("[0, 1, 0]", "[1, 1]"),
+            "7:13: invalid length 2, expected an array of length 3",
+        );
+        assert_error(
+            &light("[0, 1, 0]", "[1, 1, 1, 1]"),
+            "7:13: expected an array of length 3, found more elements",
+        );
+    }
+
+    #[test]
+    fn missing_keys() {
+        assert_error("[render]\nspp = 1\n", "1:1: missing field `camera`");
+        assert_error(
+            &format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\n"),
+            "5:1: missing field `intensity`",
+        );
+    }
+
+    #[test]
+    fn non_finite_numbers() {
+        assert_error(
+            &format!("{CAMERA}up = [0, nan, 0]\n"),
+            "5:10: expected a finite number, found nan",
+        );
+        assert_error(
+            "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = inf\n",
+            "4:7: expected a finite number, found inf",
+        );
+        let light = |intensity: &str| {
+            format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = {intensity}\n")
+        };
+        assert_error(&light("-inf"), "7:13: expected a finite number, found -inf");
+        assert_error(
+            &light("[1, +inf, 1]"),
+            "7:17: expected a finite number, found inf",
+        );
+        assert_error(&light("-nan"), "7:13: expected a finite number, found nan");
+        let src = with_material("[[sphere]]\ncenter = [0, 0, 0]\nradius = nan\nmaterial = \"a\"\n");
+        assert_error(&src, "10:10: expected a finite number, found nan");
+        let src = with_material(
+            "[[triangles]]\nvertices = [[0, 0, 0], [1, inf, 0], [0, 1, 0]]\nmaterial = \"a\"\n",
+        );
+        assert_error(&src, "9:28: expected a finite number, found inf");
+        let src = format!("{CAMERA}[render]\nbackground = [nan, 0, 0]\n");
+        assert_error(&src, "6:15: expected a finite number, found nan");
+        // Finite in TOML but not as f32.
+        let src = format!("{CAMERA}[[light]]\nposition = [0, 1e300, 0]\nintensity = 1\n");
+        assert_error(
+            &src,
+            "6:16: number 1e300 is outside the range of a 32-bit float",
+        );
+    }
+
+    #[test]
+    fn bad_radius() {
+        let sphere = |radius: &str| {
+            with_material(&format!(
+                "[[sphere]]\ncenter = [0, 0, 0]\nradius = {radius}\nmaterial = \"a\"\n"
+            ))
+        };
+        assert_error(&sphere("0"), "10:10: radius must be > 0, got 0");
+        assert_error(&sphere("-1.5"), "10:10: radius must be > 0, got -1.5");
+    }
+
+    #[test]
+    fn zero_normal() {
+        let src =
+            with_material("[[plane]]\npoint = [0, 0, 0]\nnormal = [0, 0.0, 0]\nmaterial = \"a\"\n");
+        assert_error(&src, "10:10: normal must be non-zero");
+    }
+
+    #[test]
+    fn degenerate_camera_vectors() {
+        let src = "[camera]\neye = [1, 2, 3]\nlook_at = [1, 2, 3]\nfov = 45\n";
+        assert_error(
+            src,
+            "3:11: look_at must differ from eye (the view direction is zero)",
+        );
+        assert_error(
+            &format!("{CAMERA}up = [0, 0, 0]\n"),
+            "5:6: up must be non-zero",
+        );
+        let parallel = "up is parallel to the view direction (look_at - eye)";
+        assert_error(
+            &format!("{CAMERA}up = [0, 2, 10]\n"),
+            &format!("5:6: {parallel}"),
+        );
+        // The default up [0, 1, 0] is parallel when looking straight down: the error
+        // points at the camera table.
+        let src = "# top\n[camera]\neye = [0, 5, 0]\nlook_at = [0, 0, 0]\nfov = 45\n";
+        assert_error(src, &format!("2:1: {parallel}"));
+    }
+
+    #[test]
+    fn fov_out_of_range() {
+        let camera =
+            |fov: &str| format!("[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = {fov}\n");
+        assert_error(
+            &camera("180"),
+            "4:7: fov must be in (0, 180) degrees, got 180",
+        );
+        assert_error(
+            &camera("0.0"),
+            "4:7: fov must be in (0, 180) degrees, got 0",
+        );
+        assert_error(
+            &camera("-10"),
+            "4:7: fov must be in (0, 180) degrees, got -10",
+        );
+        assert!(parse(&camera("179.5")).is_ok());
+    }
+
+    #[test]
+    fn zero_image_size() {
+        assert_error(
+            &format!("{CAMERA}width = 0\n"),
+            "5:9: width must be at least 1 pixel",
+        );
+        assert_error(
+            &format!("{CAMERA}height = 0\n"),
+            "5:10: height must be at least 1 pixel",
+        );
+    }
+
+    #[test]
+    fn zero_spp() {
+        assert_error(
+            &format!("{CAMERA}[render]\nspp = 0\n"),
+            "6:7: spp must be at least 1",
+        );
+    }
+
+    #[test]
+    fn negative_background() {
+        let src = format!("{CAMERA}[render]\nbackground = [0, -0.5, 0]\n");
+        assert_error(&src, "6:18: background components must be >= 0, got -0.5");
+    }
+
+    #[test]
+    fn albedo_out_of_range() {
+        let material =
+            |albedo: &str| format!("{CAMERA}[[material]]\nname = \"a\"\nalbedo = {albedo}\n");
+        assert_error(
+            &material("[0.5, 1.5, 0.5]"),
+            "7:16: albedo components must be in [0, 1], got 1.5",
+        );
+        assert_error(
+            &material("[-0.1, 0.5, 0.5]"),
+            "7:11: albedo components must be in [0, 1], got -0.1",
+        );
+    }
+
+    #[test]
+    fn negative_intensity() {
+        let light = |intensity: &str| {
+            format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = {intensity}\n")
+        };
+        assert_error(&light("-2"), "7:13: intensity must be >= 0, got -2");
+        assert_error(
+            &light("[1, -2, 1]"),
+            "7:17: intensity components must be >= 0, got -2",
+        );
+        assert!(parse(&light("0")).is_ok());
+    }
+
+    #[test]
+    fn triangle_index_out_of_range() {
+        let src = with_material(
+            "[[triangles]]\nvertices = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]\n\
+             indices = [[0, 1, 2], [0, 1, 3]]\nmaterial = \"a\"\n",
+        );
+        assert_error(&src, "10:30: index 3 is out of range: there are 3 vertices");
+        let src = with_material(
+            "[[triangles]]\nvertices = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]\n\
+             indices = [[0, 1, -1]]\nmaterial = \"a\"\n",
+        );
+        assert_error(&src, "10:19: invalid value: integer `-1`, expected u32");
+    }
+
+    #[test]
+    fn vertex_count_not_a_multiple_of_three() {
+        let src = with_material(
+            "[[triangles]]\nvertices = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]\n\
+             material = \"a\"\n",
+        );
+        let msg = "vertex count 4 is not a multiple of 3 (without indices, each three \
+                   vertices form a triangle)";
+        assert_error(&src, &format!("9:12: {msg}"));
+    }
+
+    #[test]
+    fn empty_triangles() {
+        let src = with_material("[[triangles]]\nvertices = []\nmaterial = \"a\"\n");
+        assert_error(&src, "9:12: vertices must list at least one triangle");
+        let src = with_material(
+            "[[triangles]]\nvertices = [[0, 0, 0]]\nindices = []\nmaterial = \"a\"\n",
+        );
+        assert_error(&src, "10:11: indices must list at least one triangle");
+    }
+
+    #[test]
+    fn missing_mesh_file() {
+        let src = with_material("[[mesh]]\nfile = \"meshes/missing.obj\"\nmaterial = \"a\"\n");
+        let (line, col, msg) = error(&src);
+        assert_eq!((line, col), (9, 8));
+        assert!(
+            msg.starts_with("cannot read mesh file /scenes/meshes/missing.obj: "),
+            "{msg}"
+        );
+    }
+
+    /// Parses a scene with one `[[mesh]]` (lines 8-10) reading an OBJ file holding
+    /// `obj`, and returns the result and the OBJ file's path.
+    fn with_obj(test: &str, obj: &str) -> (Result<Scene>, PathBuf) {
+        let dir = scratch_dir(test);
+        let obj_path = dir.join("model.obj");
+        std::fs::write(&obj_path, obj).unwrap();
+        let src = with_material("[[mesh]]\nfile = \"model.obj\"\nmaterial = \"a\"\n");
+        let result = parse_scene(&src, &dir.join("scene.toml"));
+        std::fs::remove_dir_all(&dir).unwrap();
+        (result, obj_path)
+    }
+
+    /// Asserts that the OBJ text `obj` fails with `expected`, written "line:col: message"
+    /// with `{obj}` standing for the OBJ file's path.
+    fn assert_obj_error(test: &str, obj: &str, expected: &str) {
+        match with_obj(test, obj) {
+            (Err(Error::Scene { line, col, msg, .. }), path) => {
+                let expected = expected.replace("{obj}", &path.display().to_string());
+                assert_eq!(format!("{line}:{col}: {msg}"), expected);
+            }
+            (other, _) => panic!("expected a scene error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn unparsable_obj() {
+        let bad_position = "v 0 0 0\nv 1 zero 0\nv 0 1 0\nf 1 2 3\n";
+        let msg = "9:8: cannot parse OBJ file {obj}: position parse error";
+        assert_obj_error("bad-position", bad_position, msg);
+        let bad_face = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n";
+        let msg = "9:8: cannot parse OBJ file {obj}: face vertex index out of bounds";
+        assert_obj_error("bad-face", bad_face, msg);
+        let no_faces = "# nothing\nv 0 0 0\n";
+        assert_obj_error(
+            "no-faces",
+            no_faces,
+            "9:8: OBJ file {obj} contains no triangles",
+        );
+        let nan = "v 0 0 0\nv 1 nan 0\nv 0 1 0\nf 1 2 3\n";
+        let msg = "9:8: OBJ file {obj} has a non-finite vertex position";
+        assert_obj_error("nan-position", nan, msg);
+        // A relative texture coordinate index before the first one makes tobj overflow
+        // (a panic in debug builds); still just an error.
+        let overflow = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/-5 2/-5 3/-5\n";
+        assert!(with_obj("texcoord-overflow", overflow).0.is_err());
+    }
+
+    #[test]
+    fn obj_models_are_concatenated() {
+        let dir = scratch_dir("obj-models");
+        let obj = "o first\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 4 3\n\
+                   o second\nv 5 0 0\nv 6 0 0\nv 5 1 0\nf 5 6 7\nmtllib missing.mtl\n";
+        std::fs::write(dir.join("two.obj"), obj).unwrap();
+        let src = with_material("[[mesh]]\nfile = \"two.obj\"\nmaterial = \"a\"\n");
+        let scene = parse_scene(&src, &dir.join("scene.toml")).unwrap();
+        let mesh = &scene.meshes[0];
+        assert_eq!(mesh.name, "two.obj");
+        assert_eq!(mesh.source.as_deref(), Some(dir.join("two.obj").as_path()));
+        assert_eq!(mesh.positions.len(), 7);
+        assert_eq!(mesh.indices.len(), 3); // the quad is triangulated
+        assert_eq!(mesh.indices[2], [4, 5, 6]);
+        assert_eq!(mesh.positions[4], Vec3::new(5.0, 0.0, 0.0));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn unknown_material() {
+        let src = with_material("[[sphere]]\ncenter = [0, 0, 0]\nradius = 1\nmaterial = \"b\"\n");
+        assert_error(&src, "11:12: unknown material \"b\" (defined: a)");
+        let src =
+            format!("{CAMERA}[[plane]]\npoint = [0, 0, 0]\nnormal = [0, 1, 0]\nmaterial = \"b\"\n");
+        assert_error(
+            &src,
+            "8:12: unknown material \"b\" (no [[material]] is defined)",
+        );
+    }
+
+    #[test]
+    fn duplicate_material_names() {
+        let src = with_material("[[material]]\nname = \"a\"\nalbedo = [0.1, 0.1, 0.1]\n");
+        assert_error(
+            &src,
+            "9:8: duplicate material name \"a\" (first defined on line 6)",
+        );
+    }
+
+    #[test]
+    fn columns_count_characters() {
+        let sphere = "sphere = [{ material = \"ü\", center = [0, 0, 0], radius = -1 }]";
+        let src = format!("{sphere}\n{CAMERA}[[material]]\nname = \"ü\"\nalbedo = [1, 1, 1]\n");
+        assert_error(&src, "1:58: radius must be > 0, got -1");
+    }
+
+    #[test]
+    fn load_scene_reports_missing_file() {
+        let path = Path::new("/nonexistent/raywave/scene.toml");
+        match load_scene(path) {
+            Err(Error::Io { path: reported, .. }) => assert_eq!(reported, path),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn mangled_input_never_panics() {
+        let path = scenes_dir().join("mesh.toml");
+        let valid = std::fs::read_to_string(&path).unwrap();
+        let mut variants: Vec<String> = (0..valid.len())
+            .step_by(7)
+            .map(|n| valid[..n].to_string())
+            .collect();
+        let lines: Vec<&str> = valid.lines().collect();
+        for skip in 0..lines.len() {
+            let kept: Vec<&str> = lines
+                .iter()
+                .enumerate()
+                .filter(|&(i, _)| i != skip)
+                .map(|(_, l)| *l)
+                .collect();
+            variants.push(kept.join("\n"));
+        }
+        let junk = [
+            "[", "]", "\"", "=", "\n", ",", "x", "-", "nan", "1e99", "0", "\u{e9}", "{",
+        ];
+        for (k, at) in (0..valid.len()).step_by(11).enumerate() {
+            let mut bytes = valid.as_bytes().to_vec();
+            bytes.splice(at..at + 1, junk[k % junk.len()].bytes());
+            variants.push(String::from_utf8_lossy(&bytes).into_owned());
+        }
+        for number in [
+            "0",
+            "-1",
+            "nan",
+            "inf",
+            "1e40",
+            "4294967296",
+            "\"s\"",
+            "[]",
+            "true",
+        ] {
+            variants.push(valid.replace("0.8", number));
+            variants.push(valid.replace(", 0]", &format!(", {number}]")));
+            variants.push(valid.replacen("[[", &format!("x = {number}\n[["), 1));
+        }
+        assert!(variants.len() > 50);
+        let mut errors = 0;
+        for variant in &variants {
+            if let Err(e) = parse_scene(variant, &path) {
+                assert!(matches!(e, Error::Scene { line, col, .. } if line >= 1 && col >= 1));
+                errors += 1;
+            }
+        }
+        assert!(
+            errors > variants.len() / 2,
+            "{errors} of {} variants rejected",
+            variants.len()
+        );
+    }
+
+    #[test]
+    fn example_scenes_load() {
+        let mut loaded = Vec::new();
+        for entry in std::fs::read_dir(scenes_dir()).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let scene = load_scene(&path).unwrap_or_else(|e| panic!("{e}"));
+                loaded.push((
+                    path.file_stem().unwrap().to_string_lossy().into_owned(),
+                    scene,
+                ));
+            }
+        }
+        loaded.sort_by(|a, b| a.0.cmp(&b.0));
+        let names: Vec<&str> = loaded.iter().map(|(name, _)| name.as_str()).collect();
+        assert_eq!(names, ["analytic_plane", "default", "mesh", "spheres"]);
+        let mesh_scene = &loaded[2].1;
+        assert_eq!(mesh_scene.meshes.len(), 3);
+        assert_eq!(mesh_scene.meshes[2].name, "house.obj");
+        assert_eq!(mesh_scene.meshes[2].indices.len(), 6 * 2 + 2 + 4);
+        // The tetrahedron and the house are closed and face outwards.
+        for mesh in [&mesh_scene.meshes[0], &mesh_scene.meshes[2]] {
+            let volume: f32 = mesh
+                .indices
+                .iter()
+                .map(|t| {
+                    let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
+                    a.dot(b.cross(c)) / 6.0
+                })
+                .sum();
+            assert!(volume > 0.05, "{}: {volume}", mesh.name);
+        }
+    }
+
+    #[test]
+    fn default_toml_matches_default_scene() {
+        use crate::scene::default_scene::{icosphere, ICOSPHERE_CENTER, ICOSPHERE_RADIUS};
+        let from_file = load_scene(&scenes_dir().join("default.toml")).unwrap();
+        let built_in = crate::scene::default_scene();
+        assert_eq!(from_file.camera, built_in.camera);
+        assert_eq!(from_file.lights, built_in.lights);
+        assert_eq!(from_file.materials, built_in.materials);
+        assert_eq!(from_file.spheres, built_in.spheres);
+        assert_eq!(from_file.planes, built_in.planes);
+        assert_eq!(from_file.settings, built_in.settings);
+        assert_eq!(from_file.meshes.len(), 1);
+        let mesh = &from_file.meshes[0];
+        assert_eq!(mesh.material, built_in.meshes[0].material);
+        let (positions, indices) = icosphere(2, ICOSPHERE_CENTER, ICOSPHERE_RADIUS);
+        assert_eq!(mesh.indices.len(), indices.len());
+        // tobj renumbers vertices in order of first use; compare triangle by triangle.
+        for (read, generated) in mesh.indices.iter().zip(&indices) {
+            for (&r, &g) in read.iter().zip(generated) {
+                let distance = mesh.positions[r as usize].distance(positions[g as usize]);
+                assert!(distance < 1e-5, "{distance}");
+            }
+        }
+    }
+
+    #[test]
+    fn documented_example_loads() {
+        let doc = include_str!("../../docs/scene-format.md");
+        let example = doc
+            .split("```toml\n")
+            .nth(1)
+            .and_then(|rest| rest.split("```").next())
+            .expect("docs/scene-format.md has a toml example");
+        // Placed in scenes/ so that its mesh path resolves.
+        let scene = parse_scene(example, &scenes_dir().join("example.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((scene.spheres.len(), scene.planes.len()), (2, 1));
+        assert_eq!(scene.meshes.len(), 2);
+        assert_eq!(scene.settings.spp, 16);
+    }
+}

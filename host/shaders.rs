@@ -1,0 +1,525 @@
+//! The WGSL modules, their composition into one source per kernel from what the scene
+//! needs, and naga's translation to SPIR-V, cached by a hash of what went in.
+//!
+//! Composition is textual: a generated header (constants, bindings, the per-scene
+//! `trace_closest`/`trace_any` dispatch), then the library modules the scene's kinds
+//! need, then the kernel's entry file. A scene with no triangles gets no triangle code
+//! and no triangle buffer. Templates (`lib/bvh.wgsl`) are instantiated per kind.
+
+use crate::error::{Error, Result};
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// Every WGSL file under `shaders/`, embedded in the binary (a test checks the list
+/// against the directory).
+static SOURCES: &[(&str, &str)] = &[
+    ("generate.wgsl", include_str!("../shaders/generate.wgsl")),
+    ("intersect.wgsl", include_str!("../shaders/intersect.wgsl")),
+    ("shade.wgsl", include_str!("../shaders/shade.wgsl")),
+    ("accumulate.wgsl", include_str!("../shaders/accumulate.wgsl")),
+    ("lib/layout.wgsl", include_str!("../shaders/lib/layout.wgsl")),
+    ("lib/index.wgsl", include_str!("../shaders/lib/index.wgsl")),
+    ("lib/rng.wgsl", include_str!("../shaders/lib/rng.wgsl")),
+    ("lib/ray.wgsl", include_str!("../shaders/lib/ray.wgsl")),
+    ("lib/bvh.wgsl", include_str!("../shaders/lib/bvh.wgsl")),
+    ("lib/triangle.wgsl", include_str!("../shaders/lib/triangle.wgsl")),
+    ("lib/sphere.wgsl", include_str!("../shaders/lib/sphere.wgsl")),
+    ("lib/plane.wgsl", include_str!("../shaders/lib/plane.wgsl")),
+    ("lib/lights.wgsl", include_str!("../shaders/lib/lights.wgsl")),
+    ("lib/lights_sum.wgsl", include_str!("../shaders/lib/lights_sum.wgsl")),
+];
+
+/// The embedded source of a file under `shaders/`.
+pub fn source(name: &str) -> Option<&'static str> {
+    SOURCES.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
+}
+
+/// Threads per workgroup of every kernel.
+pub const WORKGROUP_SIZE: u32 = 64;
+
+/// A BVH as the traversal template needs it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct BvhShape {
+    pub root: u32,  // child word of the root (layout::LEAF_BIT for a single leaf)
+    pub depth: u32, // greatest depth of a leaf below the root: the stack size needed
+}
+
+/// What a scene needs from the shaders: the kinds it has and its constant sizes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Features {
+    pub triangles: Option<BvhShape>,
+    pub spheres: Option<BvhShape>,
+    pub planes: u32,          // count of infinite planes
+    pub lights: u32,          // count of point lights
+    pub background: [f32; 3], // radiance of escaping rays
+}
+
+/// The kernels of the wavefront.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Stage {
+    Generate,
+    Intersect,
+    Shade,
+    Accumulate,
+}
+
+impl Stage {
+    fn entry_file(self) -> &'static str {
+        match self {
+            Stage::Generate => "generate.wgsl",
+            Stage::Intersect => "intersect.wgsl",
+            Stage::Shade => "shade.wgsl",
+            Stage::Accumulate => "accumulate.wgsl",
+        }
+    }
+}
+
+/// One storage buffer a kernel binds, in binding order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Binding {
+    pub name: &'static str, // the WGSL variable and the host's buffer name
+    pub ty: &'static str,   // element type
+    pub write: bool,        // read_write, else read
+}
+
+const fn b(name: &'static str, ty: &'static str, write: bool) -> Binding {
+    Binding { name, ty, write }
+}
+
+/// A kernel's WGSL, composed for one scene.
+#[derive(Clone, Debug)]
+pub struct Composition {
+    pub stage: Stage,
+    pub source: String,
+    /// The modules it was composed from, in order ("generated", then file names).
+    pub modules: Vec<String>,
+    pub bindings: Vec<Binding>,
+    /// (first line in `source`, module name) of each module, for error messages.
+    line_map: Vec<(usize, String)>,
+}
+
+impl Composition {
+    /// The module and line within it of a 1-based line of the composed source.
+    pub fn locate(&self, line: usize) -> (String, usize) {
+        let (start, name) = self
+            .line_map
+            .iter()
+            .rev()
+            .find(|(start, _)| *start <= line)
+            .cloned()
+            .unwrap_or((1, "generated".into()));
+        (name, line - start + 1)
+    }
+}
+
+/// The bindings of a stage for the given features.
+pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
+    let mut v = Vec::new();
+    match stage {
+        Stage::Generate => {
+            v.push(b("camera", "CameraParams", false));
+            v.push(b("rays", "Ray", true));
+        }
+        Stage::Intersect => {
+            v.push(b("rays", "Ray", false));
+            v.push(b("hits", "Hit", true));
+            v.push(b("occluded", "u32", true));
+            if f.triangles.is_some() {
+                v.push(b("tri_nodes", "BvhNode", false));
+                v.push(b("tri_prims", "Triangle", false));
+            }
+            if f.spheres.is_some() {
+                v.push(b("sphere_nodes", "BvhNode", false));
+                v.push(b("sphere_prims", "Sphere", false));
+            }
+            if f.planes > 0 {
+                v.push(b("plane_prims", "Plane", false));
+            }
+        }
+        Stage::Shade => {
+            v.push(b("rays", "Ray", false));
+            v.push(b("hits", "Hit", false));
+            v.push(b("materials", "Material", false));
+            v.push(b("direct", "vec4<f32>", true));
+            if f.lights > 0 {
+                v.push(b("lights", "PointLight", false));
+                v.push(b("shadow_rays", "Ray", true));
+                v.push(b("shadow_contrib", "vec4<f32>", true));
+            }
+        }
+        Stage::Accumulate => {
+            v.push(b("direct", "vec4<f32>", false));
+            v.push(b("accum", "vec4<f32>", true));
+            if f.lights > 0 {
+                v.push(b("shadow_contrib", "vec4<f32>", false));
+                v.push(b("occluded", "u32", false));
+            }
+        }
+    }
+    v
+}
+
+fn float(x: f32) -> String {
+    // WGSL needs a decimal point or exponent; `{:?}` of f32 gives one and round-trips.
+    let s = format!("{x:?}");
+    if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
+}
+
+/// Compose the WGSL of `stage` for a scene with features `f`.
+pub fn compose(stage: Stage, f: &Features) -> Composition {
+    let bindings = bindings(stage, f);
+    let mut header = String::new();
+    let stack = [f.triangles, f.spheres].iter().flatten().map(|s| s.depth).max().unwrap_or(0).max(1);
+    let _ = writeln!(header, "// Generated for this scene by host/shaders.rs.");
+    let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;");
+    let _ = writeln!(header, "const PI: f32 = 3.14159265358979;");
+    let _ = writeln!(header, "const STACK_SIZE: u32 = {stack}u;");
+    let _ = writeln!(header, "const LIGHT_COUNT: u32 = {}u;", f.lights);
+    let _ = writeln!(header, "const PLANE_COUNT: u32 = {}u;", f.planes);
+    let [r, g, bl] = f.background;
+    let _ = writeln!(header, "const BACKGROUND: vec3<f32> = vec3<f32>({}, {}, {});", float(r), float(g), float(bl));
+    let _ = writeln!(header, "const KIND_SPHERE: u32 = 0u;\nconst KIND_TRI: u32 = 1u;\nconst KIND_PLANE: u32 = 2u;");
+    if let Some(t) = f.triangles {
+        let _ = writeln!(header, "const tri_ROOT: u32 = {}u;", t.root);
+    }
+    if let Some(s) = f.spheres {
+        let _ = writeln!(header, "const sphere_ROOT: u32 = {}u;", s.root);
+    }
+    for (i, bd) in bindings.iter().enumerate() {
+        let access = if bd.write { "read_write" } else { "read" };
+        let _ = writeln!(header, "@group(0) @binding({i}) var<storage, {access}> {}: array<{}>;", bd.name, bd.ty);
+    }
+
+    let mut modules: Vec<(String, String)> = vec![];
+    let lib = |name: &str| (name.to_string(), source(name).expect("embedded module").to_string());
+    modules.push(lib("lib/layout.wgsl"));
+    modules.push(lib("lib/index.wgsl"));
+    match stage {
+        Stage::Generate => modules.push(lib("lib/rng.wgsl")),
+        Stage::Intersect => {
+            modules.push(lib("lib/ray.wgsl"));
+            let mut closest = String::from("fn trace_closest(ray: Ray) -> Hit {\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
+            let mut any = String::from("fn trace_any(ray: Ray) -> bool {\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
+            let mut finalize = String::from("    switch hit.object {\n");
+            let kinds = [("tri", "lib/triangle.wgsl", "KIND_TRI", f.triangles.is_some()), ("sphere", "lib/sphere.wgsl", "KIND_SPHERE", f.spheres.is_some())];
+            for (kind, file, tag, present) in kinds {
+                if !present {
+                    continue;
+                }
+                modules.push(lib(file));
+                let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", kind);
+                modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
+                let _ = writeln!(closest, "    traverse_{kind}(ray, false, &hit);");
+                let _ = writeln!(any, "    if traverse_{kind}(ray, true, &hit) {{\n        return true;\n    }}");
+                let _ = writeln!(finalize, "        case {tag}: {{\n            {kind}_finalize(ray, &hit);\n        }}");
+            }
+            if f.planes > 0 {
+                modules.push(lib("lib/plane.wgsl"));
+                let _ = writeln!(closest, "    plane_all(ray, false, &hit);");
+                let _ = writeln!(any, "    if plane_all(ray, true, &hit) {{\n        return true;\n    }}");
+                let _ = writeln!(finalize, "        case KIND_PLANE: {{\n            plane_finalize(ray, &hit);\n        }}");
+            }
+            finalize.push_str("        default: {}\n    }\n");
+            closest.push_str(&finalize);
+            closest.push_str("    return hit;\n}\n");
+            any.push_str("    return false;\n}\n");
+            header.push_str(&closest);
+            header.push_str(&any);
+        }
+        Stage::Shade => {
+            if f.lights > 0 {
+                modules.push(lib("lib/lights.wgsl"));
+            } else {
+                header.push_str("fn emit_no_shadow_rays(pixel: u32) {}\n");
+                header.push_str("fn shade_lights(pixel: u32, hit: Hit, incoming: vec3<f32>) {}\n");
+            }
+        }
+        Stage::Accumulate => {
+            if f.lights > 0 {
+                modules.push(lib("lib/lights_sum.wgsl"));
+            } else {
+                header.push_str("fn light_sum(pixel: u32) -> vec3<f32> {\n    return vec3<f32>(0.0);\n}\n");
+            }
+        }
+    }
+    modules.push(lib(stage.entry_file()));
+
+    let mut source = header;
+    let mut line_map = vec![(1, "generated".to_string())];
+    let mut names = vec!["generated".to_string()];
+    for (name, text) in modules {
+        let line = source.lines().count() + 1;
+        line_map.push((line, name.clone()));
+        names.push(name);
+        source.push_str(&text);
+        if !source.ends_with('\n') {
+            source.push('\n');
+        }
+    }
+    Composition { stage, source, modules: names, bindings, line_map }
+}
+
+/// naga's capabilities that our WGSL uses: push constants, and f64 for the f64 mode.
+fn capabilities() -> naga::valid::Capabilities {
+    naga::valid::Capabilities::IMMEDIATES | naga::valid::Capabilities::FLOAT64
+}
+
+fn shader_error(c: &Composition, what: &str, report: String, line: Option<u32>) -> Error {
+    let file = c.stage.entry_file().to_string();
+    let located = match line {
+        Some(l) => {
+            let (module, module_line) = c.locate(l as usize);
+            format!("{what} at shaders/{module}:{module_line} (composed line {l})")
+        }
+        None => what.to_string(),
+    };
+    Error::Shader { file, msg: format!("{located}\n{report}") }
+}
+
+/// Translate composed WGSL to SPIR-V (all entry points of the module).
+pub fn compile(c: &Composition) -> Result<Vec<u32>> {
+    let path = format!("{} (composed)", c.stage.entry_file());
+    let module = naga::front::wgsl::parse_str(&c.source).map_err(|e| {
+        let line = e.location(&c.source).map(|l| l.line_number);
+        shader_error(c, "parse error", e.emit_to_string_with_path(&c.source, &path), line)
+    })?;
+    let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), capabilities())
+        .validate(&module)
+        .map_err(|e| {
+            let line = e.location(&c.source).map(|l| l.line_number);
+            shader_error(c, "validation error", e.emit_to_string_with_path(&c.source, &path), line)
+        })?;
+    let options = naga::back::spv::Options {
+        lang_version: (1, 3),
+        flags: naga::back::spv::WriterFlags::empty(),
+        bounds_check_policies: naga::proc::BoundsCheckPolicies {
+            index: naga::proc::BoundsCheckPolicy::Unchecked,
+            buffer: naga::proc::BoundsCheckPolicy::Unchecked,
+            image_load: naga::proc::BoundsCheckPolicy::Unchecked,
+            binding_array: naga::proc::BoundsCheckPolicy::Unchecked,
+        },
+        // Kernels are written so that every loop terminates (bounded counts, BVH stacks).
+        force_loop_bounding: false,
+        ..Default::default()
+    };
+    let words = naga::back::spv::write_vec(&module, &info, &options, None)
+        .map_err(|e| shader_error(c, "SPIR-V generation error", e.to_string(), None))?;
+    Ok(drop_array_null_initializers(words))
+}
+
+/// naga gives every function-local variable an OpConstantNull initializer (WGSL zero
+/// initialises). Our kernels write every array element before reading it (the BVH
+/// stack), so drop the initializers of local arrays: a shorter first-dispatch JIT and
+/// a faster loop on lavapipe (see PLATFORM.md).
+fn drop_array_null_initializers(words: Vec<u32>) -> Vec<u32> {
+    const OP_TYPE_ARRAY: u32 = 28;
+    const OP_TYPE_POINTER: u32 = 32;
+    const OP_VARIABLE: u32 = 59;
+    const OP_CONSTANT_NULL: u32 = 46;
+    const FUNCTION: u32 = 7;
+    let mut arrays = std::collections::HashSet::new();
+    let mut array_ptrs = std::collections::HashSet::new();
+    let mut nulls = std::collections::HashSet::new();
+    let mut i = 5;
+    while i < words.len() {
+        let count = (words[i] >> 16) as usize;
+        let op = words[i] & 0xffff;
+        if count == 0 {
+            return words; // malformed: leave untouched
+        }
+        match op {
+            OP_TYPE_ARRAY => {
+                arrays.insert(words[i + 1]);
+            }
+            OP_TYPE_POINTER if words[i + 2] == FUNCTION && arrays.contains(&words[i + 3]) => {
+                array_ptrs.insert(words[i + 1]);
+            }
+            OP_CONSTANT_NULL => {
+                nulls.insert(words[i + 2]);
+            }
+            _ => {}
+        }
+        i += count;
+    }
+    let mut out = Vec::with_capacity(words.len());
+    out.extend_from_slice(&words[..5]);
+    let mut i = 5;
+    while i < words.len() {
+        let count = (words[i] >> 16) as usize;
+        let op = words[i] & 0xffff;
+        if op == OP_VARIABLE && count == 5 && words[i + 3] == FUNCTION && array_ptrs.contains(&words[i + 1]) && nulls.contains(&words[i + 4]) {
+            out.push((4 << 16) | OP_VARIABLE);
+            out.extend_from_slice(&words[i + 1..i + 4]);
+        } else {
+            out.extend_from_slice(&words[i..i + count]);
+        }
+        i += count;
+    }
+    out
+}
+
+/// FNV-1a, 64 bits: a stable hash for cache keys (not for security).
+fn fnv1a(parts: &[&[u8]]) -> u64 {
+    let mut h: u64 = 0xcbf29ce484222325;
+    for p in parts {
+        for &byte in *p {
+            h ^= byte as u64;
+            h = h.wrapping_mul(0x100000001b3);
+        }
+        h ^= 0xff;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    h
+}
+
+/// Where compiled SPIR-V is kept between runs: `$XDG_CACHE_HOME/raywave/spirv` or
+/// `~/.cache/raywave/spirv`; `None` when `RAYWAVE_NO_CACHE=1` or no home is known.
+pub fn cache_dir() -> Option<PathBuf> {
+    if std::env::var("RAYWAVE_NO_CACHE").is_ok_and(|v| v == "1") {
+        return None;
+    }
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
+    Some(base.join("raywave").join("spirv"))
+}
+
+/// Whether the last `compile_cached` found its SPIR-V in a cache.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CacheOutcome {
+    Memory,
+    Disk,
+    Compiled,
+}
+
+/// `compile`, memoised in memory and on disk by a hash of the composed source and the
+/// compiler's version.
+pub fn compile_cached(c: &Composition) -> Result<(Arc<Vec<u32>>, CacheOutcome)> {
+    static MEMORY: OnceLock<Mutex<HashMap<u64, Arc<Vec<u32>>>>> = OnceLock::new();
+    let key = fnv1a(&[b"naga-31 spv-1.3 v1", c.source.as_bytes()]);
+    let memory = MEMORY.get_or_init(Default::default);
+    if let Some(words) = memory.lock().expect("cache lock").get(&key) {
+        return Ok((words.clone(), CacheOutcome::Memory));
+    }
+    let file = cache_dir().map(|d| d.join(format!("{key:016x}.spv")));
+    let mut outcome = CacheOutcome::Compiled;
+    let cached = file.as_ref().and_then(|f| std::fs::read(f).ok()).filter(|b| b.len() % 4 == 0 && b.len() >= 20);
+    let words = match cached {
+        Some(bytes) => {
+            outcome = CacheOutcome::Disk;
+            bytes.chunks_exact(4).map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]])).collect()
+        }
+        None => {
+            let words = compile(c)?;
+            if let Some(f) = &file {
+                // Best effort: a read-only cache directory only costs the next run a compile.
+                let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+                let _ = std::fs::create_dir_all(f.parent().expect("cache file has a parent"))
+                    .and_then(|_| crate::output::write_atomic(f, &bytes));
+            }
+            words
+        }
+    };
+    let words = Arc::new(words);
+    memory.lock().expect("cache lock").insert(key, words.clone());
+    Ok((words, outcome))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn all_features() -> Features {
+        Features {
+            triangles: Some(BvhShape { root: 0, depth: 12 }),
+            spheres: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
+            planes: 2,
+            lights: 3,
+            background: [0.1, 0.2, 0.3],
+        }
+    }
+
+    #[test]
+    fn every_shader_file_is_embedded() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+        let mut found = vec![];
+        for sub in ["", "lib"] {
+            for e in std::fs::read_dir(dir.join(sub)).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "wgsl") {
+                    let name = p.strip_prefix(&dir).unwrap().to_string_lossy().into_owned();
+                    found.push(name);
+                }
+            }
+        }
+        for name in &found {
+            let on_disk = std::fs::read_to_string(dir.join(name)).unwrap();
+            assert_eq!(source(name), Some(on_disk.as_str()), "{name} is not embedded or differs");
+        }
+        assert_eq!(found.len(), SOURCES.len());
+    }
+
+    #[test]
+    fn every_stage_validates_for_every_feature_mix() {
+        let tri = Some(BvhShape { root: 0, depth: 5 });
+        let mixes = [
+            Features::default(),
+            all_features(),
+            Features { triangles: tri, ..Default::default() },
+            Features { spheres: tri, lights: 1, ..Default::default() },
+            Features { planes: 1, lights: 2, ..Default::default() },
+        ];
+        for f in &mixes {
+            for stage in [Stage::Generate, Stage::Intersect, Stage::Shade, Stage::Accumulate] {
+                let c = compose(stage, f);
+                compile(&c).unwrap_or_else(|e| panic!("{stage:?} with {f:?}: {e}"));
+            }
+        }
+    }
+
+    #[test]
+    fn absent_kinds_bring_no_code_and_no_buffers() {
+        let f = Features { spheres: Some(BvhShape { root: 0, depth: 3 }), lights: 1, ..Default::default() };
+        let c = compose(Stage::Intersect, &f);
+        assert!(c.modules.iter().any(|m| m == "lib/sphere.wgsl"));
+        assert!(!c.modules.iter().any(|m| m.contains("triangle") || m.contains("plane")), "{:?}", c.modules);
+        assert!(!c.source.contains("tri_prims") && !c.source.contains("fn tri_leaf"));
+        assert!(c.bindings.iter().all(|b| !b.name.starts_with("tri_") && !b.name.starts_with("plane_")));
+        let all = compose(Stage::Intersect, &all_features());
+        assert!(all.modules.iter().any(|m| m == "lib/triangle.wgsl"));
+        assert!(all.modules.iter().any(|m| m == "lib/plane.wgsl"));
+    }
+
+    #[test]
+    fn errors_name_the_module_and_line() {
+        let mut c = compose(Stage::Generate, &Features::default());
+        let (start, _) = c.line_map.iter().find(|(_, n)| n == "generate.wgsl").unwrap().clone();
+        // Break the entry file's fourth line.
+        let mut lines: Vec<String> = c.source.lines().map(String::from).collect();
+        lines[start - 1 + 3] = "this is not wgsl;".into();
+        c.source = lines.join("\n");
+        let e = compile(&c).unwrap_err().to_string();
+        assert!(e.contains("shaders/generate.wgsl:4"), "{e}");
+    }
+
+    #[test]
+    fn array_initializers_are_dropped() {
+        let c = compose(Stage::Intersect, &all_features());
+        let words = compile(&c).unwrap();
+        // Every local array variable (the BVH stacks) is left without an initializer.
+        let mut i = 5;
+        let (mut plain, mut initialised) = (0, 0);
+        while i < words.len() {
+            let (count, op) = ((words[i] >> 16) as usize, words[i] & 0xffff);
+            if op == 59 && words[i + 3] == 7 {
+                if count == 4 { plain += 1 } else { initialised += 1 }
+            }
+            i += count;
+        }
+        assert!(plain >= 2, "two traversal stacks without initializer, found {plain}");
+        assert!(initialised > 0, "other locals keep theirs");
+        assert_eq!(i, words.len(), "instruction stream stays well formed");
+    }
+}

@@ -1,0 +1,26 @@
+// The generate stage: one camera ray per pixel of the tile starting at pixel
+// `params.first`, for sample pass `params.sample`.
+
+var<immediate> params: PassParams;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn generate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    let i = thread_index(group, local);
+    if i >= params.count {
+        return;
+    }
+    let cam = camera[0];
+    let pixel = params.first + i;
+    let x = pixel % cam.width;
+    let y = pixel / cam.width;
+    var offset = vec2<f32>(0.5, 0.5);
+    if cam.jitter != 0u {
+        offset = vec2<f32>(rng_uniform(params.seed, pixel, params.sample, 0u), rng_uniform(params.seed, pixel, params.sample, 1u));
+    }
+    let sx = 2.0 * (f32(x) + offset.x) / f32(cam.width) - 1.0;
+    let sy = 2.0 * (f32(y) + offset.y) / f32(cam.height) - 1.0;
+    let dir = normalize(cam.forward + sx * cam.right - sy * cam.up);
+    rays[i] = Ray(cam.eye, 0.0, dir, MAX_F32);
+}
+
+const MAX_F32: f32 = 3.40282347e38;

@@ -1,0 +1,19 @@
+fn no_hit() -> Hit {
+    var h: Hit;
+    h.object = NO_HIT;
+    h.t = -1.0;
+    return h;
+}
+
+// Slab test of the box [lo, hi] against a ray given by origin and 1/dir, within (tmin, tmax).
+// Returns the entry distance, or a value > tmax on a miss. Directions with a zero
+// component give +-inf in inv_dir (IEEE), which the min/max order handles.
+fn ray_box(origin: vec3<f32>, inv_dir: vec3<f32>, tmin: f32, tmax: f32, lo: vec3<f32>, hi: vec3<f32>) -> f32 {
+    let t0 = (lo - origin) * inv_dir;
+    let t1 = (hi - origin) * inv_dir;
+    let near = max(max(min(t0.x, t1.x), min(t0.y, t1.y)), max(min(t0.z, t1.z), tmin));
+    let far = min(min(max(t0.x, t1.x), max(t0.y, t1.y)), min(max(t0.z, t1.z), tmax));
+    return select(BOX_MISS, near, near <= far);
+}
+
+const BOX_MISS: f32 = 3.0e38;

@@ -1,0 +1,53 @@
+// Spheres: |o + t d - c|^2 = r^2, a quadratic in t. The discriminant is computed as
+// a (r^2 - |l|^2), l the centre-to-closest-approach vector, which keeps its precision
+// for small spheres far away (Haines et al., Ray Tracing Gems ch. 7; pbrt-v4 6.8).
+
+fn sphere_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
+    for (var i = first; i < first + count; i += 1u) {
+        let s = sphere_prims[i];
+        let oc = ray.origin - s.center;
+        let a = dot(ray.dir, ray.dir);
+        let b = dot(oc, ray.dir); // half the linear coefficient
+        let c = dot(oc, oc) - s.radius * s.radius;
+        let l = oc - (b / a) * ray.dir;
+        let disc = a * (s.radius * s.radius - dot(l, l));
+        if disc < 0.0 {
+            continue;
+        }
+        let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
+        var t0 = q / a;
+        var t1 = select(c / q, t0, q == 0.0);
+        if t0 > t1 {
+            let tmp = t0;
+            t0 = t1;
+            t1 = tmp;
+        }
+        var t = t0;
+        if t <= ray.tmin {
+            t = t1;
+        }
+        if t > ray.tmin && t < (*hit).t {
+            (*hit).t = t;
+            (*hit).prim = i;
+            (*hit).object = KIND_SPHERE;
+            if any_hit {
+                return true;
+            }
+        }
+    }
+    return false;
+}
+
+fn sphere_finalize(ray: Ray, hit: ptr<function, Hit>) {
+    let s = sphere_prims[(*hit).prim];
+    let p = ray.origin + (*hit).t * ray.dir;
+    let n = (p - s.center) / s.radius;
+    (*hit).normal = normalize(n);
+    (*hit).point = p;
+    (*hit).object = s.object;
+    (*hit).material = s.material;
+    (*hit).prim = 0u;
+    // (u, v): longitude and latitude in [0, 1].
+    (*hit).u = atan2(n.z, n.x) * (0.5 / PI) + 0.5;
+    (*hit).v = acos(clamp(n.y, -1.0, 1.0)) / PI;
+}

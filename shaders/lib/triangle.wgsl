@@ -1,0 +1,48 @@
+// Triangles by Moller and Trumbore (1997). During traversal Hit.prim holds the slot in
+// tri_prims and Hit.object the kind tag KIND_TRI; tri_finalize fills in the rest.
+
+// Tests triangles first..first+count; returns true when any_hit and one was hit.
+fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
+    for (var i = first; i < first + count; i += 1u) {
+        let tri = tri_prims[i];
+        let e1 = tri.v1 - tri.v0;
+        let e2 = tri.v2 - tri.v0;
+        let s1 = cross(ray.dir, e2);
+        let det = dot(s1, e1);
+        if det == 0.0 {
+            continue; // ray parallel to the plane, or a zero-area triangle
+        }
+        let inv_det = 1.0 / det;
+        let s = ray.origin - tri.v0;
+        let b1 = dot(s, s1) * inv_det;
+        if b1 < 0.0 || b1 > 1.0 {
+            continue;
+        }
+        let s2 = cross(s, e1);
+        let b2 = dot(ray.dir, s2) * inv_det;
+        if b2 < 0.0 || b1 + b2 > 1.0 {
+            continue;
+        }
+        let t = dot(e2, s2) * inv_det;
+        if t > ray.tmin && t < (*hit).t {
+            (*hit).t = t;
+            (*hit).prim = i;
+            (*hit).object = KIND_TRI;
+            (*hit).u = b1;
+            (*hit).v = b2;
+            if any_hit {
+                return true;
+            }
+        }
+    }
+    return false;
+}
+
+fn tri_finalize(ray: Ray, hit: ptr<function, Hit>) {
+    let tri = tri_prims[(*hit).prim];
+    (*hit).normal = normalize(cross(tri.v1 - tri.v0, tri.v2 - tri.v0));
+    (*hit).point = tri.v0 * (1.0 - (*hit).u - (*hit).v) + tri.v1 * (*hit).u + tri.v2 * (*hit).v;
+    (*hit).object = tri.object;
+    (*hit).material = tri.material;
+    (*hit).prim = tri.prim;
+}
