@@ -26,12 +26,12 @@ pub const NO_HIT: u32 = u32::MAX;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Hit {
-    pub t: f32,        // ray parameter of the hit; undefined on a miss
-    pub prim: u32,     // primitive index within its object (triangle index in its mesh, else 0)
-    pub object: u32,   // object id (see `Scene::object_id`), NO_HIT on a miss
-    pub material: u32, // material index of the object
-    pub point: [f32; 3], // world-space hit point, origin + t * dir
-    pub u: f32,          // surface parameter: barycentric b1 on triangles
+    pub t: f32,           // ray parameter of the hit; undefined on a miss
+    pub prim: u32,        // primitive index within its object (triangle index in its mesh, else 0)
+    pub object: u32,      // object id (see `Scene::object_id`), NO_HIT on a miss
+    pub material: u32,    // material index of the object
+    pub point: [f32; 3],  // world-space hit point, origin + t * dir
+    pub u: f32,           // surface parameter: barycentric b1 on triangles
     pub normal: [f32; 3], // unit geometric normal, outward (front side for triangles: CCW)
     pub v: f32,           // surface parameter: barycentric b2 on triangles
 }

@@ -4,8 +4,9 @@
 //! [`shaders`] (compose the WGSL the scene needs, naga -> SPIR-V) -> [`gpu`] (the Vulkan
 //! facade, the only `unsafe`) -> [`render`] / [`query`] -> [`output`] (tone map, PNG/EXR).
 
-pub mod error;
+pub mod bench;
 pub mod bvh;
+pub mod error;
 pub mod gpu;
 pub mod layout;
 pub mod output;

@@ -22,6 +22,8 @@ enum Command {
     Render(RenderArgs),
     /// List the Vulkan devices.
     Devices,
+    /// Measure ray throughput, BVH build, memory and cold start (see docs/benchmarks.md).
+    Bench(raywave::bench::BenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -65,6 +67,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Devices => devices(),
         Command::Render(args) => render(args),
+        Command::Bench(args) => raywave::bench::run(&args),
     }
 }
 
@@ -134,7 +137,14 @@ fn render(args: RenderArgs) -> Result<()> {
     raywave::output::save(&image, &args.output)?;
     if !args.quiet {
         let info = ctx.info();
-        println!("wrote {} ({}x{}, {} spp) on {}", args.output.display(), options.width, options.height, options.spp, info.name);
+        println!(
+            "wrote {} ({}x{}, {} spp) on {}",
+            args.output.display(),
+            options.width,
+            options.height,
+            options.spp,
+            info.name
+        );
         println!(
             "  BVH build {} | shader compile {} ({} cached) + pipelines {} | trace {} | {} rays, {:.2} Mrays/s",
             ms(stats.bvh_build),

@@ -22,16 +22,16 @@ impl Image {
 /// The sRGB transfer function of a linear value, clamped to [0, 1].
 pub fn linear_to_srgb(x: f32) -> f32 {
     let x = if x.is_nan() { 0.0 } else { x.clamp(0.0, 1.0) };
-    if x <= 0.0031308 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 }
+    if x <= 0.0031308 {
+        12.92 * x
+    } else {
+        1.055 * x.powf(1.0 / 2.4) - 0.055
+    }
 }
 
 /// 8-bit sRGB RGB bytes of an image (clamp tone mapping).
 pub fn to_srgb8(image: &Image) -> Vec<u8> {
-    image
-        .pixels
-        .iter()
-        .flat_map(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8))
-        .collect()
+    image.pixels.iter().flat_map(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8)).collect()
 }
 
 /// Write `bytes` to `path` through a temporary file in the same directory and a rename.
@@ -87,8 +87,8 @@ pub fn save(image: &Image, path: &Path) -> Result<()> {
         }
         Format::Exr => {
             let flat: Vec<f32> = image.pixels.iter().flatten().copied().collect();
-            let buf = image::Rgb32FImage::from_raw(image.width, image.height, flat)
-                .expect("pixel count matches the size");
+            let buf =
+                image::Rgb32FImage::from_raw(image.width, image.height, flat).expect("pixel count matches the size");
             buf.write_to(&mut bytes, image::ImageFormat::OpenExr).map_err(image_err)?;
         }
     }
@@ -120,9 +120,10 @@ mod tests {
         let exr = image::open(dir.join("a.exr")).unwrap().to_rgb32f();
         assert_eq!(exr.as_raw(), &img.pixels.iter().flatten().copied().collect::<Vec<_>>());
         assert!(save(&img, &dir.join("a.jpg")).is_err());
-        let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter(|e| {
-            e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp-")
-        }).collect();
+        let leftovers: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains(".tmp-"))
+            .collect();
         assert!(leftovers.is_empty());
         std::fs::remove_dir_all(&dir).unwrap();
     }

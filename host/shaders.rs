@@ -103,13 +103,8 @@ pub struct Composition {
 impl Composition {
     /// The module and line within it of a 1-based line of the composed source.
     pub fn locate(&self, line: usize) -> (String, usize) {
-        let (start, name) = self
-            .line_map
-            .iter()
-            .rev()
-            .find(|(start, _)| *start <= line)
-            .cloned()
-            .unwrap_or((1, "generated".into()));
+        let (start, name) =
+            self.line_map.iter().rev().find(|(start, _)| *start <= line).cloned().unwrap_or((1, "generated".into()));
         (name, line - start + 1)
     }
 }
@@ -164,7 +159,11 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
 fn float(x: f32) -> String {
     // WGSL needs a decimal point or exponent; `{:?}` of f32 gives one and round-trips.
     let s = format!("{x:?}");
-    if s.contains('.') || s.contains('e') { s } else { format!("{s}.0") }
+    if s.contains('.') || s.contains('e') {
+        s
+    } else {
+        format!("{s}.0")
+    }
 }
 
 /// Compose the WGSL of `stage` for a scene with features `f`.
@@ -200,10 +199,15 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
         Stage::Generate => modules.push(lib("lib/rng.wgsl")),
         Stage::Intersect => {
             modules.push(lib("lib/ray.wgsl"));
-            let mut closest = String::from("fn trace_closest(ray: Ray) -> Hit {\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
-            let mut any = String::from("fn trace_any(ray: Ray) -> bool {\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
+            let mut closest =
+                String::from("fn trace_closest(ray: Ray) -> Hit {\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
+            let mut any =
+                String::from("fn trace_any(ray: Ray) -> bool {\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
             let mut finalize = String::from("    switch hit.object {\n");
-            let kinds = [("tri", "lib/triangle.wgsl", "KIND_TRI", f.triangles.is_some()), ("sphere", "lib/sphere.wgsl", "KIND_SPHERE", f.spheres.is_some())];
+            let kinds = [
+                ("tri", "lib/triangle.wgsl", "KIND_TRI", f.triangles.is_some()),
+                ("sphere", "lib/sphere.wgsl", "KIND_SPHERE", f.spheres.is_some()),
+            ];
             for (kind, file, tag, present) in kinds {
                 if !present {
                     continue;
@@ -213,13 +217,17 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
                 let _ = writeln!(closest, "    traverse_{kind}(ray, false, &hit);");
                 let _ = writeln!(any, "    if traverse_{kind}(ray, true, &hit) {{\n        return true;\n    }}");
-                let _ = writeln!(finalize, "        case {tag}: {{\n            {kind}_finalize(ray, &hit);\n        }}");
+                let _ =
+                    writeln!(finalize, "        case {tag}: {{\n            {kind}_finalize(ray, &hit);\n        }}");
             }
             if f.planes > 0 {
                 modules.push(lib("lib/plane.wgsl"));
                 let _ = writeln!(closest, "    plane_all(ray, false, &hit);");
                 let _ = writeln!(any, "    if plane_all(ray, true, &hit) {{\n        return true;\n    }}");
-                let _ = writeln!(finalize, "        case KIND_PLANE: {{\n            plane_finalize(ray, &hit);\n        }}");
+                let _ = writeln!(
+                    finalize,
+                    "        case KIND_PLANE: {{\n            plane_finalize(ray, &hit);\n        }}"
+                );
             }
             finalize.push_str("        default: {}\n    }\n");
             closest.push_str(&finalize);
@@ -349,7 +357,12 @@ fn drop_array_null_initializers(words: Vec<u32>) -> Vec<u32> {
     while i < words.len() {
         let count = (words[i] >> 16) as usize;
         let op = words[i] & 0xffff;
-        if op == OP_VARIABLE && count == 5 && words[i + 3] == FUNCTION && array_ptrs.contains(&words[i + 1]) && nulls.contains(&words[i + 4]) {
+        if op == OP_VARIABLE
+            && count == 5
+            && words[i + 3] == FUNCTION
+            && array_ptrs.contains(&words[i + 1])
+            && nulls.contains(&words[i + 4])
+        {
             out.push((4 << 16) | OP_VARIABLE);
             out.extend_from_slice(&words[i + 1..i + 4]);
         } else {
@@ -514,7 +527,11 @@ mod tests {
         while i < words.len() {
             let (count, op) = ((words[i] >> 16) as usize, words[i] & 0xffff);
             if op == 59 && words[i + 3] == 7 {
-                if count == 4 { plain += 1 } else { initialised += 1 }
+                if count == 4 {
+                    plain += 1
+                } else {
+                    initialised += 1
+                }
             }
             i += count;
         }

@@ -40,10 +40,10 @@ impl BvhPreset {
 #[derive(Clone, Debug, Default)]
 pub struct FlatBvh {
     pub nodes: Vec<BvhNode>,
-    pub root: u32,                  // child word of the root
-    pub depth: u32,                 // depth of the deepest leaf (root = 0)
-    pub primitive_order: Vec<u32>,  // slot i of the primitive buffer holds primitive_order[i]
-    pub build_time: Duration,       // obvhs build and flattening
+    pub root: u32,                 // child word of the root
+    pub depth: u32,                // depth of the deepest leaf (root = 0)
+    pub primitive_order: Vec<u32>, // slot i of the primitive buffer holds primitive_order[i]
+    pub build_time: Duration,      // obvhs build and flattening
 }
 
 impl FlatBvh {
@@ -70,10 +70,8 @@ fn leaf_word(first: u32, count: u32) -> u32 {
 pub fn build(boxes: &[([f32; 3], [f32; 3])], preset: BvhPreset) -> FlatBvh {
     let start = Instant::now();
     assert!(!boxes.is_empty(), "build a BVH only for a kind that is present");
-    let prims: Vec<Bounded> = boxes
-        .iter()
-        .map(|(lo, hi)| Bounded(Aabb::new(glam::Vec3A::from(*lo), glam::Vec3A::from(*hi))))
-        .collect();
+    let prims: Vec<Bounded> =
+        boxes.iter().map(|(lo, hi)| Bounded(Aabb::new(glam::Vec3A::from(*lo), glam::Vec3A::from(*hi)))).collect();
     let bvh = obvhs::bvh2::builder::build_bvh2(&prims, preset.params(), &mut Duration::default());
     let mut flat = flatten(&bvh);
     flat.build_time = start.elapsed();
@@ -126,7 +124,14 @@ mod tests {
     /// Every primitive is reachable exactly once, and every child box contains its subtree.
     fn check(flat: &FlatBvh, boxes: &[([f32; 3], [f32; 3])]) {
         let mut seen = vec![0u32; boxes.len()];
-        fn visit(flat: &FlatBvh, word: u32, bound: Option<([f32; 3], [f32; 3])>, boxes: &[([f32; 3], [f32; 3])], seen: &mut [u32], depth: u32) {
+        fn visit(
+            flat: &FlatBvh,
+            word: u32,
+            bound: Option<([f32; 3], [f32; 3])>,
+            boxes: &[([f32; 3], [f32; 3])],
+            seen: &mut [u32],
+            depth: u32,
+        ) {
             assert!(depth <= flat.depth);
             if word & LEAF_BIT != 0 {
                 let first = word & (MAX_LEAF_FIRST - 1);

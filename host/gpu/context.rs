@@ -83,12 +83,7 @@ impl DeviceInfo {
 
     pub fn api_version_string(&self) -> String {
         let v = self.api_version;
-        format!(
-            "{}.{}.{}",
-            vk::api_version_major(v),
-            vk::api_version_minor(v),
-            vk::api_version_patch(v)
-        )
+        format!("{}.{}.{}", vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v))
     }
 
     fn rank(&self) -> u32 {
@@ -144,10 +139,7 @@ unsafe extern "system" fn debug_callback(
 ) -> vk::Bool32 {
     // SAFETY: the layer passes a valid callback-data pointer whose message is a C string.
     let message = unsafe {
-        data.as_ref()
-            .and_then(|d| d.message_as_c_str())
-            .map(|m| m.to_string_lossy().into_owned())
-            .unwrap_or_default()
+        data.as_ref().and_then(|d| d.message_as_c_str()).map(|m| m.to_string_lossy().into_owned()).unwrap_or_default()
     };
     if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) {
         VALIDATION_ERRORS.fetch_add(1, Ordering::SeqCst);
@@ -160,8 +152,7 @@ unsafe extern "system" fn debug_callback(
 
 fn load_entry() -> Result<ash::Entry> {
     // SAFETY: loading the system Vulkan loader; it is not unloaded while the Entry lives.
-    unsafe { ash::Entry::load() }
-        .map_err(|e| Error::NoDevice(format!("no Vulkan loader found ({e}): {INSTALL_HINT}")))
+    unsafe { ash::Entry::load() }.map_err(|e| Error::NoDevice(format!("no Vulkan loader found ({e}): {INSTALL_HINT}")))
 }
 
 fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance> {
@@ -175,9 +166,7 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
         // SAFETY: plain enumeration call on a loaded entry.
         let available = unsafe { entry.enumerate_instance_layer_properties() }
             .map_err(vk_call("vkEnumerateInstanceLayerProperties"))?;
-        let found = available
-            .iter()
-            .any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == VALIDATION_LAYER));
+        let found = available.iter().any(|l| l.layer_name_as_c_str().is_ok_and(|n| n == VALIDATION_LAYER));
         if !found {
             return Err(Error::NoDevice(
                 "validation was requested (RAYWAVE_VALIDATION=1) but VK_LAYER_KHRONOS_validation \
@@ -194,9 +183,9 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
         .enabled_extension_names(&extensions);
     // SAFETY: the create info and the arrays it points to outlive the call.
     unsafe { entry.create_instance(&info, None) }.map_err(|e| match e {
-        vk::Result::ERROR_INCOMPATIBLE_DRIVER => Error::NoDevice(format!(
-            "no Vulkan driver found (vkCreateInstance: {e}): {INSTALL_HINT}"
-        )),
+        vk::Result::ERROR_INCOMPATIBLE_DRIVER => {
+            Error::NoDevice(format!("no Vulkan driver found (vkCreateInstance: {e}): {INSTALL_HINT}"))
+        }
         _ => Error::Vulkan { call: "vkCreateInstance", result: e },
     })
 }
@@ -214,10 +203,7 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             .iter()
             .any(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE));
         let name = props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned());
-        let driver_name = driver
-            .driver_info_as_c_str()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let driver_name = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         DeviceInfo {
             index,
             name: name.unwrap_or_else(|_| "unnamed device".into()),
@@ -267,21 +253,17 @@ fn choose(devices: &[DeviceInfo], choice: &DeviceChoice) -> Result<usize> {
             "device {} ({}) cannot be used: raywave needs Vulkan 1.3 and a compute queue",
             d.index, d.name
         ))),
-        None if devices.is_empty() => Err(Error::NoDevice(format!(
-            "the Vulkan loader found no device: {INSTALL_HINT}"
-        ))),
-        None => Err(Error::NoDevice(format!(
-            "no usable device matches {choice:?}; devices:\n{}",
-            listing()
-        ))),
+        None if devices.is_empty() => {
+            Err(Error::NoDevice(format!("the Vulkan loader found no device: {INSTALL_HINT}")))
+        }
+        None => Err(Error::NoDevice(format!("no usable device matches {choice:?}; devices:\n{}", listing()))),
     }
 }
 
 impl Context {
     pub fn new(options: &ContextOptions) -> Result<Context> {
-        let validation = options
-            .validation
-            .unwrap_or_else(|| std::env::var("RAYWAVE_VALIDATION").is_ok_and(|v| v == "1"));
+        let validation =
+            options.validation.unwrap_or_else(|| std::env::var("RAYWAVE_VALIDATION").is_ok_and(|v| v == "1"));
         let entry = load_entry()?;
         let instance = create_instance(&entry, validation)?;
         // From here on a failure must destroy the instance: build step by step.
@@ -308,12 +290,10 @@ impl Context {
                 let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
                 let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
                     .message_severity(
-                        vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
-                            | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
+                        vk::DebugUtilsMessageSeverityFlagsEXT::ERROR | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
                     )
                     .message_type(
-                        vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-                            | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL,
+                        vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION | vk::DebugUtilsMessageTypeFlagsEXT::GENERAL,
                     )
                     .pfn_user_callback(Some(debug_callback));
                 let messenger = loader
@@ -335,8 +315,7 @@ impl Context {
                     return Err(Error::Vulkan { call: "vkEnumeratePhysicalDevices", result: e });
                 }
             };
-            let infos: Vec<DeviceInfo> =
-                pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect();
+            let infos: Vec<DeviceInfo> = pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect();
             let index = match choose(&infos, choice) {
                 Ok(i) => i,
                 Err(e) => {
@@ -352,13 +331,11 @@ impl Context {
                 .position(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE))
                 .expect("usable devices have a compute queue") as u32;
             let priorities = [1.0f32];
-            let queue_info = [vk::DeviceQueueCreateInfo::default()
-                .queue_family_index(queue_family)
-                .queue_priorities(&priorities)];
+            let queue_info =
+                [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
             let features = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64);
-            let device_info = vk::DeviceCreateInfo::default()
-                .queue_create_infos(&queue_info)
-                .enabled_features(&features);
+            let device_info =
+                vk::DeviceCreateInfo::default().queue_create_infos(&queue_info).enabled_features(&features);
             let device = match instance.create_device(physical, &device_info, None) {
                 Ok(d) => d,
                 Err(e) => {

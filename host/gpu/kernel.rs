@@ -47,10 +47,8 @@ impl Kernel {
         workgroup_size: u32,
     ) -> Result<Kernel> {
         let d = &ctx.inner.device;
-        let entry_c = CString::new(entry).map_err(|_| Error::Shader {
-            file: name.into(),
-            msg: "entry point name contains NUL".into(),
-        })?;
+        let entry_c = CString::new(entry)
+            .map_err(|_| Error::Shader { file: name.into(), msg: "entry point name contains NUL".into() })?;
         // SAFETY: handles are created in order and destroyed on each error path.
         unsafe {
             let module = d
@@ -75,9 +73,7 @@ impl Kernel {
                     return Err(Error::Vulkan { call: "vkCreateDescriptorSetLayout", result: e });
                 }
             };
-            let ranges = [vk::PushConstantRange::default()
-                .stage_flags(vk::ShaderStageFlags::COMPUTE)
-                .size(push_bytes)];
+            let ranges = [vk::PushConstantRange::default().stage_flags(vk::ShaderStageFlags::COMPUTE).size(push_bytes)];
             let set_layouts = [set_layout];
             let mut layout_info = vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts);
             if push_bytes > 0 {
@@ -190,7 +186,8 @@ impl Recording {
                     return Err(Error::Vulkan { call: "vkCreateDescriptorPool", result: e });
                 }
             };
-            let mut recording = Recording { ctx: ctx.clone(), pool, cmd: vk::CommandBuffer::null(), descriptor_pool, dispatches: 0 };
+            let mut recording =
+                Recording { ctx: ctx.clone(), pool, cmd: vk::CommandBuffer::null(), descriptor_pool, dispatches: 0 };
             let cmd = d
                 .allocate_command_buffers(
                     &vk::CommandBufferAllocateInfo::default()
@@ -273,13 +270,22 @@ impl Recording {
             d.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, kernel.pipeline);
             d.cmd_bind_descriptor_sets(self.cmd, vk::PipelineBindPoint::COMPUTE, kernel.layout, 0, &[set], &[]);
             if kernel.push_bytes > 0 {
-                d.cmd_push_constants(self.cmd, kernel.layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(push));
+                d.cmd_push_constants(
+                    self.cmd,
+                    kernel.layout,
+                    vk::ShaderStageFlags::COMPUTE,
+                    0,
+                    bytemuck::bytes_of(push),
+                );
             }
             d.cmd_dispatch(self.cmd, gx, gy, 1);
         }
         self.barrier(
             vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
-            vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_READ | vk::AccessFlags::TRANSFER_WRITE,
+            vk::AccessFlags::SHADER_READ
+                | vk::AccessFlags::SHADER_WRITE
+                | vk::AccessFlags::TRANSFER_READ
+                | vk::AccessFlags::TRANSFER_WRITE,
         );
         Ok(())
     }

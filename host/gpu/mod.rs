@@ -6,8 +6,8 @@ mod context;
 mod kernel;
 
 pub use buffer::{Buffer, BufferLocation, RawBuffer};
-pub use context::{list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo};
 use context::Inner;
+pub use context::{list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo};
 pub use kernel::{Bind, Kernel, Recording, MAX_GROUPS_X};
 
 use crate::error::Error;

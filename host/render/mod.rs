@@ -35,7 +35,9 @@ impl GpuScene {
             tri_prims: data.triangles.as_ref().map(|(_, t)| Buffer::from_slice(ctx, t, "tri_prims")).transpose()?,
             sphere_nodes: data.spheres.as_ref().map(|(b, _)| nodes(b, "sphere_nodes")).transpose()?,
             sphere_prims: data.spheres.as_ref().map(|(_, s)| Buffer::from_slice(ctx, s, "sphere_prims")).transpose()?,
-            plane_prims: (!data.planes.is_empty()).then(|| Buffer::from_slice(ctx, &data.planes, "plane_prims")).transpose()?,
+            plane_prims: (!data.planes.is_empty())
+                .then(|| Buffer::from_slice(ctx, &data.planes, "plane_prims"))
+                .transpose()?,
             materials: Buffer::from_slice(ctx, &data.materials, "materials")?,
             lights: (!data.lights.is_empty()).then(|| Buffer::from_slice(ctx, &data.lights, "lights")).transpose()?,
         })
@@ -103,7 +105,13 @@ pub struct StageKernels {
 }
 
 impl StageKernels {
-    pub fn new(ctx: &Context, stage: Stage, features: &Features, entries: &[&str], stats: &mut CompileStats) -> Result<StageKernels> {
+    pub fn new(
+        ctx: &Context,
+        stage: Stage,
+        features: &Features,
+        entries: &[&str],
+        stats: &mut CompileStats,
+    ) -> Result<StageKernels> {
         let start = Instant::now();
         let composition = shaders::compose(stage, features);
         let (spirv, outcome) = shaders::compile_cached(&composition)?;

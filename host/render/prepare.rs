@@ -92,7 +92,11 @@ impl SceneData {
             lights: scene
                 .lights
                 .iter()
-                .map(|l| layout::PointLight { position: arr(l.position), intensity: arr(l.intensity), ..Default::default() })
+                .map(|l| layout::PointLight {
+                    position: arr(l.position),
+                    intensity: arr(l.intensity),
+                    ..Default::default()
+                })
                 .collect(),
             background: arr(scene.settings.background),
         }

@@ -16,10 +16,10 @@ use std::time::{Duration, Instant};
 /// How to render; `from_scene` takes the scene's own settings.
 #[derive(Clone, Debug)]
 pub struct RenderOptions {
-    pub spp: u32,       // jittered samples per pixel
-    pub seed: u32,      // RNG seed: same seed, same device, same bytes
-    pub width: u32,     // image width in pixels
-    pub height: u32,    // image height in pixels
+    pub spp: u32,    // jittered samples per pixel
+    pub seed: u32,   // RNG seed: same seed, same device, same bytes
+    pub width: u32,  // image width in pixels
+    pub height: u32, // image height in pixels
     pub preset: BvhPreset,
     /// Called after each sample pass of each tile with (passes done, passes in all).
     pub progress: Option<fn(u64, u64)>,
@@ -44,10 +44,10 @@ pub struct RenderStats {
     pub bvh_build: Duration,
     pub compile: CompileStats,
     pub upload: Duration,
-    pub trace: Duration,       // submission to completion of every render pass
-    pub rays: u64,             // camera rays plus shadow-ray slots dispatched
-    pub scene_bytes: u64,      // device memory of the scene's buffers
-    pub working_bytes: u64,    // device memory of the per-tile queues
+    pub trace: Duration,    // submission to completion of every render pass
+    pub rays: u64,          // camera rays plus shadow-ray slots dispatched
+    pub scene_bytes: u64,   // device memory of the scene's buffers
+    pub working_bytes: u64, // device memory of the per-tile queues
 }
 
 impl RenderStats {
@@ -95,7 +95,16 @@ impl Renderer {
             scene_bytes: gpu.size_bytes(),
             ..Default::default()
         };
-        Ok(Renderer { ctx: ctx.clone(), scene: gpu, camera_scene: scene.clone(), generate, intersect, shade, accumulate, stats })
+        Ok(Renderer {
+            ctx: ctx.clone(),
+            scene: gpu,
+            camera_scene: scene.clone(),
+            generate,
+            intersect,
+            shade,
+            accumulate,
+            stats,
+        })
     }
 
     /// The composed modules of each stage (what the scene pulled in).
@@ -115,7 +124,8 @@ impl Renderer {
         let slots = (tile * lights) as usize;
         let tile = tile as usize;
 
-        let camera: Buffer<CameraParams> = Buffer::from_slice(ctx, &[camera_params(&self.camera_scene, w, h)], "camera")?;
+        let camera: Buffer<CameraParams> =
+            Buffer::from_slice(ctx, &[camera_params(&self.camera_scene, w, h)], "camera")?;
         let rays = Buffer::<Ray>::new(ctx, tile, "rays")?;
         let hits = Buffer::<Hit>::new(ctx, tile, "hits")?;
         let direct = Buffer::<[f32; 4]>::new(ctx, tile, "direct")?;
@@ -124,7 +134,17 @@ impl Renderer {
         let shadow_contrib = Buffer::<[f32; 4]>::new(ctx, slots, "shadow_contrib")?;
         let occluded = Buffer::<u32>::new(ctx, slots, "occluded")?;
         let mut stats = self.stats;
-        stats.working_bytes = [rays.size_bytes(), hits.size_bytes(), direct.size_bytes(), accum.size_bytes(), shadow_rays.size_bytes(), shadow_contrib.size_bytes(), occluded.size_bytes()].iter().sum();
+        stats.working_bytes = [
+            rays.size_bytes(),
+            hits.size_bytes(),
+            direct.size_bytes(),
+            accum.size_bytes(),
+            shadow_rays.size_bytes(),
+            shadow_contrib.size_bytes(),
+            occluded.size_bytes(),
+        ]
+        .iter()
+        .sum();
 
         let mut image = Image { width: w, height: h, pixels: Vec::with_capacity(pixels as usize) };
         let tiles = (pixels as usize).div_ceil(tile) as u64;

@@ -16,15 +16,9 @@ pub const ICOSPHERE_RADIUS: f32 = 0.9;
 /// and a dimmer cool fill light from the right; 640x480, camera looking slightly down.
 /// Directly lit surfaces land at about 0.3-0.8 linear radiance.
 pub fn default_scene() -> Scene {
-    let material = |name: &str, albedo: [f32; 3]| Material {
-        name: name.into(),
-        albedo: Vec3::from(albedo),
-    };
-    let sphere = |x: f32, z: f32, radius: f32, material: u32| Sphere {
-        center: Vec3::new(x, radius, z),
-        radius,
-        material,
-    };
+    let material = |name: &str, albedo: [f32; 3]| Material { name: name.into(), albedo: Vec3::from(albedo) };
+    let sphere =
+        |x: f32, z: f32, radius: f32, material: u32| Sphere { center: Vec3::new(x, radius, z), radius, material };
     let (positions, indices) = icosphere(3, ICOSPHERE_CENTER, ICOSPHERE_RADIUS);
     Scene {
         camera: Camera {
@@ -37,14 +31,8 @@ pub fn default_scene() -> Scene {
             jitter: true,
         },
         lights: vec![
-            PointLight {
-                position: Vec3::new(-5.0, 8.0, 6.0),
-                intensity: Vec3::new(240.0, 205.0, 170.0),
-            },
-            PointLight {
-                position: Vec3::new(7.0, 5.0, 4.0),
-                intensity: Vec3::new(60.0, 75.0, 100.0),
-            },
+            PointLight { position: Vec3::new(-5.0, 8.0, 6.0), intensity: Vec3::new(240.0, 205.0, 170.0) },
+            PointLight { position: Vec3::new(7.0, 5.0, 4.0), intensity: Vec3::new(60.0, 75.0, 100.0) },
         ],
         materials: vec![
             material("ground", [0.6, 0.6, 0.6]),
@@ -60,18 +48,8 @@ pub fn default_scene() -> Scene {
             sphere(2.2, 0.4, 0.8, 3),
             sphere(0.9, 2.0, 0.45, 4),
         ],
-        planes: vec![Plane {
-            point: Vec3::ZERO,
-            normal: Vec3::Y,
-            material: 0,
-        }],
-        meshes: vec![Mesh {
-            name: "icosphere".into(),
-            positions,
-            indices,
-            material: 5,
-            source: None,
-        }],
+        planes: vec![Plane { point: Vec3::ZERO, normal: Vec3::Y, material: 0 }],
+        meshes: vec![Mesh { name: "icosphere".into(), positions, indices, material: 5, source: None }],
         settings: RenderSettings::default(),
     }
 }
@@ -169,10 +147,7 @@ mod tests {
             let shifted: Vec<Vec3> = positions.iter().map(|&p| p - center).collect();
             let volume = signed_volume_6(&shifted, &triangles) / 6.0;
             let sphere_volume = 4.0 / 3.0 * PI * 8.0;
-            assert!(
-                volume > 0.6 * sphere_volume && volume < sphere_volume,
-                "{volume}"
-            );
+            assert!(volume > 0.6 * sphere_volume && volume < sphere_volume, "{volume}");
             for &[a, b, c] in &triangles {
                 let [a, b, c] = [a, b, c].map(|i| shifted[i as usize]);
                 assert!((b - a).cross(c - a).dot(a + b + c) > 0.0);
@@ -184,10 +159,7 @@ mod tests {
     fn icosphere_has_poles_on_the_y_axis() {
         let (positions, _) = icosphere(2, Vec3::new(0.0, 0.5, 0.0), 0.5);
         let lowest = positions.iter().map(|p| p.y).fold(f32::INFINITY, f32::min);
-        let highest = positions
-            .iter()
-            .map(|p| p.y)
-            .fold(f32::NEG_INFINITY, f32::max);
+        let highest = positions.iter().map(|p| p.y).fold(f32::NEG_INFINITY, f32::max);
         assert_eq!(lowest, 0.0);
         assert!((highest - 1.0).abs() < 1e-6);
     }
@@ -199,24 +171,16 @@ mod tests {
         assert_eq!(scene.planes.len(), 1);
         assert_eq!(scene.lights.len(), 2);
         assert!((1000..=2000).contains(&scene.triangle_count()));
-        let mut balls: Vec<(Vec3, f32)> =
-            scene.spheres.iter().map(|s| (s.center, s.radius)).collect();
+        let mut balls: Vec<(Vec3, f32)> = scene.spheres.iter().map(|s| (s.center, s.radius)).collect();
         balls.push((ICOSPHERE_CENTER, ICOSPHERE_RADIUS));
         for (i, &(center, radius)) in balls.iter().enumerate() {
-            assert!(
-                (center.y - radius).abs() < 1e-6,
-                "object {i} does not rest on y=0"
-            );
+            assert!((center.y - radius).abs() < 1e-6, "object {i} does not rest on y=0");
             for &(other, other_radius) in &balls[i + 1..] {
                 assert!(center.distance(other) > radius + other_radius + 0.1);
             }
         }
         let mesh = &scene.meshes[0];
-        let lowest = mesh
-            .positions
-            .iter()
-            .map(|p| p.y)
-            .fold(f32::INFINITY, f32::min);
+        let lowest = mesh.positions.iter().map(|p| p.y).fold(f32::INFINITY, f32::min);
         assert!(lowest.abs() < 1e-6);
         assert!(signed_volume_6(&mesh.positions, &mesh.indices) > 0.0);
         for material in &scene.materials {
@@ -245,16 +209,9 @@ mod tests {
     fn default_scene_lighting_is_well_exposed() {
         let scene = default_scene();
         let ground = scene.materials[0].albedo;
-        for point in [
-            Vec3::ZERO,
-            Vec3::new(-2.0, 0.0, 2.0),
-            Vec3::new(2.0, 0.0, 2.0),
-        ] {
+        for point in [Vec3::ZERO, Vec3::new(-2.0, 0.0, 2.0), Vec3::new(2.0, 0.0, 2.0)] {
             let radiance = direct_radiance(&scene, point, Vec3::Y, ground);
-            assert!(
-                radiance.min_element() > 0.2 && radiance.max_element() < 0.8,
-                "{radiance}"
-            );
+            assert!(radiance.min_element() > 0.2 && radiance.max_element() < 0.8, "{radiance}");
         }
         // The brightest point of every sphere stays below saturation but is well lit.
         let (directions, _) = icosphere(3, Vec3::ZERO, 1.0);
@@ -265,10 +222,7 @@ mod tests {
                 .map(|&n| direct_radiance(&scene, sphere.center + sphere.radius * n, n, albedo))
                 .map(|l| l.max_element())
                 .fold(0.0, f32::max);
-            assert!(
-                brightest > 0.4 && brightest < 0.95,
-                "sphere {sphere:?}: {brightest}"
-            );
+            assert!(brightest > 0.4 && brightest < 0.95, "sphere {sphere:?}: {brightest}");
         }
     }
 }

@@ -57,12 +57,7 @@ impl Source<'_> {
     /// An [`Error::Scene`] located at the start of `span`.
     fn error(&self, span: Range<usize>, msg: impl Into<String>) -> Error {
         let (line, col) = line_col(self.text, span.start);
-        Error::Scene {
-            path: self.path.to_path_buf(),
-            line,
-            col,
-            msg: msg.into(),
-        }
+        Error::Scene { path: self.path.to_path_buf(), line, col, msg: msg.into() }
     }
 
     /// toml's own errors (syntax, unknown keys, wrong types, missing keys and our
@@ -88,17 +83,13 @@ fn finite<E: de::Error>(value: f64) -> Result<f32, E> {
     }
     if value.is_infinite() {
         let sign = if value < 0.0 { "-" } else { "" };
-        return Err(E::custom(format!(
-            "expected a finite number, found {sign}inf"
-        )));
+        return Err(E::custom(format!("expected a finite number, found {sign}inf")));
     }
     let single = value as f32;
     if single.is_finite() {
         Ok(single)
     } else {
-        Err(E::custom(format!(
-            "number {value:e} is outside the range of a 32-bit float"
-        )))
+        Err(E::custom(format!("number {value:e} is outside the range of a 32-bit float")))
     }
 }
 
@@ -145,12 +136,7 @@ fn vec3(v: &Vector) -> Vec3 {
 }
 
 /// Checks every component of `v` with `ok`; the error names the first failing one.
-fn check_components(
-    source: &Source,
-    v: &Vector,
-    ok: impl Fn(f32) -> bool,
-    requirement: &str,
-) -> Result<()> {
+fn check_components(source: &Source, v: &Vector, ok: impl Fn(f32) -> bool, requirement: &str) -> Result<()> {
     match v.get_ref().iter().find(|c| !ok(number(c))) {
         Some(c) => Err(source.error(c.span(), format!("{requirement}, got {}", number(c)))),
         None => Ok(()),
@@ -187,14 +173,11 @@ impl<'de> Visitor<'de> for IntensityVisitor {
 
     fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Intensity, A::Error> {
         let mut next = |i: usize| {
-            seq.next_element::<Number>()?
-                .ok_or_else(|| de::Error::invalid_length(i, &"an array of length 3"))
+            seq.next_element::<Number>()?.ok_or_else(|| de::Error::invalid_length(i, &"an array of length 3"))
         };
         let rgb = [next(0)?, next(1)?, next(2)?];
         if seq.next_element::<IgnoredAny>()?.is_some() {
-            return Err(de::Error::custom(
-                "expected an array of length 3, found more elements",
-            ));
+            return Err(de::Error::custom("expected an array of length 3, found more elements"));
         }
         Ok(Intensity::Rgb(rgb))
     }
@@ -307,11 +290,7 @@ impl SceneFile {
             None => RenderSettings::default(),
         };
         let (materials, by_name) = materials(&self.material, source)?;
-        let lights = self
-            .light
-            .iter()
-            .map(|light| point_light(light, source))
-            .collect::<Result<_>>()?;
+        let lights = self.light.iter().map(|light| point_light(light, source)).collect::<Result<_>>()?;
         let spheres = self
             .sphere
             .iter()
@@ -336,11 +315,7 @@ impl SceneFile {
                 if normal == Vec3::ZERO {
                     return Err(source.error(plane.normal.span(), "normal must be non-zero"));
                 }
-                Ok(Plane {
-                    point: vec3(&plane.point),
-                    normal,
-                    material: by_name.resolve(&plane.material, source)?,
-                })
+                Ok(Plane { point: vec3(&plane.point), normal, material: by_name.resolve(&plane.material, source)? })
             })
             .collect::<Result<_>>()?;
         // Inline triangles first, then OBJ meshes, each in file order (TOML does not
@@ -354,15 +329,7 @@ impl SceneFile {
             let material = by_name.resolve(&mesh.material, source)?;
             meshes.push(obj_mesh(mesh, material, source)?);
         }
-        Ok(Scene {
-            camera,
-            lights,
-            materials,
-            spheres,
-            planes,
-            meshes,
-            settings,
-        })
+        Ok(Scene { camera, lights, materials, spheres, planes, meshes, settings })
     }
 }
 
@@ -394,9 +361,7 @@ fn camera(table: &Spanned<CameraTable>, source: &Source) -> Result<Camera> {
         return Err(source.error(camera.fov.span(), msg));
     }
     let size = |value: &Option<Spanned<u32>>, key: &str, default: u32| match value {
-        Some(v) if *v.get_ref() == 0 => {
-            Err(source.error(v.span(), format!("{key} must be at least 1 pixel")))
-        }
+        Some(v) if *v.get_ref() == 0 => Err(source.error(v.span(), format!("{key} must be at least 1 pixel"))),
         Some(v) => Ok(*v.get_ref()),
         None => Ok(default),
     };
@@ -428,11 +393,7 @@ fn render_settings(render: &RenderTable, source: &Source) -> Result<RenderSettin
         }
         None => defaults.background,
     };
-    Ok(RenderSettings {
-        spp,
-        seed: render.seed.unwrap_or(defaults.seed),
-        background,
-    })
+    Ok(RenderSettings { spp, seed: render.seed.unwrap_or(defaults.seed), background })
 }
 
 /// Material names mapped to their index in `Scene::materials`.
@@ -446,25 +407,15 @@ impl MaterialNames<'_> {
         let mut known: Vec<&str> = self.0.keys().copied().collect();
         known.sort_unstable();
         let msg = if known.is_empty() {
-            format!(
-                "unknown material \"{}\" (no [[material]] is defined)",
-                name.get_ref()
-            )
+            format!("unknown material \"{}\" (no [[material]] is defined)", name.get_ref())
         } else {
-            format!(
-                "unknown material \"{}\" (defined: {})",
-                name.get_ref(),
-                known.join(", ")
-            )
+            format!("unknown material \"{}\" (defined: {})", name.get_ref(), known.join(", "))
         };
         Err(source.error(name.span(), msg))
     }
 }
 
-fn materials<'a>(
-    tables: &'a [MaterialTable],
-    source: &Source,
-) -> Result<(Vec<Material>, MaterialNames<'a>)> {
+fn materials<'a>(tables: &'a [MaterialTable], source: &Source) -> Result<(Vec<Material>, MaterialNames<'a>)> {
     let mut materials = Vec::with_capacity(tables.len());
     let mut by_name: HashMap<&str, u32> = HashMap::with_capacity(tables.len());
     for (index, table) in tables.iter().enumerate() {
@@ -475,17 +426,9 @@ fn materials<'a>(
             return Err(source.error(table.name.span(), msg));
         }
         let requirement = "albedo components must be in [0, 1]";
-        check_components(
-            source,
-            &table.albedo,
-            |c| (0.0..=1.0).contains(&c),
-            requirement,
-        )?;
+        check_components(source, &table.albedo, |c| (0.0..=1.0).contains(&c), requirement)?;
         by_name.insert(name, index as u32);
-        materials.push(Material {
-            name: name.clone(),
-            albedo: vec3(&table.albedo),
-        });
+        materials.push(Material { name: name.clone(), albedo: vec3(&table.albedo) });
     }
     Ok((materials, MaterialNames(by_name)))
 }
@@ -506,10 +449,7 @@ fn point_light(light: &LightTable, source: &Source) -> Result<PointLight> {
             vec3(&vector)
         }
     };
-    Ok(PointLight {
-        position: vec3(&light.position),
-        intensity,
-    })
+    Ok(PointLight { position: vec3(&light.position), intensity })
 }
 
 fn inline_mesh(table: &TrianglesTable, material: u32, source: &Source) -> Result<Mesh> {
@@ -551,47 +491,30 @@ fn inline_mesh(table: &TrianglesTable, material: u32, source: &Source) -> Result
                 let msg = "vertices must list at least one triangle";
                 return Err(source.error(table.vertices.span(), msg));
             }
-            let count = u32::try_from(positions.len())
-                .map_err(|_| source.error(table.vertices.span(), "too many vertices"))?;
-            (0..count / 3)
-                .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
-                .collect()
+            let count =
+                u32::try_from(positions.len()).map_err(|_| source.error(table.vertices.span(), "too many vertices"))?;
+            (0..count / 3).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect()
         }
     };
-    Ok(Mesh {
-        name: "triangles".into(),
-        positions,
-        indices,
-        material,
-        source: None,
-    })
+    Ok(Mesh { name: "triangles".into(), positions, indices, material, source: None })
 }
 
 fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
     let at = table.file.span();
     let path: PathBuf = source.base_dir().join(table.file.get_ref());
     let fail = |what: String| source.error(at.clone(), what);
-    let bytes = std::fs::read(&path)
-        .map_err(|e| fail(format!("cannot read mesh file {}: {e}", path.display())))?;
+    let bytes = std::fs::read(&path).map_err(|e| fail(format!("cannot read mesh file {}: {e}", path.display())))?;
     // Triangulated, one index per vertex, points and lines dropped. Materials (mtllib)
     // are ignored: the scene assigns the material. tobj can overflow an index
     // computation on some malformed face lines (e.g. "f 1/-5 2/-5 3/-5" with one texture
     // coordinate), which panics in debug builds; that is a bad file, not a bug of ours,
     // so it is reported like any other parse failure.
-    let options = tobj::GPU_LOAD_OPTIONS;
     let parsed = std::panic::catch_unwind(|| {
-        tobj::load_obj_buf(&mut &bytes[..], &options, |_| {
-            Err(tobj::LoadError::OpenFileFailed)
-        })
+        tobj::load_obj_buf(&mut &bytes[..], &tobj::GPU_LOAD_OPTIONS, |_| Err(tobj::LoadError::OpenFileFailed))
     });
     let models = match parsed {
         Ok(Ok((models, _materials))) => models,
-        Ok(Err(e)) => {
-            return Err(fail(format!(
-                "cannot parse OBJ file {}: {e}",
-                path.display()
-            )))
-        }
+        Ok(Err(e)) => return Err(fail(format!("cannot parse OBJ file {}: {e}", path.display()))),
         Err(_) => return Err(fail(format!("cannot parse OBJ file {}", path.display()))),
     };
 
@@ -602,46 +525,25 @@ fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
         let base = u32::try_from(positions.len())
             .map_err(|_| fail(format!("OBJ file {} has too many vertices", path.display())))?;
         let count = mesh.positions.len() / 3;
-        positions.extend(
-            mesh.positions
-                .chunks_exact(3)
-                .map(|p| Vec3::new(p[0], p[1], p[2])),
-        );
+        positions.extend(mesh.positions.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])));
         for triangle in mesh.indices.chunks_exact(3) {
             if triangle.iter().any(|&i| i as usize >= count) {
-                let msg = format!(
-                    "OBJ file {} has a face with a missing vertex",
-                    path.display()
-                );
+                let msg = format!("OBJ file {} has a face with a missing vertex", path.display());
                 return Err(fail(msg));
             }
             indices.push([base + triangle[0], base + triangle[1], base + triangle[2]]);
         }
     }
     if !positions.iter().all(|p| p.is_finite()) {
-        let msg = format!(
-            "OBJ file {} has a non-finite vertex position",
-            path.display()
-        );
+        let msg = format!("OBJ file {} has a non-finite vertex position", path.display());
         return Err(fail(msg));
     }
     if indices.is_empty() {
-        return Err(fail(format!(
-            "OBJ file {} contains no triangles",
-            path.display()
-        )));
+        return Err(fail(format!("OBJ file {} contains no triangles", path.display())));
     }
-    let name = path.file_name().map_or_else(
-        || table.file.get_ref().clone(),
-        |name| name.to_string_lossy().into_owned(),
-    );
-    Ok(Mesh {
-        name,
-        positions,
-        indices,
-        material,
-        source: Some(path),
-    })
+    let name =
+        path.file_name().map_or_else(|| table.file.get_ref().clone(), |name| name.to_string_lossy().into_owned());
+    Ok(Mesh { name, positions, indices, material, source: Some(path) })
 }
 
 #[cfg(test)]
@@ -661,12 +563,7 @@ mod tests {
     /// The (line, column, message) of the error `src` must produce.
     fn error(src: &str) -> (usize, usize, String) {
         match parse(src) {
-            Err(Error::Scene {
-                path,
-                line,
-                col,
-                msg,
-            }) => {
+            Err(Error::Scene { path, line, col, msg }) => {
                 assert_eq!(path, scene_path());
                 (line, col, msg)
             }
@@ -756,41 +653,16 @@ material = "floor"
 "#;
         let scene = parse_scene(src, &scenes_dir().join("inline.toml")).unwrap();
         let camera = &scene.camera;
-        assert_eq!(
-            (camera.eye, camera.look_at, camera.up),
-            (Vec3::new(0.0, 1.0, 5.0), Vec3::ZERO, Vec3::Y)
-        );
-        assert_eq!(
-            (
-                camera.vfov_degrees,
-                camera.width,
-                camera.height,
-                camera.jitter
-            ),
-            (45.0, 640, 480, true)
-        );
+        assert_eq!((camera.eye, camera.look_at, camera.up), (Vec3::new(0.0, 1.0, 5.0), Vec3::ZERO, Vec3::Y));
+        assert_eq!((camera.vfov_degrees, camera.width, camera.height, camera.jitter), (45.0, 640, 480, true));
         assert_eq!(scene.settings, RenderSettings::default());
         let names: Vec<&str> = scene.materials.iter().map(|m| m.name.as_str()).collect();
         assert_eq!(names, ["red", "floor"]);
         assert_eq!(scene.materials[0].albedo, Vec3::X);
         assert_eq!(scene.lights[0].intensity, Vec3::splat(50.0));
         assert_eq!(scene.lights[1].intensity, Vec3::new(1.0, 2.0, 3.5));
-        assert_eq!(
-            scene.spheres,
-            [Sphere {
-                center: Vec3::Y,
-                radius: 1.0,
-                material: 0
-            }]
-        );
-        assert_eq!(
-            scene.planes,
-            [Plane {
-                point: Vec3::ZERO,
-                normal: Vec3::Y,
-                material: 1
-            }]
-        );
+        assert_eq!(scene.spheres, [Sphere { center: Vec3::Y, radius: 1.0, material: 0 }]);
+        assert_eq!(scene.planes, [Plane { point: Vec3::ZERO, normal: Vec3::Y, material: 1 }]);
         // Inline triangles first, then OBJ meshes, whatever their order in the file.
         let mesh_names: Vec<&str> = scene.meshes.iter().map(|m| m.name.as_str()).collect();
         assert_eq!(mesh_names, ["triangles", "triangles", "house.obj"]);
@@ -799,10 +671,7 @@ material = "floor"
         // Degenerate triangles are kept.
         assert_eq!(scene.meshes[1].indices, [[0, 1, 2], [2, 1, 3], [0, 0, 0]]);
         assert_eq!(scene.meshes[1].source, None);
-        assert_eq!(
-            scene.meshes[2].source,
-            Some(scenes_dir().join("meshes/house.obj"))
-        );
+        assert_eq!(scene.meshes[2].source, Some(scenes_dir().join("meshes/house.obj")));
         assert_eq!(scene.meshes[2].material, 1);
     }
 
@@ -814,25 +683,15 @@ material = "floor"
         let scene = parse(src).unwrap();
         let camera = &scene.camera;
         assert_eq!((camera.up, camera.vfov_degrees), (Vec3::NEG_Z, 30.5));
-        assert_eq!(
-            (camera.width, camera.height, camera.jitter),
-            (320, 200, false)
-        );
-        let expected = RenderSettings {
-            spp: 16,
-            seed: 7,
-            background: Vec3::new(0.1, 0.2, 0.3),
-        };
+        assert_eq!((camera.width, camera.height, camera.jitter), (320, 200, false));
+        let expected = RenderSettings { spp: 16, seed: 7, background: Vec3::new(0.1, 0.2, 0.3) };
         assert_eq!(scene.settings, expected);
         assert!(scene.lights.is_empty() && scene.object_count() == 0);
     }
 
     #[test]
     fn syntax_error() {
-        assert_error(
-            "[camera\neye = [0, 1, 5]\n",
-            "1:8: unclosed table, expected `]`",
-        );
+        assert_error("[camera\neye = [0, 1, 5]\n", "1:8: unclosed table, expected `]`");
         assert_error(&format!("{CAMERA}fov = 30\n"), "5:1: duplicate key");
     }
 
@@ -845,9 +704,7 @@ material = "floor"
 
     #[test]
     fn unknown_key_in_sphere() {
-        let src = with_material(
-            "[[sphere]]\ncenter = [0, 0, 0]\nradius = 1\nmaterial = \"a\"\ncolour = 1\n",
-        );
+        let src = with_material("[[sphere]]\ncenter = [0, 0, 0]\nradius = 1\nmaterial = \"a\"\ncolour = 1\n");
         let msg = "unknown field `colour`, expected one of `center`, `radius`, `material`";
         assert_error(&src, &format!("12:1: {msg}"));
     }
@@ -859,44 +716,22 @@ material = "floor"
         assert_error(&format!("shadows = true\n{CAMERA}"), &format!("1:1: {msg}"));
         let msg = "unknown field `spheres`, expected one of `camera`, `render`, `material`, \
                    `light`, `sphere`, `plane`, `triangles`, `mesh`";
-        assert_error(
-            &format!("{CAMERA}[[spheres]]\nradius = 1\n"),
-            &format!("5:3: {msg}"),
-        );
+        assert_error(&format!("{CAMERA}[[spheres]]\nradius = 1\n"), &format!("5:3: {msg}"));
     }
 
     #[test]
     fn wrong_types() {
-        assert_error(
-            &format!("{CAMERA}width = \"wide\"\n"),
-            "5:9: invalid type: string \"wide\", expected u32",
-        );
-        assert_error(
-            &format!("{CAMERA}up = [0, \"y\", 0]\n"),
-            "5:10: invalid type: string \"y\", expected a number",
-        );
-        assert_error(
-            &format!("{CAMERA}width = -5\n"),
-            "5:9: invalid value: integer `-5`, expected u32",
-        );
-        assert_error(
-            &format!("{CAMERA}width = 640.0\n"),
-            "5:9: invalid type: floating point `640.0`, expected u32",
-        );
-        assert_error(
-            &format!("{CAMERA}jitter = 1\n"),
-            "5:10: invalid type: integer `1`, expected a boolean",
-        );
-        let msg =
-            "invalid type: string \"bright\", expected a number or an [r, g, b] array of numbers";
+        assert_error(&format!("{CAMERA}width = \"wide\"\n"), "5:9: invalid type: string \"wide\", expected u32");
+        assert_error(&format!("{CAMERA}up = [0, \"y\", 0]\n"), "5:10: invalid type: string \"y\", expected a number");
+        assert_error(&format!("{CAMERA}width = -5\n"), "5:9: invalid value: integer `-5`, expected u32");
+        assert_error(&format!("{CAMERA}width = 640.0\n"), "5:9: invalid type: floating point `640.0`, expected u32");
+        assert_error(&format!("{CAMERA}jitter = 1\n"), "5:10: invalid type: integer `1`, expected a boolean");
+        let msg = "invalid type: string \"bright\", expected a number or an [r, g, b] array of numbers";
         assert_error(
             &format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = \"bright\"\n"),
             &format!("7:13: {msg}"),
         );
-        assert_error(
-            &format!("{CAMERA}[material]\nname = \"a\"\n"),
-            "5:1: invalid type: map, expected a sequence",
-        );
+        assert_error(&format!("{CAMERA}[material]\nname = \"a\"\n"), "5:1: invalid type: map, expected a sequence");
     }
 
     #[test]
@@ -904,70 +739,43 @@ material = "floor"
         let light = |position: &str, intensity: &str| {
             format!("{CAMERA}[[light]]\nposition = {position}\nintensity = {intensity}\n")
         };
-        assert_error(
-            &light("[0, 1]", "1"),
-            "6:12: invalid length 2, expected an array of length 3",
-        );
-        assert_error(
-            &light("[0, 1, 0]", "[1, 1]"),
-            "7:13: invalid length 2, expected an array of length 3",
-        );
-        assert_error(
-            &light("[0, 1, 0]", "[1, 1, 1, 1]"),
-            "7:13: expected an array of length 3, found more elements",
-        );
+        assert_error(&light("[0, 1]", "1"), "6:12: invalid length 2, expected an array of length 3");
+        assert_error(&light("[0, 1, 0]", "[1, 1]"), "7:13: invalid length 2, expected an array of length 3");
+        assert_error(&light("[0, 1, 0]", "[1, 1, 1, 1]"), "7:13: expected an array of length 3, found more elements");
     }
 
     #[test]
     fn missing_keys() {
         assert_error("[render]\nspp = 1\n", "1:1: missing field `camera`");
-        assert_error(
-            &format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\n"),
-            "5:1: missing field `intensity`",
-        );
+        assert_error(&format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\n"), "5:1: missing field `intensity`");
     }
 
     #[test]
     fn non_finite_numbers() {
-        assert_error(
-            &format!("{CAMERA}up = [0, nan, 0]\n"),
-            "5:10: expected a finite number, found nan",
-        );
+        assert_error(&format!("{CAMERA}up = [0, nan, 0]\n"), "5:10: expected a finite number, found nan");
         assert_error(
             "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = inf\n",
             "4:7: expected a finite number, found inf",
         );
-        let light = |intensity: &str| {
-            format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = {intensity}\n")
-        };
+        let light = |intensity: &str| format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = {intensity}\n");
         assert_error(&light("-inf"), "7:13: expected a finite number, found -inf");
-        assert_error(
-            &light("[1, +inf, 1]"),
-            "7:17: expected a finite number, found inf",
-        );
+        assert_error(&light("[1, +inf, 1]"), "7:17: expected a finite number, found inf");
         assert_error(&light("-nan"), "7:13: expected a finite number, found nan");
         let src = with_material("[[sphere]]\ncenter = [0, 0, 0]\nradius = nan\nmaterial = \"a\"\n");
         assert_error(&src, "10:10: expected a finite number, found nan");
-        let src = with_material(
-            "[[triangles]]\nvertices = [[0, 0, 0], [1, inf, 0], [0, 1, 0]]\nmaterial = \"a\"\n",
-        );
+        let src = with_material("[[triangles]]\nvertices = [[0, 0, 0], [1, inf, 0], [0, 1, 0]]\nmaterial = \"a\"\n");
         assert_error(&src, "9:28: expected a finite number, found inf");
         let src = format!("{CAMERA}[render]\nbackground = [nan, 0, 0]\n");
         assert_error(&src, "6:15: expected a finite number, found nan");
         // Finite in TOML but not as f32.
         let src = format!("{CAMERA}[[light]]\nposition = [0, 1e300, 0]\nintensity = 1\n");
-        assert_error(
-            &src,
-            "6:16: number 1e300 is outside the range of a 32-bit float",
-        );
+        assert_error(&src, "6:16: number 1e300 is outside the range of a 32-bit float");
     }
 
     #[test]
     fn bad_radius() {
         let sphere = |radius: &str| {
-            with_material(&format!(
-                "[[sphere]]\ncenter = [0, 0, 0]\nradius = {radius}\nmaterial = \"a\"\n"
-            ))
+            with_material(&format!("[[sphere]]\ncenter = [0, 0, 0]\nradius = {radius}\nmaterial = \"a\"\n"))
         };
         assert_error(&sphere("0"), "10:10: radius must be > 0, got 0");
         assert_error(&sphere("-1.5"), "10:10: radius must be > 0, got -1.5");
@@ -975,27 +783,17 @@ material = "floor"
 
     #[test]
     fn zero_normal() {
-        let src =
-            with_material("[[plane]]\npoint = [0, 0, 0]\nnormal = [0, 0.0, 0]\nmaterial = \"a\"\n");
+        let src = with_material("[[plane]]\npoint = [0, 0, 0]\nnormal = [0, 0.0, 0]\nmaterial = \"a\"\n");
         assert_error(&src, "10:10: normal must be non-zero");
     }
 
     #[test]
     fn degenerate_camera_vectors() {
         let src = "[camera]\neye = [1, 2, 3]\nlook_at = [1, 2, 3]\nfov = 45\n";
-        assert_error(
-            src,
-            "3:11: look_at must differ from eye (the view direction is zero)",
-        );
-        assert_error(
-            &format!("{CAMERA}up = [0, 0, 0]\n"),
-            "5:6: up must be non-zero",
-        );
+        assert_error(src, "3:11: look_at must differ from eye (the view direction is zero)");
+        assert_error(&format!("{CAMERA}up = [0, 0, 0]\n"), "5:6: up must be non-zero");
         let parallel = "up is parallel to the view direction (look_at - eye)";
-        assert_error(
-            &format!("{CAMERA}up = [0, 2, 10]\n"),
-            &format!("5:6: {parallel}"),
-        );
+        assert_error(&format!("{CAMERA}up = [0, 2, 10]\n"), &format!("5:6: {parallel}"));
         // The default up [0, 1, 0] is parallel when looking straight down: the error
         // points at the camera table.
         let src = "# top\n[camera]\neye = [0, 5, 0]\nlook_at = [0, 0, 0]\nfov = 45\n";
@@ -1004,41 +802,22 @@ material = "floor"
 
     #[test]
     fn fov_out_of_range() {
-        let camera =
-            |fov: &str| format!("[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = {fov}\n");
-        assert_error(
-            &camera("180"),
-            "4:7: fov must be in (0, 180) degrees, got 180",
-        );
-        assert_error(
-            &camera("0.0"),
-            "4:7: fov must be in (0, 180) degrees, got 0",
-        );
-        assert_error(
-            &camera("-10"),
-            "4:7: fov must be in (0, 180) degrees, got -10",
-        );
+        let camera = |fov: &str| format!("[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = {fov}\n");
+        assert_error(&camera("180"), "4:7: fov must be in (0, 180) degrees, got 180");
+        assert_error(&camera("0.0"), "4:7: fov must be in (0, 180) degrees, got 0");
+        assert_error(&camera("-10"), "4:7: fov must be in (0, 180) degrees, got -10");
         assert!(parse(&camera("179.5")).is_ok());
     }
 
     #[test]
     fn zero_image_size() {
-        assert_error(
-            &format!("{CAMERA}width = 0\n"),
-            "5:9: width must be at least 1 pixel",
-        );
-        assert_error(
-            &format!("{CAMERA}height = 0\n"),
-            "5:10: height must be at least 1 pixel",
-        );
+        assert_error(&format!("{CAMERA}width = 0\n"), "5:9: width must be at least 1 pixel");
+        assert_error(&format!("{CAMERA}height = 0\n"), "5:10: height must be at least 1 pixel");
     }
 
     #[test]
     fn zero_spp() {
-        assert_error(
-            &format!("{CAMERA}[render]\nspp = 0\n"),
-            "6:7: spp must be at least 1",
-        );
+        assert_error(&format!("{CAMERA}[render]\nspp = 0\n"), "6:7: spp must be at least 1");
     }
 
     #[test]
@@ -1049,28 +828,16 @@ material = "floor"
 
     #[test]
     fn albedo_out_of_range() {
-        let material =
-            |albedo: &str| format!("{CAMERA}[[material]]\nname = \"a\"\nalbedo = {albedo}\n");
-        assert_error(
-            &material("[0.5, 1.5, 0.5]"),
-            "7:16: albedo components must be in [0, 1], got 1.5",
-        );
-        assert_error(
-            &material("[-0.1, 0.5, 0.5]"),
-            "7:11: albedo components must be in [0, 1], got -0.1",
-        );
+        let material = |albedo: &str| format!("{CAMERA}[[material]]\nname = \"a\"\nalbedo = {albedo}\n");
+        assert_error(&material("[0.5, 1.5, 0.5]"), "7:16: albedo components must be in [0, 1], got 1.5");
+        assert_error(&material("[-0.1, 0.5, 0.5]"), "7:11: albedo components must be in [0, 1], got -0.1");
     }
 
     #[test]
     fn negative_intensity() {
-        let light = |intensity: &str| {
-            format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = {intensity}\n")
-        };
+        let light = |intensity: &str| format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = {intensity}\n");
         assert_error(&light("-2"), "7:13: intensity must be >= 0, got -2");
-        assert_error(
-            &light("[1, -2, 1]"),
-            "7:17: intensity components must be >= 0, got -2",
-        );
+        assert_error(&light("[1, -2, 1]"), "7:17: intensity components must be >= 0, got -2");
         assert!(parse(&light("0")).is_ok());
     }
 
@@ -1103,9 +870,7 @@ material = "floor"
     fn empty_triangles() {
         let src = with_material("[[triangles]]\nvertices = []\nmaterial = \"a\"\n");
         assert_error(&src, "9:12: vertices must list at least one triangle");
-        let src = with_material(
-            "[[triangles]]\nvertices = [[0, 0, 0]]\nindices = []\nmaterial = \"a\"\n",
-        );
+        let src = with_material("[[triangles]]\nvertices = [[0, 0, 0]]\nindices = []\nmaterial = \"a\"\n");
         assert_error(&src, "10:11: indices must list at least one triangle");
     }
 
@@ -1114,10 +879,7 @@ material = "floor"
         let src = with_material("[[mesh]]\nfile = \"meshes/missing.obj\"\nmaterial = \"a\"\n");
         let (line, col, msg) = error(&src);
         assert_eq!((line, col), (9, 8));
-        assert!(
-            msg.starts_with("cannot read mesh file /scenes/meshes/missing.obj: "),
-            "{msg}"
-        );
+        assert!(msg.starts_with("cannot read mesh file /scenes/meshes/missing.obj: "), "{msg}");
     }
 
     /// Parses a scene with one `[[mesh]]` (lines 8-10) reading an OBJ file holding
@@ -1153,11 +915,7 @@ material = "floor"
         let msg = "9:8: cannot parse OBJ file {obj}: face vertex index out of bounds";
         assert_obj_error("bad-face", bad_face, msg);
         let no_faces = "# nothing\nv 0 0 0\n";
-        assert_obj_error(
-            "no-faces",
-            no_faces,
-            "9:8: OBJ file {obj} contains no triangles",
-        );
+        assert_obj_error("no-faces", no_faces, "9:8: OBJ file {obj} contains no triangles");
         let nan = "v 0 0 0\nv 1 nan 0\nv 0 1 0\nf 1 2 3\n";
         let msg = "9:8: OBJ file {obj} has a non-finite vertex position";
         assert_obj_error("nan-position", nan, msg);
@@ -1189,21 +947,14 @@ material = "floor"
     fn unknown_material() {
         let src = with_material("[[sphere]]\ncenter = [0, 0, 0]\nradius = 1\nmaterial = \"b\"\n");
         assert_error(&src, "11:12: unknown material \"b\" (defined: a)");
-        let src =
-            format!("{CAMERA}[[plane]]\npoint = [0, 0, 0]\nnormal = [0, 1, 0]\nmaterial = \"b\"\n");
-        assert_error(
-            &src,
-            "8:12: unknown material \"b\" (no [[material]] is defined)",
-        );
+        let src = format!("{CAMERA}[[plane]]\npoint = [0, 0, 0]\nnormal = [0, 1, 0]\nmaterial = \"b\"\n");
+        assert_error(&src, "8:12: unknown material \"b\" (no [[material]] is defined)");
     }
 
     #[test]
     fn duplicate_material_names() {
         let src = with_material("[[material]]\nname = \"a\"\nalbedo = [0.1, 0.1, 0.1]\n");
-        assert_error(
-            &src,
-            "9:8: duplicate material name \"a\" (first defined on line 6)",
-        );
+        assert_error(&src, "9:8: duplicate material name \"a\" (first defined on line 6)");
     }
 
     #[test]
@@ -1226,39 +977,19 @@ material = "floor"
     fn mangled_input_never_panics() {
         let path = scenes_dir().join("mesh.toml");
         let valid = std::fs::read_to_string(&path).unwrap();
-        let mut variants: Vec<String> = (0..valid.len())
-            .step_by(7)
-            .map(|n| valid[..n].to_string())
-            .collect();
+        let mut variants: Vec<String> = (0..valid.len()).step_by(7).map(|n| valid[..n].to_string()).collect();
         let lines: Vec<&str> = valid.lines().collect();
         for skip in 0..lines.len() {
-            let kept: Vec<&str> = lines
-                .iter()
-                .enumerate()
-                .filter(|&(i, _)| i != skip)
-                .map(|(_, l)| *l)
-                .collect();
+            let kept: Vec<&str> = lines.iter().enumerate().filter(|&(i, _)| i != skip).map(|(_, l)| *l).collect();
             variants.push(kept.join("\n"));
         }
-        let junk = [
-            "[", "]", "\"", "=", "\n", ",", "x", "-", "nan", "1e99", "0", "\u{e9}", "{",
-        ];
+        let junk = ["[", "]", "\"", "=", "\n", ",", "x", "-", "nan", "1e99", "0", "\u{e9}", "{"];
         for (k, at) in (0..valid.len()).step_by(11).enumerate() {
             let mut bytes = valid.as_bytes().to_vec();
             bytes.splice(at..at + 1, junk[k % junk.len()].bytes());
             variants.push(String::from_utf8_lossy(&bytes).into_owned());
         }
-        for number in [
-            "0",
-            "-1",
-            "nan",
-            "inf",
-            "1e40",
-            "4294967296",
-            "\"s\"",
-            "[]",
-            "true",
-        ] {
+        for number in ["0", "-1", "nan", "inf", "1e40", "4294967296", "\"s\"", "[]", "true"] {
             variants.push(valid.replace("0.8", number));
             variants.push(valid.replace(", 0]", &format!(", {number}]")));
             variants.push(valid.replacen("[[", &format!("x = {number}\n[["), 1));
@@ -1271,11 +1002,7 @@ material = "floor"
                 errors += 1;
             }
         }
-        assert!(
-            errors > variants.len() / 2,
-            "{errors} of {} variants rejected",
-            variants.len()
-        );
+        assert!(errors > variants.len() / 2, "{errors} of {} variants rejected", variants.len());
     }
 
     #[test]
@@ -1285,10 +1012,7 @@ material = "floor"
             let path = entry.unwrap().path();
             if path.extension().is_some_and(|e| e == "toml") {
                 let scene = load_scene(&path).unwrap_or_else(|e| panic!("{e}"));
-                loaded.push((
-                    path.file_stem().unwrap().to_string_lossy().into_owned(),
-                    scene,
-                ));
+                loaded.push((path.file_stem().unwrap().to_string_lossy().into_owned(), scene));
             }
         }
         loaded.sort_by(|a, b| a.0.cmp(&b.0));
@@ -1346,8 +1070,7 @@ material = "floor"
             .and_then(|rest| rest.split("```").next())
             .expect("docs/scene-format.md has a toml example");
         // Placed in scenes/ so that its mesh path resolves.
-        let scene = parse_scene(example, &scenes_dir().join("example.toml"))
-            .unwrap_or_else(|e| panic!("{e}"));
+        let scene = parse_scene(example, &scenes_dir().join("example.toml")).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!((scene.spheres.len(), scene.planes.len()), (2, 1));
         assert_eq!(scene.meshes.len(), 2);
         assert_eq!(scene.settings.spp, 16);

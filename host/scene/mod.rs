@@ -57,11 +57,11 @@ pub struct Plane {
 /// An indexed triangle mesh in world space (inline triangles and OBJ files both end here).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mesh {
-    pub name: String,             // file name or "triangles" for inline data, for messages
-    pub positions: Vec<Vec3>,     // vertex positions
-    pub indices: Vec<[u32; 3]>,   // triangles, counter-clockwise seen from the front
+    pub name: String,           // file name or "triangles" for inline data, for messages
+    pub positions: Vec<Vec3>,   // vertex positions
+    pub indices: Vec<[u32; 3]>, // triangles, counter-clockwise seen from the front
     pub material: u32,
-    pub source: Option<PathBuf>,  // the OBJ file it came from, if any
+    pub source: Option<PathBuf>, // the OBJ file it came from, if any
 }
 
 /// Render settings a scene may carry; the command line overrides them.

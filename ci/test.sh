@@ -1,0 +1,11 @@
+#!/usr/bin/env bash
+# Set up (ci/setup.sh) and run the whole test suite on lavapipe with the Khronos
+# validation layer on: any validation error fails the test that caused it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash ci/setup.sh
+export RAYWAVE_VALIDATION=1
+# Shader caches of earlier runs must not hide a compile error.
+export RAYWAVE_NO_CACHE=1
+cargo fmt --check
+cargo test --locked -- --test-threads=2
