@@ -1,0 +1,70 @@
+//! Renders checked against closed-form radiance: a diffuse plane under a point light.
+
+mod common;
+
+use glam::DVec3;
+use raywave::render::{camera_params, RenderOptions, Renderer};
+
+/// The pixel-centre camera ray of pixel (x, y), in f64, as generate.wgsl builds it.
+fn pixel_ray(scene: &raywave::scene::Scene, x: u32, y: u32) -> (DVec3, DVec3) {
+    let c = camera_params(scene, scene.camera.width, scene.camera.height);
+    let v = |a: [f32; 3]| DVec3::new(a[0] as f64, a[1] as f64, a[2] as f64);
+    let sx = 2.0 * (x as f64 + 0.5) / c.width as f64 - 1.0;
+    let sy = 2.0 * (y as f64 + 0.5) / c.height as f64 - 1.0;
+    (v(c.eye), (v(c.forward) + sx * v(c.right) - sy * v(c.up)).normalize())
+}
+
+#[test]
+fn diffuse_plane_under_point_light() {
+    let ctx = common::context();
+    let scene = common::scene("analytic_plane.toml");
+    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
+    let (image, _) = renderer.render(&RenderOptions::from_scene(&scene)).unwrap();
+
+    let light = scene.lights[0].position.as_dvec3();
+    let intensity = scene.lights[0].intensity.x as f64;
+    let albedo = scene.materials[0].albedo.x as f64;
+    let sphere = &scene.spheres[0];
+    let (center, radius) = (sphere.center.as_dvec3(), sphere.radius as f64);
+    let (mut lit, mut shadowed) = (0, 0);
+    for y in (0..scene.camera.height).step_by(7) {
+        for x in (0..scene.camera.width).step_by(7) {
+            let (o, d) = pixel_ray(&scene, x, y);
+            let t = -o.y / d.y; // the plane y = 0
+            let p = o + t * d;
+            // Pixels that see the sphere, or whose plane point is near the shadow's edge, are skipped.
+            let oc = o - center;
+            if oc.dot(d).powi(2) - (oc.length_squared() - radius * radius) > -1e-2 {
+                continue;
+            }
+            let to_light = light - p;
+            let dist = to_light.length();
+            let w = to_light / dist;
+            let pc = p - center;
+            let b = pc.dot(w);
+            let closest = (pc - b * w).length();
+            let blocked = b < 0.0 && closest < radius;
+            if (closest - radius).abs() < 0.02 && b < 0.0 {
+                continue;
+            }
+            let got = image.get(x, y);
+            if blocked {
+                assert_eq!(got, [0.0; 3], "pixel ({x}, {y}) is in the sphere's shadow");
+                shadowed += 1;
+            } else {
+                let cos = w.y;
+                let expected = albedo / std::f64::consts::PI * intensity * cos / (dist * dist);
+                for c in got {
+                    let rel = ((c as f64) - expected).abs() / expected;
+                    assert!(
+                        rel < 1e-3,
+                        "pixel ({x}, {y}): radiance {c}, expected {expected} (relative error {rel:.2e})"
+                    );
+                }
+                lit += 1;
+            }
+        }
+    }
+    assert!(lit > 3000 && shadowed > 20, "checked {lit} lit and {shadowed} shadowed pixels");
+    common::assert_no_validation_errors();
+}

@@ -1,0 +1,60 @@
+//! The command line as a user meets it: the default render, bad input, devices.
+
+mod common;
+
+use std::process::Command;
+
+fn raywave() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_raywave"))
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("raywave-cli-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn renders_the_default_scene_to_png_and_exr() {
+    let dir = temp_dir("default");
+    for name in ["out.png", "out.exr"] {
+        let out = dir.join(name);
+        let r = raywave().args(["render", "--width", "64", "--height", "48", "-o"]).arg(&out).output().unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let stdout = String::from_utf8_lossy(&r.stdout);
+        assert!(stdout.contains("Mrays/s") && stdout.contains("BVH build"), "summary: {stdout}");
+        let img = image::open(&out).unwrap();
+        assert_eq!((img.width(), img.height()), (64, 48));
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn bad_scene_is_a_located_error_and_writes_nothing() {
+    let dir = temp_dir("bad");
+    let scene = dir.join("bad.toml");
+    std::fs::write(&scene, "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = 45\n\n[[sphere]]\ncenter = [0, 0, 0]\nradius = -1.0\nmaterial = \"x\"\n").unwrap();
+    let out = dir.join("out.png");
+    let r = raywave().arg("render").arg(&scene).arg("-o").arg(&out).output().unwrap();
+    assert_eq!(r.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(stderr.contains("bad.toml:8:10"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(!out.exists());
+    assert!(std::fs::read_dir(&dir).unwrap().count() == 1, "no temporary files left");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn unknown_output_format_fails_before_rendering() {
+    let r = raywave().args(["render", "-o", "/tmp/raywave-out.jpg"]).output().unwrap();
+    assert_eq!(r.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&r.stderr).contains(".png or .exr"));
+}
+
+#[test]
+fn devices_lists_at_least_one() {
+    let r = raywave().arg("devices").output().unwrap();
+    assert!(r.status.success());
+    assert!(String::from_utf8_lossy(&r.stdout).starts_with("0: "));
+}
