@@ -61,6 +61,12 @@ fn main() {
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }
+    // Every Vulkan object is gone by now: leaks and misuse were reported to the counter.
+    let errors = raywave::gpu::validation_error_count();
+    if errors > 0 {
+        eprintln!("error: the Vulkan validation layer reported {errors} error(s)");
+        std::process::exit(2);
+    }
 }
 
 fn run(cli: Cli) -> Result<()> {

@@ -58,3 +58,17 @@ fn devices_lists_at_least_one() {
     assert!(r.status.success());
     assert!(String::from_utf8_lossy(&r.stdout).starts_with("0: "));
 }
+
+#[test]
+fn no_vulkan_driver_says_how_to_install_lavapipe() {
+    let r = raywave()
+        .args(["render", "-o", "/tmp/raywave-nodriver.png"])
+        .env("VK_DRIVER_FILES", "/nonexistent/icd.json")
+        .env("VK_ICD_FILENAMES", "/nonexistent/icd.json")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(stderr.contains("mesa-vulkan-drivers") && stderr.contains("lavapipe"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
