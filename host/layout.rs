@@ -157,8 +157,11 @@ pub struct PassParams {
 }
 const _: () = assert!(size_of::<PassParams>() == 16);
 
+/// A shared struct's WGSL name, Rust size, and (member, offset) list.
+pub type StructLayout = (&'static str, usize, Vec<(&'static str, usize)>);
+
 /// Every shared struct, by its WGSL name, with its Rust size and member offsets.
-pub fn shared_structs() -> Vec<(&'static str, usize, Vec<(&'static str, usize)>)> {
+pub fn shared_structs() -> Vec<StructLayout> {
     use std::mem::offset_of;
     macro_rules! layout {
         ($t:ident { $($f:ident),* }) => {

@@ -86,8 +86,10 @@ fn flatten(bvh: &Bvh2) -> FlatBvh {
         flat.root = leaf_word(src[0].first_index, src[0].prim_count);
         return flat;
     }
-    // Depth-first: (obvhs node, depth, where to write its word: (parent, is_right)).
-    let mut todo: Vec<(usize, u32, Option<(usize, bool)>)> = vec![(0, 0, None)];
+    // Where a node's child word goes: (parent node, is the right child); None for the root.
+    type Slot = Option<(usize, bool)>;
+    // Depth-first: (obvhs node, depth, slot).
+    let mut todo: Vec<(usize, u32, Slot)> = vec![(0, 0, None)];
     while let Some((i, depth, parent)) = todo.pop() {
         let n = &src[i];
         let word = if n.is_leaf() {
