@@ -11,6 +11,7 @@ pub mod gpu;
 pub mod layout;
 pub mod output;
 pub mod query;
+pub mod rayfile;
 pub mod render;
 pub mod scene;
 pub mod shaders;

@@ -20,6 +20,8 @@ struct Cli {
 enum Command {
     /// Render a scene file (or the built-in default scene) to PNG or EXR.
     Render(RenderArgs),
+    /// Trace a file of rays through a scene; write the closest hit of each.
+    Query(QueryArgs),
     /// List the Vulkan devices.
     Devices,
     /// Measure ray throughput, BVH build, memory and cold start (see docs/benchmarks.md).
@@ -56,6 +58,24 @@ struct RenderArgs {
     quiet: bool,
 }
 
+#[derive(clap::Args)]
+struct QueryArgs {
+    /// Scene file (TOML); its camera and lights are ignored.
+    scene: PathBuf,
+    /// Rays: .csv (ox,oy,oz,dx,dy,dz[,tmin,tmax]) or binary (see docs/query.md).
+    #[arg(long)]
+    rays: PathBuf,
+    /// Hits: .csv or binary, by extension.
+    #[arg(long)]
+    out: PathBuf,
+    /// Any-hit (occlusion) instead of closest hit: writes 0 or 1 per ray, one a line.
+    #[arg(long)]
+    any: bool,
+    /// Device index or part of its name.
+    #[arg(long)]
+    device: Option<DeviceChoice>,
+}
+
 fn main() {
     if let Err(e) = run(Cli::parse()) {
         eprintln!("error: {e:#}");
@@ -72,9 +92,26 @@ fn main() {
 fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Devices => devices(),
+        Command::Query(args) => query(args),
         Command::Render(args) => render(args),
         Command::Bench(args) => raywave::bench::run(&args),
     }
+}
+
+fn query(args: QueryArgs) -> Result<()> {
+    let scene = raywave::scene::load_scene(&args.scene)?;
+    let rays = raywave::rayfile::read_rays(&args.rays)?;
+    let ctx = Context::new(&ContextOptions { device: args.device.clone().unwrap_or_default(), validation: None })
+        .context("starting Vulkan")?;
+    let tracer = raywave::Tracer::new(&ctx, &scene, BvhPreset::default())?;
+    let bytes = if args.any {
+        let occluded = tracer.occluded(&rays)?;
+        occluded.iter().map(|&o| if o { "1\n" } else { "0\n" }).collect::<String>().into_bytes()
+    } else {
+        raywave::rayfile::encode_hits(&tracer.trace(&rays)?, &args.out)
+    };
+    raywave::output::write_atomic(&args.out, &bytes).with_context(|| format!("writing {}", args.out.display()))?;
+    Ok(())
 }
 
 fn devices() -> Result<()> {

@@ -72,3 +72,23 @@ fn no_vulkan_driver_says_how_to_install_lavapipe() {
     assert!(stderr.contains("mesa-vulkan-drivers") && stderr.contains("lavapipe"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+#[test]
+fn query_traces_a_csv_of_rays() {
+    let dir = temp_dir("query");
+    let rays = dir.join("rays.csv");
+    // Straight down at the plane y = 0 of the analytic scene, and one ray up into nothing.
+    std::fs::write(&rays, "ox,oy,oz,dx,dy,dz\n0,2,0,0,-1,0\n0,2,0,0,1,0\n1.5,3,0,0,-2,0\n").unwrap();
+    let out = dir.join("hits.csv");
+    let scene = common::root().join("scenes/analytic_plane.toml");
+    let r = raywave().arg("query").arg(&scene).arg("--rays").arg(&rays).arg("--out").arg(&out).output().unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "t,object,prim,px,py,pz,nx,ny,nz");
+    assert_eq!(lines[1], "2,1,0,0,0,0,0,1,0", "the plane (object 1, after the sphere)");
+    assert_eq!(lines[2], "miss");
+    // The sphere of radius 0.5 at (1.5, 1, 0): its top at y = 1.5 is t = 0.75 along (0, -2, 0).
+    assert!(lines[3].starts_with("0.75,0,0,1.5,1.5,0,"), "{}", lines[3]);
+    std::fs::remove_dir_all(dir).unwrap();
+}
