@@ -5,13 +5,8 @@ fn plane_all(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     for (var i = 0u; i < PLANE_COUNT; i += 1u) {
         let p = plane_prims[i];
         let t = (p.offset - dot(p.normal, ray.origin)) / dot(p.normal, ray.dir);
-        if t > ray.tmin && t < (*hit).t {
-            (*hit).t = t;
-            (*hit).prim = i;
-            (*hit).object = KIND_PLANE;
-            if any_hit {
-                return true;
-            }
+        if record_hit(hit, t, ray.tmin, i, KIND_PLANE) && any_hit {
+            return true;
         }
     }
     return false;

@@ -17,3 +17,15 @@ fn ray_box(origin: vec3<f32>, inv_dir: vec3<f32>, tmin: f32, tmax: f32, lo: vec3
 }
 
 const BOX_MISS: f32 = 3.0e38;
+
+// Records a candidate hit at t when it lies in (tmin, closest so far); returns whether it
+// did. During traversal Hit.prim holds the primitive's slot and Hit.object its kind tag.
+fn record_hit(hit: ptr<function, Hit>, t: f32, tmin: f32, slot: u32, kind: u32) -> bool {
+    if t > tmin && t < (*hit).t {
+        (*hit).t = t;
+        (*hit).prim = slot;
+        (*hit).object = kind;
+        return true;
+    }
+    return false;
+}

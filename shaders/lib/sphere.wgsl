@@ -26,13 +26,8 @@ fn sphere_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<functio
         if t <= ray.tmin {
             t = t1;
         }
-        if t > ray.tmin && t < (*hit).t {
-            (*hit).t = t;
-            (*hit).prim = i;
-            (*hit).object = KIND_SPHERE;
-            if any_hit {
-                return true;
-            }
+        if record_hit(hit, t, ray.tmin, i, KIND_SPHERE) && any_hit {
+            return true;
         }
     }
     return false;

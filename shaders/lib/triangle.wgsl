@@ -24,10 +24,7 @@ fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, 
             continue;
         }
         let t = dot(e2, s2) * inv_det;
-        if t > ray.tmin && t < (*hit).t {
-            (*hit).t = t;
-            (*hit).prim = i;
-            (*hit).object = KIND_TRI;
+        if record_hit(hit, t, ray.tmin, i, KIND_TRI) {
             (*hit).u = b1;
             (*hit).v = b2;
             if any_hit {
