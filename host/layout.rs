@@ -109,25 +109,65 @@ pub struct Plane {
 }
 const _: () = assert!(size_of::<Plane>() == 32);
 
-/// A material. repr(C), Pod, 16 bytes.
+/// Material flag: shading sends shadow rays (diffuse, Phong or checker terms present).
+pub const MAT_LIT: u32 = 1;
+/// Material flag: a smooth dielectric (ior, absorption).
+pub const MAT_GLASS: u32 = 2;
+/// Material flag: a perfect mirror term (mirror).
+pub const MAT_MIRROR: u32 = 4;
+/// Material flag: checkerboard albedo in world space.
+pub const MAT_CHECKER_WORLD: u32 = 8;
+/// Material flag: checkerboard albedo in (u, v).
+pub const MAT_CHECKER_UV: u32 = 16;
+
+/// A material in Whitted's model (see `scene::Material`). repr(C), Pod, 96 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Material {
-    pub albedo: [f32; 3], // Lambertian reflectance, linear RGB
+    pub albedo: [f32; 3],     // Lambertian reflectance, linear RGB
+    pub flags: u32,           // MAT_* bits
+    pub specular: [f32; 3],   // Phong ks
+    pub exponent: f32,        // Phong n
+    pub ambient: [f32; 3],    // Phong ka (times the scene's ambient radiance)
+    pub ior: f32,             // index of refraction (MAT_GLASS)
+    pub mirror: [f32; 3],     // mirror reflectance (MAT_MIRROR)
+    pub checker_scale: f32,   // checker squares per unit
+    pub absorption: [f32; 3], // Beer-Lambert coefficient per unit length inside glass
     pub pad0: u32,
-}
-const _: () = assert!(size_of::<Material>() == 16);
-
-/// A point light. repr(C), Pod, 32 bytes.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct PointLight {
-    pub position: [f32; 3],
-    pub pad0: u32,
-    pub intensity: [f32; 3], // W/sr per channel
+    pub checker_color: [f32; 3], // the checker's second albedo
     pub pad1: u32,
 }
-const _: () = assert!(size_of::<PointLight>() == 32);
+const _: () = assert!(size_of::<Material>() == 96);
+
+/// `Light::kind` of a point light.
+pub const LIGHT_POINT: u32 = 0;
+/// `Light::kind` of a directional light.
+pub const LIGHT_DIRECTIONAL: u32 = 1;
+/// `Light::kind` of a spot light.
+pub const LIGHT_SPOT: u32 = 2;
+
+/// A light. repr(C), Pod, 48 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Light {
+    pub position: [f32; 3],  // point, spot
+    pub kind: u32,           // LIGHT_*
+    pub intensity: [f32; 3], // W/sr (point, spot), W/m^2 (directional)
+    pub cos_inner: f32,      // spot: cosine of the full-intensity half-angle
+    pub direction: [f32; 3], // unit direction the light travels (directional, spot)
+    pub cos_outer: f32,      // spot: cosine of the cut-off half-angle
+}
+const _: () = assert!(size_of::<Light>() == 48);
+
+/// What a queued ray carries besides the ray: its weight in the pixel and the pixel.
+/// repr(C), Pod, 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct PathState {
+    pub weight: [f32; 3], // product of the reflectances and transmittances on the way
+    pub pixel: u32,       // index of the image pixel this ray contributes to
+}
+const _: () = assert!(size_of::<PathState>() == 16);
 
 /// The camera and image, as the generate kernel reads it. repr(C), Pod, 64 bytes.
 /// A sample at image position (x, y) (pixels, y down) gets the direction
@@ -146,16 +186,20 @@ pub struct CameraParams {
 }
 const _: () = assert!(size_of::<CameraParams>() == 64);
 
-/// Push constants of every render kernel: the pass being rendered. repr(C), Pod, 16 bytes.
+/// Push constants of every kernel: the pass being run. repr(C), Pod, 32 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PassParams {
-    pub count: u32,  // threads that do work: rays, pixels or shadow-ray slots
-    pub sample: u32, // index of the sample pass, 0..spp
-    pub seed: u32,   // user seed of the RNG
-    pub first: u32,  // index of the first pixel of this tile (render kernels)
+    pub count: u32,      // threads that do work: rays, pixels or shadow-ray slots
+    pub sample: u32,     // index of the sample pass, 0..spp
+    pub seed: u32,       // user seed of the RNG
+    pub offset: u32,     // index in the ray queue of this chunk's first ray
+    pub depth: u32,      // bounce depth of the rays being shaded (camera rays: 0)
+    pub max_depth: u32,  // rays at this depth spawn no mirror or glass rays
+    pub min_weight: f32, // secondary rays of a lower weight (max channel) are dropped
+    pub tile_first: u32, // index of the tile's first pixel
 }
-const _: () = assert!(size_of::<PassParams>() == 16);
+const _: () = assert!(size_of::<PassParams>() == 32);
 
 /// A shared struct's WGSL name, Rust size, and (member, offset) list.
 pub type StructLayout = (&'static str, usize, Vec<(&'static str, usize)>);
@@ -175,10 +219,24 @@ pub fn shared_structs() -> Vec<StructLayout> {
         layout!(Triangle { v0, prim, v1, object, v2, material }),
         layout!(Sphere { center, radius, object, material, pad0, pad1 }),
         layout!(Plane { normal, offset, object, material, pad0, pad1 }),
-        layout!(Material { albedo, pad0 }),
-        layout!(PointLight { position, pad0, intensity, pad1 }),
+        layout!(Material {
+            albedo,
+            flags,
+            specular,
+            exponent,
+            ambient,
+            ior,
+            mirror,
+            checker_scale,
+            absorption,
+            pad0,
+            checker_color,
+            pad1
+        }),
+        layout!(Light { position, kind, intensity, cos_inner, direction, cos_outer }),
+        layout!(PathState { weight, pixel }),
         layout!(CameraParams { eye, width, forward, height, right, jitter, up, pad0 }),
-        layout!(PassParams { count, sample, seed, first }),
+        layout!(PassParams { count, sample, seed, offset, depth, max_depth, min_weight, tile_first }),
     ]
 }
 
@@ -210,6 +268,6 @@ mod tests {
             }
             checked += 1;
         }
-        assert_eq!(checked, 10);
+        assert_eq!(checked, 11);
     }
 }

@@ -27,8 +27,13 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/triangle.wgsl", include_str!("../shaders/lib/triangle.wgsl")),
     ("lib/sphere.wgsl", include_str!("../shaders/lib/sphere.wgsl")),
     ("lib/plane.wgsl", include_str!("../shaders/lib/plane.wgsl")),
+    ("compact.wgsl", include_str!("../shaders/compact.wgsl")),
     ("lib/lights.wgsl", include_str!("../shaders/lib/lights.wgsl")),
-    ("lib/lights_sum.wgsl", include_str!("../shaders/lib/lights_sum.wgsl")),
+    ("lib/light_sum.wgsl", include_str!("../shaders/lib/light_sum.wgsl")),
+    ("lib/background.wgsl", include_str!("../shaders/lib/background.wgsl")),
+    ("lib/phong.wgsl", include_str!("../shaders/lib/phong.wgsl")),
+    ("lib/checker.wgsl", include_str!("../shaders/lib/checker.wgsl")),
+    ("lib/glass.wgsl", include_str!("../shaders/lib/glass.wgsl")),
 ];
 
 /// The embedded source of a file under `shaders/`.
@@ -51,9 +56,22 @@ pub struct BvhShape {
 pub struct Features {
     pub triangles: Option<BvhShape>,
     pub spheres: Option<BvhShape>,
-    pub planes: u32,          // count of infinite planes
-    pub lights: u32,          // count of point lights
-    pub background: [f32; 3], // radiance of escaping rays
+    pub planes: u32, // count of infinite planes
+    pub lights: u32, // count of lights
+    pub shading: ShadingFeatures,
+}
+
+/// What the scene's materials, lights and background need from the shade stage.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ShadingFeatures {
+    pub lit: bool,     // some material has diffuse, Phong or checker terms
+    pub phong: bool,   // some material has a Phong specular term
+    pub checker: bool, // some material has a checkerboard
+    pub mirror: bool,  // some material has a mirror term
+    pub glass: bool,   // some material is a dielectric
+    pub background_top: [f32; 3],
+    pub background_bottom: [f32; 3], // equal to top for a constant background
+    pub ambient: [f32; 3],           // ambient radiance
 }
 
 /// The kernels of the wavefront.
@@ -63,6 +81,7 @@ pub enum Stage {
     Intersect,
     Shade,
     Accumulate,
+    Compact,
 }
 
 impl Stage {
@@ -72,6 +91,7 @@ impl Stage {
             Stage::Intersect => "intersect.wgsl",
             Stage::Shade => "shade.wgsl",
             Stage::Accumulate => "accumulate.wgsl",
+            Stage::Compact => "compact.wgsl",
         }
     }
 }
@@ -116,6 +136,7 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
         Stage::Generate => {
             v.push(b("camera", "CameraParams", false));
             v.push(b("rays", "Ray", true));
+            v.push(b("paths", "PathState", true));
         }
         Stage::Intersect => {
             v.push(b("rays", "Ray", false));
@@ -135,22 +156,37 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
         }
         Stage::Shade => {
             v.push(b("rays", "Ray", false));
+            v.push(b("paths", "PathState", false));
             v.push(b("hits", "Hit", false));
             v.push(b("materials", "Material", false));
-            v.push(b("direct", "vec4<f32>", true));
+            v.push(b("contrib", "vec4<f32>", true));
+            v.push(b("child_count", "u32", true));
+            v.push(b("child_rays", "Ray", true));
+            v.push(b("child_paths", "PathState", true));
             if f.lights > 0 {
-                v.push(b("lights", "PointLight", false));
+                v.push(b("lights", "Light", false));
                 v.push(b("shadow_rays", "Ray", true));
                 v.push(b("shadow_contrib", "vec4<f32>", true));
             }
         }
         Stage::Accumulate => {
-            v.push(b("direct", "vec4<f32>", false));
+            v.push(b("paths", "PathState", false));
+            v.push(b("contrib", "vec4<f32>", false));
             v.push(b("accum", "vec4<f32>", true));
             if f.lights > 0 {
                 v.push(b("shadow_contrib", "vec4<f32>", false));
                 v.push(b("occluded", "u32", false));
             }
+        }
+        Stage::Compact => {
+            v.push(b("child_count", "u32", false));
+            v.push(b("child_rays", "Ray", false));
+            v.push(b("child_paths", "PathState", false));
+            v.push(b("child_offset", "u32", true));
+            v.push(b("block_sums", "u32", true));
+            v.push(b("queue_count", "u32", true));
+            v.push(b("next_rays", "Ray", true));
+            v.push(b("next_paths", "PathState", true));
         }
     }
     v
@@ -177,8 +213,11 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     let _ = writeln!(header, "const STACK_SIZE: u32 = {stack}u;");
     let _ = writeln!(header, "const LIGHT_COUNT: u32 = {}u;", f.lights);
     let _ = writeln!(header, "const PLANE_COUNT: u32 = {}u;", f.planes);
-    let [r, g, bl] = f.background;
-    let _ = writeln!(header, "const BACKGROUND: vec3<f32> = vec3<f32>({}, {}, {});", float(r), float(g), float(bl));
+    let vec3 = |v: [f32; 3]| format!("vec3<f32>({}, {}, {})", float(v[0]), float(v[1]), float(v[2]));
+    let sh = &f.shading;
+    let _ = writeln!(header, "const BACKGROUND_TOP: vec3<f32> = {};", vec3(sh.background_top));
+    let _ = writeln!(header, "const BACKGROUND_BOTTOM: vec3<f32> = {};", vec3(sh.background_bottom));
+    let _ = writeln!(header, "const AMBIENT: vec3<f32> = {};", vec3(sh.ambient));
     let _ = writeln!(header, "const KIND_SPHERE: u32 = 0u;\nconst KIND_TRI: u32 = 1u;\nconst KIND_PLANE: u32 = 2u;");
     if let Some(t) = f.triangles {
         let _ = writeln!(header, "const tri_ROOT: u32 = {}u;", t.root);
@@ -237,20 +276,49 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
             header.push_str(&any);
         }
         Stage::Shade => {
-            if f.lights > 0 {
+            modules.push(lib("lib/background.wgsl"));
+            if f.lights > 0 && sh.lit {
                 modules.push(lib("lib/lights.wgsl"));
+                if sh.phong {
+                    modules.push(lib("lib/phong.wgsl"));
+                } else {
+                    header.push_str(
+                        "fn phong_specular(m: Material, n: vec3<f32>, d: vec3<f32>, wi: vec3<f32>) -> vec3<f32> {\n    return vec3<f32>(0.0);\n}\n",
+                    );
+                }
+                if sh.checker {
+                    modules.push(lib("lib/checker.wgsl"));
+                } else {
+                    header
+                        .push_str("fn surface_albedo(m: Material, hit: Hit) -> vec3<f32> {\n    return m.albedo;\n}\n");
+                }
             } else {
-                header.push_str("fn emit_no_shadow_rays(pixel: u32) {}\n");
-                header.push_str("fn shade_lights(pixel: u32, hit: Hit, incoming: vec3<f32>) {}\n");
+                // No light, or no surface that a light could light: no shadow rays.
+                let slots = if f.lights > 0 {
+                    "    for (var l = 0u; l < LIGHT_COUNT; l += 1u) {\n        shadow_rays[i * LIGHT_COUNT + l] = Ray(vec3<f32>(0.0), 1.0, vec3<f32>(0.0, 0.0, 1.0), 0.0);\n        shadow_contrib[i * LIGHT_COUNT + l] = vec4<f32>(0.0);\n    }\n"
+                } else {
+                    ""
+                };
+                let _ = writeln!(header, "fn emit_no_shadow_rays(i: u32) {{\n{slots}}}");
+                let _ = writeln!(
+                    header,
+                    "fn shade_lights(i: u32, hit: Hit, m: Material, n: vec3<f32>, d: vec3<f32>, weight: vec3<f32>) {{\n    emit_no_shadow_rays(i);\n}}"
+                );
+            }
+            if sh.glass {
+                modules.push(lib("lib/glass.wgsl"));
+            } else {
+                header.push_str("fn spawn_glass(i: u32, pixel: u32, p: vec3<f32>, n: vec3<f32>, d: vec3<f32>, front: bool, ior: f32, weight: vec3<f32>) {}\n");
             }
         }
         Stage::Accumulate => {
             if f.lights > 0 {
-                modules.push(lib("lib/lights_sum.wgsl"));
+                modules.push(lib("lib/light_sum.wgsl"));
             } else {
-                header.push_str("fn light_sum(pixel: u32) -> vec3<f32> {\n    return vec3<f32>(0.0);\n}\n");
+                header.push_str("fn light_sum(i: u32) -> vec3<f32> {\n    return vec3<f32>(0.0);\n}\n");
             }
         }
+        Stage::Compact => {}
     }
     modules.push(lib(stage.entry_file()));
 
@@ -450,7 +518,16 @@ mod tests {
             spheres: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
             planes: 2,
             lights: 3,
-            background: [0.1, 0.2, 0.3],
+            shading: ShadingFeatures {
+                lit: true,
+                phong: true,
+                checker: true,
+                mirror: true,
+                glass: true,
+                background_top: [0.1, 0.2, 0.3],
+                background_bottom: [0.3, 0.2, 0.1],
+                ambient: [0.01, 0.01, 0.01],
+            },
         }
     }
 
@@ -483,13 +560,43 @@ mod tests {
             Features { triangles: tri, ..Default::default() },
             Features { spheres: tri, lights: 1, ..Default::default() },
             Features { planes: 1, lights: 2, ..Default::default() },
+            Features {
+                planes: 1,
+                lights: 2,
+                shading: ShadingFeatures { lit: true, ..Default::default() },
+                ..Default::default()
+            },
+            Features {
+                planes: 1,
+                shading: ShadingFeatures { glass: true, ..Default::default() },
+                ..Default::default()
+            },
         ];
         for f in &mixes {
-            for stage in [Stage::Generate, Stage::Intersect, Stage::Shade, Stage::Accumulate] {
+            for stage in ALL_STAGES {
                 let c = compose(stage, f);
                 compile(&c).unwrap_or_else(|e| panic!("{stage:?} with {f:?}: {e}"));
             }
         }
+    }
+
+    const ALL_STAGES: [Stage; 5] = [Stage::Generate, Stage::Intersect, Stage::Shade, Stage::Accumulate, Stage::Compact];
+
+    #[test]
+    fn no_glass_no_refraction_code() {
+        let mut f = all_features();
+        let with = compose(Stage::Shade, &f);
+        assert!(with.modules.iter().any(|m| m == "lib/glass.wgsl"));
+        assert!(with.source.contains("fn fresnel_dielectric"));
+        f.shading.glass = false;
+        f.shading.phong = false;
+        let without = compose(Stage::Shade, &f);
+        assert!(
+            !without.modules.iter().any(|m| m == "lib/glass.wgsl" || m == "lib/phong.wgsl"),
+            "{:?}",
+            without.modules
+        );
+        assert!(!without.source.contains("fn fresnel_dielectric") && !without.source.contains("fn phong_specular(m: Material, n: vec3<f32>, d: vec3<f32>, wi: vec3<f32>) -> vec3<f32> {\n    let r"));
     }
 
     #[test]

@@ -1,5 +1,5 @@
 // The generate stage: one camera ray per pixel of the tile starting at pixel
-// `params.first`, for sample pass `params.sample`.
+// `params.tile_first`; the queue's path states start at weight 1, for sample pass `params.sample`.
 
 var<immediate> params: PassParams;
 
@@ -10,7 +10,7 @@ fn generate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_i
         return;
     }
     let cam = camera[0];
-    let pixel = params.first + i;
+    let pixel = params.tile_first + i;
     let x = pixel % cam.width;
     let y = pixel / cam.width;
     var offset = vec2<f32>(0.5, 0.5);
@@ -21,6 +21,7 @@ fn generate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_i
     let sy = 2.0 * (f32(y) + offset.y) / f32(cam.height) - 1.0;
     let dir = normalize(cam.forward + sx * cam.right - sy * cam.up);
     rays[i] = Ray(cam.eye, 0.0, dir, MAX_F32);
+    paths[i] = PathState(vec3<f32>(1.0), pixel);
 }
 
 const MAX_F32: f32 = 3.40282347e38;

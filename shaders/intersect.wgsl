@@ -1,6 +1,7 @@
 // The intersect stage: closest hit of each ray (camera rays, query rays) or whether
 // anything blocks it (shadow rays). trace_closest and trace_any are composed by the
-// host from the kinds the scene has (host/shaders.rs).
+// host from the kinds the scene has (host/shaders.rs). Rays are read from
+// params.offset on; results are written from 0.
 
 var<immediate> params: PassParams;
 
@@ -10,7 +11,7 @@ fn closest(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_in
     if i >= params.count {
         return;
     }
-    hits[i] = trace_closest(rays[i]);
+    hits[i] = trace_closest(rays[params.offset + i]);
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -19,5 +20,5 @@ fn occlusion(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_
     if i >= params.count {
         return;
     }
-    occluded[i] = select(0u, 1u, trace_any(rays[i]));
+    occluded[i] = select(0u, 1u, trace_any(rays[params.offset + i]));
 }

@@ -1,7 +1,9 @@
-// The shade stage: at each camera-ray hit, Lambertian reflection of each point light
-// (albedo / pi * I cos(theta) / r^2), emitted as a shadow ray per (pixel, light) slot
-// with its unoccluded contribution; misses take the background radiance.
-// The accumulate stage then adds the unoccluded contributions into the pixel.
+// The shade stage (Whitted 1980). For each ray of the chunk: on a miss, the background;
+// on a hit, the ambient term, a shadow ray per light (unless the surface is a pure
+// mirror or glass) carrying its unoccluded diffuse + Phong contribution, and up to two
+// children: the mirror ray, or glass's reflected and refracted rays (a true ray tree:
+// both are followed). Children go to fixed slots 2i and 2i + 1 with their count in
+// child_count; the compact stage packs them, in parent order, into the next queue.
 
 var<immediate> params: PassParams;
 
@@ -11,24 +13,64 @@ fn shade(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_inde
     if i >= params.count {
         return;
     }
+    let ray = rays[params.offset + i];
+    var weight = paths[params.offset + i].weight;
+    let pixel = paths[params.offset + i].pixel;
     let hit = hits[i];
+    child_count[i] = 0u;
+    let d = normalize(ray.dir);
     if hit.object == NO_HIT {
-        direct[i] = vec4<f32>(BACKGROUND, 0.0);
+        contrib[i] = vec4<f32>(weight * background(d), 0.0);
         emit_no_shadow_rays(i);
         return;
     }
-    direct[i] = vec4<f32>(0.0);
-    shade_lights(i, hit, rays[i].dir);
+    let m = materials[hit.material];
+    let front = dot(hit.normal, d) < 0.0;
+    // The normal on the side the ray came from.
+    let n = select(-hit.normal, hit.normal, front);
+    if !front && (m.flags & MAT_GLASS) != 0u {
+        // The ray travelled inside this glass from its last interface: Beer-Lambert.
+        weight *= exp(-m.absorption * hit.t * length(ray.dir));
+    }
+    var radiance = weight * m.ambient * AMBIENT;
+    contrib[i] = vec4<f32>(radiance, 0.0);
+    if (m.flags & MAT_LIT) != 0u {
+        shade_lights(i, hit, m, n, d, weight);
+    } else {
+        emit_no_shadow_rays(i);
+    }
+    if params.depth >= params.max_depth {
+        return;
+    }
+    if (m.flags & MAT_GLASS) != 0u {
+        spawn_glass(i, pixel, hit.point, n, d, front, m.ior, weight);
+    } else if (m.flags & MAT_MIRROR) != 0u {
+        spawn_child(i, pixel, hit.point, n, reflect(d, n), weight * m.mirror);
+    }
 }
 
-// Shadow-ray origins leave the surface by this fraction of the hit point's magnitude
-// (plus an absolute floor); issue-tracked error bounds will replace it.
+// Rays leave a surface from its hit point moved along the normal on the side they leave
+// by this fraction of the point's magnitude, plus an absolute floor (error bounds will
+// replace this; see the robustness issue).
 const ORIGIN_OFFSET_REL: f32 = 1.0e-5;
 const ORIGIN_OFFSET_ABS: f32 = 1.0e-6;
-// Shadow rays stop this fraction short of the light.
+// Shadow rays towards a point light stop this fraction short of it.
 const SHADOW_TMAX: f32 = 0.99999;
+const MAX_F32: f32 = 3.40282347e38;
 
 fn offset_origin(p: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
     let a = abs(p);
     return p + n * (max(max(a.x, a.y), a.z) * ORIGIN_OFFSET_REL + ORIGIN_OFFSET_ABS);
+}
+
+// Queue a child ray leaving p on the side of `side` (a unit normal) in direction dir,
+// unless its weight is below the cut-off.
+fn spawn_child(i: u32, pixel: u32, p: vec3<f32>, side: vec3<f32>, dir: vec3<f32>, weight: vec3<f32>) {
+    if max(max(weight.x, weight.y), weight.z) < params.min_weight {
+        return;
+    }
+    let k = child_count[i];
+    child_rays[2u * i + k] = Ray(offset_origin(p, side), 0.0, dir, MAX_F32);
+    child_paths[2u * i + k] = PathState(weight, pixel);
+    child_count[i] = k + 1u;
 }

@@ -4,6 +4,7 @@ mod common;
 
 use glam::DVec3;
 use raywave::render::{camera_params, RenderOptions, Renderer};
+use raywave::scene::LightKind;
 
 /// The pixel-centre camera ray of pixel (x, y), in f64, as generate.wgsl builds it.
 fn pixel_ray(scene: &raywave::scene::Scene, x: u32, y: u32) -> (DVec3, DVec3) {
@@ -21,7 +22,8 @@ fn diffuse_plane_under_point_light() {
     let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
     let (image, _) = renderer.render(&RenderOptions::from_scene(&scene)).unwrap();
 
-    let light = scene.lights[0].position.as_dvec3();
+    let LightKind::Point { position } = scene.lights[0].kind else { panic!("a point light") };
+    let light = position.as_dvec3();
     let intensity = scene.lights[0].intensity.x as f64;
     let albedo = scene.materials[0].albedo.x as f64;
     let sphere = &scene.spheres[0];

@@ -41,7 +41,7 @@ fn empty_scene() -> Scene {
             jitter: false,
         },
         lights: vec![],
-        materials: vec![Material { name: "m".into(), albedo: Vec3::splat(0.5) }],
+        materials: vec![Material::diffuse("m", Vec3::splat(0.5))],
         spheres: vec![],
         planes: vec![],
         meshes: vec![],

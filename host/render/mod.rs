@@ -22,7 +22,7 @@ pub struct GpuScene {
     pub sphere_prims: Option<Buffer<layout::Sphere>>,
     pub plane_prims: Option<Buffer<layout::Plane>>,
     pub materials: Buffer<layout::Material>,
-    pub lights: Option<Buffer<layout::PointLight>>,
+    pub lights: Option<Buffer<layout::Light>>,
 }
 
 impl GpuScene {

@@ -3,8 +3,9 @@
 
 use crate::bvh::{self, BvhPreset, FlatBvh};
 use crate::layout;
+use crate::scene::{Background, LightKind, TextureSpace};
 use crate::scene::{ObjectRef, Scene};
-use crate::shaders::Features;
+use crate::shaders::{Features, ShadingFeatures};
 use glam::Vec3;
 use std::time::Duration;
 
@@ -15,8 +16,8 @@ pub struct SceneData {
     pub spheres: Option<(FlatBvh, Vec<layout::Sphere>)>,
     pub planes: Vec<layout::Plane>,
     pub materials: Vec<layout::Material>,
-    pub lights: Vec<layout::PointLight>,
-    pub background: [f32; 3],
+    pub lights: Vec<layout::Light>,
+    pub shading: ShadingFeatures,
 }
 
 fn arr(v: Vec3) -> [f32; 3] {
@@ -88,17 +89,9 @@ impl SceneData {
             triangles,
             spheres,
             planes,
-            materials: scene.materials.iter().map(|m| layout::Material { albedo: arr(m.albedo), pad0: 0 }).collect(),
-            lights: scene
-                .lights
-                .iter()
-                .map(|l| layout::PointLight {
-                    position: arr(l.position),
-                    intensity: arr(l.intensity),
-                    ..Default::default()
-                })
-                .collect(),
-            background: arr(scene.settings.background),
+            materials: scene.materials.iter().map(gpu_material).collect(),
+            lights: scene.lights.iter().map(gpu_light).collect(),
+            shading: shading_features(scene),
         }
     }
 
@@ -108,7 +101,7 @@ impl SceneData {
             spheres: self.spheres.as_ref().map(|(b, _)| b.shape()),
             planes: self.planes.len() as u32,
             lights: self.lights.len() as u32,
-            background: self.background,
+            shading: self.shading.clone(),
         }
     }
 
@@ -135,5 +128,72 @@ pub fn camera_params(scene: &Scene, width: u32, height: u32) -> layout::CameraPa
         jitter: c.jitter as u32,
         up: arr(up_dir * half_h),
         pad0: 0,
+    }
+}
+
+fn gpu_material(m: &crate::scene::Material) -> layout::Material {
+    let mut flags = 0;
+    if m.is_lit() {
+        flags |= layout::MAT_LIT;
+    }
+    if m.mirror != Vec3::ZERO {
+        flags |= layout::MAT_MIRROR;
+    }
+    if m.glass.is_some() {
+        flags |= layout::MAT_GLASS;
+    }
+    match m.checker.as_ref().map(|c| c.space) {
+        Some(TextureSpace::World) => flags |= layout::MAT_CHECKER_WORLD,
+        Some(TextureSpace::Uv) => flags |= layout::MAT_CHECKER_UV,
+        None => {}
+    }
+    layout::Material {
+        albedo: arr(m.albedo),
+        flags,
+        specular: arr(m.specular),
+        exponent: m.exponent,
+        ambient: arr(m.ambient),
+        ior: m.glass.as_ref().map_or(1.0, |g| g.ior),
+        mirror: arr(m.mirror),
+        checker_scale: m.checker.as_ref().map_or(1.0, |c| c.scale),
+        absorption: arr(m.glass.as_ref().map_or(Vec3::ZERO, |g| g.absorption)),
+        checker_color: arr(m.checker.as_ref().map_or(Vec3::ZERO, |c| c.color)),
+        ..Default::default()
+    }
+}
+
+fn gpu_light(l: &crate::scene::Light) -> layout::Light {
+    let base = layout::Light { intensity: arr(l.intensity), cos_inner: 1.0, cos_outer: 1.0, ..Default::default() };
+    match l.kind {
+        LightKind::Point { position } => layout::Light { position: arr(position), kind: layout::LIGHT_POINT, ..base },
+        LightKind::Directional { direction } => {
+            layout::Light { direction: arr(direction), kind: layout::LIGHT_DIRECTIONAL, ..base }
+        }
+        LightKind::Spot { position, direction, inner_degrees, outer_degrees } => layout::Light {
+            position: arr(position),
+            direction: arr(direction),
+            kind: layout::LIGHT_SPOT,
+            cos_inner: inner_degrees.to_radians().cos(),
+            cos_outer: outer_degrees.to_radians().cos(),
+            ..base
+        },
+    }
+}
+
+fn shading_features(scene: &Scene) -> ShadingFeatures {
+    let any = |f: fn(&crate::scene::Material) -> bool| scene.materials.iter().any(f);
+    let (top, bottom) = match scene.settings.background {
+        Background::Constant(c) => (c, c),
+        Background::Gradient { top, bottom } => (top, bottom),
+    };
+    ShadingFeatures {
+        lit: any(|m| m.is_lit()),
+        phong: any(|m| m.specular != Vec3::ZERO),
+        checker: any(|m| m.checker.is_some()),
+        mirror: any(|m| m.mirror != Vec3::ZERO),
+        glass: any(|m| m.glass.is_some()),
+        background_top: arr(top),
+        background_bottom: arr(bottom),
+        ambient: arr(scene.settings.ambient),
     }
 }

@@ -1,16 +1,19 @@
-//! The wavefront loop. Per tile of pixels and per sample pass:
-//! generate (camera rays) -> intersect closest -> shade (direct light, shadow rays per
-//! light slot) -> intersect any (shadow rays) -> accumulate (fixed-order sum per pixel).
-//! Stages meet only in the named buffers below.
+//! The wavefront loop. Per tile of pixels and per sample pass, camera rays fill the
+//! level-0 queue; then, chunk by chunk: intersect closest -> shade (background, ambient,
+//! a shadow ray per light, children in fixed slots) -> intersect any (shadow rays) ->
+//! accumulate (per-pixel runs, in order) -> compact (children, in parent order, into the
+//! next level's queue). A level's queue is processed depth first: each chunk's children
+//! are traced to the end before the next chunk, so no queue ever overflows and a ray tree
+//! of any depth needs (depth + 1) queues of one tile. Stages meet only in named buffers.
 
 use super::{bind_list, camera_params, CompileStats, GpuScene, SceneData, StageKernels};
 use crate::bvh::BvhPreset;
 use crate::error::Result;
 use crate::gpu::{Bind, Buffer, Context, Recording};
-use crate::layout::{CameraParams, Hit, PassParams, Ray};
+use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray};
 use crate::output::Image;
 use crate::scene::Scene;
-use crate::shaders::Stage;
+use crate::shaders::{Stage, WORKGROUP_SIZE};
 use std::time::{Duration, Instant};
 
 /// How to render; `from_scene` takes the scene's own settings.
@@ -21,6 +24,8 @@ pub struct RenderOptions {
     pub width: u32,  // image width in pixels
     pub height: u32, // image height in pixels
     pub preset: BvhPreset,
+    pub max_depth: u32,  // mirror and glass bounces followed
+    pub min_weight: f32, // secondary rays of a lower weight are dropped
     /// Called after each sample pass of each tile with (passes done, passes in all).
     pub progress: Option<fn(u64, u64)>,
 }
@@ -33,6 +38,8 @@ impl RenderOptions {
             width: scene.camera.width,
             height: scene.camera.height,
             preset: BvhPreset::default(),
+            max_depth: scene.settings.max_depth,
+            min_weight: scene.settings.min_weight,
             progress: None,
         }
     }
@@ -44,10 +51,12 @@ pub struct RenderStats {
     pub bvh_build: Duration,
     pub compile: CompileStats,
     pub upload: Duration,
-    pub trace: Duration,    // submission to completion of every render pass
-    pub rays: u64,          // camera rays plus shadow-ray slots dispatched
-    pub scene_bytes: u64,   // device memory of the scene's buffers
-    pub working_bytes: u64, // device memory of the per-tile queues
+    pub trace: Duration,     // submission to completion of every render pass
+    pub rays: u64,           // camera and secondary rays traced, plus shadow-ray slots
+    pub secondary_rays: u64, // mirror and glass rays among them
+    pub deepest: u32,        // deepest level of the ray tree that had rays
+    pub scene_bytes: u64,    // device memory of the scene's buffers
+    pub working_bytes: u64,  // device memory of the per-tile queues
 }
 
 impl RenderStats {
@@ -65,7 +74,14 @@ pub struct Renderer {
     intersect: StageKernels,
     shade: StageKernels,
     accumulate: StageKernels,
+    compact: StageKernels,
     stats: RenderStats,
+}
+
+/// One level of the ray tree: a queue of rays and their path states.
+struct Level {
+    rays: Buffer<Ray>,
+    paths: Buffer<PathState>,
 }
 
 /// The most pixels one tile holds: queues of one tile stay inside the device's
@@ -88,6 +104,8 @@ impl Renderer {
         let intersect = StageKernels::new(ctx, Stage::Intersect, &f, &["closest", "occlusion"], &mut compile)?;
         let shade = StageKernels::new(ctx, Stage::Shade, &f, &["shade"], &mut compile)?;
         let accumulate = StageKernels::new(ctx, Stage::Accumulate, &f, &["accumulate"], &mut compile)?;
+        let compact =
+            StageKernels::new(ctx, Stage::Compact, &f, &["scan_blocks", "scan_sums", "scatter"], &mut compile)?;
         let stats = RenderStats {
             bvh_build: data.bvh_build_time(),
             compile,
@@ -103,13 +121,14 @@ impl Renderer {
             intersect,
             shade,
             accumulate,
+            compact,
             stats,
         })
     }
 
     /// The composed modules of each stage (what the scene pulled in).
     pub fn modules(&self) -> Vec<(Stage, Vec<String>)> {
-        [&self.generate, &self.intersect, &self.shade, &self.accumulate]
+        [&self.generate, &self.intersect, &self.shade, &self.accumulate, &self.compact]
             .iter()
             .map(|k| (k.composition.stage, k.composition.modules.clone()))
             .collect()
@@ -120,73 +139,156 @@ impl Renderer {
         let (w, h) = (options.width, options.height);
         let pixels = w * h;
         let lights = self.scene.features.lights;
-        let tile = tile_pixels(ctx, pixels, lights);
-        let slots = (tile * lights) as usize;
-        let tile = tile as usize;
+        let sh = &self.scene.features.shading;
+        let spawns = options.max_depth > 0 && (sh.mirror || sh.glass);
+        let tile = tile_pixels(ctx, pixels, lights) as usize;
+        // A chunk's children (at most two a ray) must fit in one level's queue.
+        let chunk = if spawns { tile.div_ceil(2) } else { tile };
+        let slots = chunk * lights as usize;
+        let children = if spawns { 2 * chunk } else { 0 };
 
         let camera: Buffer<CameraParams> =
             Buffer::from_slice(ctx, &[camera_params(&self.camera_scene, w, h)], "camera")?;
-        let rays = Buffer::<Ray>::new(ctx, tile, "rays")?;
-        let hits = Buffer::<Hit>::new(ctx, tile, "hits")?;
-        let direct = Buffer::<[f32; 4]>::new(ctx, tile, "direct")?;
+        let hits = Buffer::<Hit>::new(ctx, chunk, "hits")?;
+        let contrib = Buffer::<[f32; 4]>::new(ctx, chunk, "contrib")?;
         let mut accum = Buffer::<[f32; 4]>::new(ctx, tile, "accum")?;
         let shadow_rays = Buffer::<Ray>::new(ctx, slots, "shadow_rays")?;
         let shadow_contrib = Buffer::<[f32; 4]>::new(ctx, slots, "shadow_contrib")?;
         let occluded = Buffer::<u32>::new(ctx, slots, "occluded")?;
+        let child_count = Buffer::<u32>::new(ctx, chunk, "child_count")?;
+        let child_offset = Buffer::<u32>::new(ctx, if spawns { chunk } else { 0 }, "child_offset")?;
+        let child_rays = Buffer::<Ray>::new(ctx, children, "child_rays")?;
+        let child_paths = Buffer::<PathState>::new(ctx, children, "child_paths")?;
+        let block_sums = Buffer::<u32>::new(ctx, chunk.div_ceil(WORKGROUP_SIZE as usize), "block_sums")?;
+        let mut queue_count = Buffer::<u32>::new(ctx, 1, "queue_count")?;
+        let new_level = |d: usize| -> Result<Level> {
+            Ok(Level {
+                rays: Buffer::new(ctx, tile, &format!("queue {d} rays"))?,
+                paths: Buffer::new(ctx, tile, &format!("queue {d} paths"))?,
+            })
+        };
+        let mut levels = vec![new_level(0)?];
+
         let mut stats = self.stats;
-        stats.working_bytes = [
-            rays.size_bytes(),
-            hits.size_bytes(),
-            direct.size_bytes(),
-            accum.size_bytes(),
-            shadow_rays.size_bytes(),
-            shadow_contrib.size_bytes(),
-            occluded.size_bytes(),
-        ]
-        .iter()
-        .sum();
 
         let mut image = Image { width: w, height: h, pixels: Vec::with_capacity(pixels as usize) };
-        let tiles = (pixels as usize).div_ceil(tile) as u64;
-        let total_passes = tiles * options.spp as u64;
+        let total_passes = (pixels as usize).div_ceil(tile) as u64 * options.spp as u64;
         let mut done = 0u64;
-        for first in (0..pixels as usize).step_by(tile) {
-            let count = tile.min(pixels as usize - first) as u32;
+        for tile_first in (0..pixels as usize).step_by(tile) {
+            let count = tile.min(pixels as usize - tile_first) as u32;
+            let base = PassParams {
+                seed: options.seed,
+                max_depth: options.max_depth,
+                min_weight: options.min_weight,
+                tile_first: tile_first as u32,
+                ..Default::default()
+            };
             let mut rec = Recording::new(ctx)?;
             rec.fill(&accum, 0);
             stats.trace += rec.submit()?;
             for sample in 0..options.spp {
-                let p = PassParams { count, sample, seed: options.seed, first: first as u32 };
-                let ps = PassParams { count: count * lights, ..p };
                 let mut rec = Recording::new(ctx)?;
-                let s = &self.scene;
-                let named: [(&str, &dyn Bind); 8] = [
-                    ("camera", &camera),
-                    ("rays", &rays),
-                    ("hits", &hits),
-                    ("direct", &direct),
-                    ("accum", &accum),
-                    ("shadow_contrib", &shadow_contrib),
-                    ("occluded", &occluded),
-                    ("shadow_rays", &shadow_rays),
-                ];
+                let named: [(&str, &dyn Bind); 3] =
+                    [("camera", &camera), ("rays", &levels[0].rays), ("paths", &levels[0].paths)];
                 let k = &self.generate;
-                rec.dispatch(&k.kernels[0], &bind_list(&k.composition.bindings, s, &named), &p, count)?;
-                let k = &self.intersect;
-                rec.dispatch(&k.kernels[0], &bind_list(&k.composition.bindings, s, &named), &p, count)?;
-                let k = &self.shade;
-                rec.dispatch(&k.kernels[0], &bind_list(&k.composition.bindings, s, &named), &p, count)?;
-                if lights > 0 {
-                    // The occlusion entry reads its rays from the shadow queue.
-                    let mut shadow = named;
-                    shadow[1] = ("rays", &shadow_rays);
-                    let k = &self.intersect;
-                    rec.dispatch(&k.kernels[1], &bind_list(&k.composition.bindings, s, &shadow), &ps, count * lights)?;
-                }
-                let k = &self.accumulate;
-                rec.dispatch(&k.kernels[0], &bind_list(&k.composition.bindings, s, &named), &p, count)?;
+                rec.dispatch(
+                    &k.kernels[0],
+                    &bind_list(&k.composition.bindings, &self.scene, &named),
+                    &PassParams { count, sample, ..base },
+                    count,
+                )?;
                 stats.trace += rec.submit()?;
-                stats.rays += count as u64 * (1 + lights as u64);
+                // Depth-first over the ray tree: (level, next chunk offset, rays in the level).
+                let mut todo: Vec<(usize, u32, u32)> = vec![(0, 0, count)];
+                while let Some(top) = todo.last_mut() {
+                    let (d, offset, n) = *top;
+                    if offset >= n {
+                        todo.pop();
+                        continue;
+                    }
+                    let m = (chunk as u32).min(n - offset);
+                    top.1 += m;
+                    let last_level = d as u32 >= options.max_depth || !spawns;
+                    if !last_level && levels.len() < d + 2 {
+                        levels.push(new_level(d + 1)?);
+                    }
+                    let p = PassParams { count: m, sample, offset, depth: d as u32, ..base };
+                    let (cur, next) = (&levels[d], levels.get(d + 1).unwrap_or(&levels[d]));
+                    let named: [(&str, &dyn Bind); 17] = [
+                        ("rays", &cur.rays),
+                        ("paths", &cur.paths),
+                        ("hits", &hits),
+                        ("contrib", &contrib),
+                        ("accum", &accum),
+                        ("shadow_rays", &shadow_rays),
+                        ("shadow_contrib", &shadow_contrib),
+                        ("occluded", &occluded),
+                        ("child_count", &child_count),
+                        ("child_offset", &child_offset),
+                        ("child_rays", &child_rays),
+                        ("child_paths", &child_paths),
+                        ("block_sums", &block_sums),
+                        ("queue_count", &queue_count),
+                        ("next_rays", &next.rays),
+                        ("next_paths", &next.paths),
+                        ("camera", &camera),
+                    ];
+                    let mut rec = Recording::new(ctx)?;
+                    rec.dispatch(
+                        &self.intersect.kernels[0],
+                        &bind_list(&self.intersect.composition.bindings, &self.scene, &named),
+                        &p,
+                        m,
+                    )?;
+                    rec.dispatch(
+                        &self.shade.kernels[0],
+                        &bind_list(&self.shade.composition.bindings, &self.scene, &named),
+                        &p,
+                        m,
+                    )?;
+                    if lights > 0 {
+                        // The occlusion entry reads the shadow queue from its start.
+                        let mut shadow = named;
+                        shadow[0] = ("rays", &shadow_rays);
+                        let ps = PassParams { count: m * lights, offset: 0, ..p };
+                        rec.dispatch(
+                            &self.intersect.kernels[1],
+                            &bind_list(&self.intersect.composition.bindings, &self.scene, &shadow),
+                            &ps,
+                            m * lights,
+                        )?;
+                    }
+                    rec.dispatch(
+                        &self.accumulate.kernels[0],
+                        &bind_list(&self.accumulate.composition.bindings, &self.scene, &named),
+                        &p,
+                        m,
+                    )?;
+                    if !last_level {
+                        let c = &self.compact;
+                        let pc = PassParams { offset: 0, ..p };
+                        rec.dispatch(&c.kernels[0], &bind_list(&c.composition.bindings, &self.scene, &named), &pc, m)?;
+                        rec.dispatch(
+                            &c.kernels[1],
+                            &bind_list(&c.composition.bindings, &self.scene, &named),
+                            &pc,
+                            WORKGROUP_SIZE,
+                        )?;
+                        rec.dispatch(&c.kernels[2], &bind_list(&c.composition.bindings, &self.scene, &named), &pc, m)?;
+                    }
+                    stats.trace += rec.submit()?;
+                    stats.rays += m as u64 * (1 + lights as u64);
+                    if d > 0 {
+                        stats.secondary_rays += m as u64;
+                    }
+                    stats.deepest = stats.deepest.max(d as u32);
+                    if !last_level {
+                        let children = queue_count.read(ctx)?[0];
+                        if children > 0 {
+                            todo.push((d + 1, 0, children));
+                        }
+                    }
+                }
                 done += 1;
                 if let Some(progress) = options.progress {
                     progress(done, total_passes);
@@ -196,6 +298,10 @@ impl Renderer {
             let inv = 1.0 / options.spp.max(1) as f32;
             image.pixels.extend(sums[..count as usize].iter().map(|s| [s[0] * inv, s[1] * inv, s[2] * inv]));
         }
+        let fixed = [&hits as &dyn Bind, &contrib, &accum, &shadow_rays, &shadow_contrib, &occluded, &child_count];
+        let more = [&child_offset as &dyn Bind, &child_rays, &child_paths, &block_sums];
+        stats.working_bytes = fixed.iter().chain(&more).map(|b| b.raw().size_bytes()).sum::<u64>()
+            + levels.iter().map(|l| l.rays.size_bytes() + l.paths.size_bytes()).sum::<u64>();
         Ok((image, stats))
     }
 }

@@ -2,7 +2,7 @@
 //! it uses. `scenes/default.toml` describes the same scene (with a coarser icosphere
 //! read from `scenes/meshes/icosphere.obj`); a test keeps the two in step.
 
-use super::{Camera, Material, Mesh, Plane, PointLight, RenderSettings, Scene, Sphere};
+use super::{Camera, Light, Material, Mesh, Plane, RenderSettings, Scene, Sphere};
 use glam::Vec3;
 use std::collections::HashMap;
 
@@ -16,7 +16,7 @@ pub const ICOSPHERE_RADIUS: f32 = 0.9;
 /// and a dimmer cool fill light from the right; 640x480, camera looking slightly down.
 /// Directly lit surfaces land at about 0.3-0.8 linear radiance.
 pub fn default_scene() -> Scene {
-    let material = |name: &str, albedo: [f32; 3]| Material { name: name.into(), albedo: Vec3::from(albedo) };
+    let material = |name: &str, albedo: [f32; 3]| Material::diffuse(name, Vec3::from(albedo));
     let sphere =
         |x: f32, z: f32, radius: f32, material: u32| Sphere { center: Vec3::new(x, radius, z), radius, material };
     let (positions, indices) = icosphere(3, ICOSPHERE_CENTER, ICOSPHERE_RADIUS);
@@ -31,8 +31,8 @@ pub fn default_scene() -> Scene {
             jitter: true,
         },
         lights: vec![
-            PointLight { position: Vec3::new(-5.0, 8.0, 6.0), intensity: Vec3::new(240.0, 205.0, 170.0) },
-            PointLight { position: Vec3::new(7.0, 5.0, 4.0), intensity: Vec3::new(60.0, 75.0, 100.0) },
+            Light::point(Vec3::new(-5.0, 8.0, 6.0), Vec3::new(240.0, 205.0, 170.0)),
+            Light::point(Vec3::new(7.0, 5.0, 4.0), Vec3::new(60.0, 75.0, 100.0)),
         ],
         materials: vec![
             material("ground", [0.6, 0.6, 0.6]),
@@ -106,6 +106,7 @@ pub fn icosphere(subdivisions: u32, center: Vec3, radius: f32) -> (Vec<Vec3>, Ve
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scene::LightKind;
     use std::f32::consts::PI;
 
     /// Six times the signed volume enclosed by a triangle mesh.
@@ -196,7 +197,8 @@ mod tests {
             .lights
             .iter()
             .map(|light| {
-                let to_light = light.position - point;
+                let LightKind::Point { position } = light.kind else { unreachable!("point lights only") };
+                let to_light = position - point;
                 let cos = normal.dot(to_light.normalize()).max(0.0);
                 light.intensity * cos / to_light.length_squared()
             })

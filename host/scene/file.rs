@@ -7,12 +7,12 @@
 //! at the offending value. Numbers are read through [`Finite`], so NaN and infinities are
 //! rejected where they are read, with their own position.
 
-use super::{Camera, Material, Mesh, Plane, PointLight, RenderSettings, Scene, Sphere};
+use super::shading::{light, materials, render_settings, LightTable, MaterialTable, RenderTable};
+use super::{Camera, Mesh, Plane, RenderSettings, Scene, Sphere};
 use crate::error::{Error, Result};
 use glam::Vec3;
 use serde::de::{self, Deserializer, IgnoredAny, SeqAccess, Visitor};
 use serde::Deserialize;
-use std::collections::HashMap;
 use std::fmt;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
@@ -35,7 +35,7 @@ pub fn parse_scene(src: &str, path: &Path) -> Result<Scene> {
 
 /// 1-based line and column (counted in characters) of byte `offset` in `text`. Offsets
 /// past the end or inside a character are clamped back to the previous character.
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
+pub(super) fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let mut offset = offset.min(text.len());
     while !text.is_char_boundary(offset) {
         offset -= 1;
@@ -48,14 +48,14 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
 }
 
 /// The scene text being parsed and its file, for turning byte spans into errors.
-struct Source<'a> {
-    text: &'a str,
-    path: &'a Path,
+pub(super) struct Source<'a> {
+    pub(super) text: &'a str,
+    pub(super) path: &'a Path,
 }
 
 impl Source<'_> {
     /// An [`Error::Scene`] located at the start of `span`.
-    fn error(&self, span: Range<usize>, msg: impl Into<String>) -> Error {
+    pub(super) fn error(&self, span: Range<usize>, msg: impl Into<String>) -> Error {
         let (line, col) = line_col(self.text, span.start);
         Error::Scene { path: self.path.to_path_buf(), line, col, msg: msg.into() }
     }
@@ -74,7 +74,7 @@ impl Source<'_> {
 
 /// A number from the file: an integer or a float, finite and within `f32` range.
 #[derive(Clone, Copy, Debug)]
-struct Finite(f32);
+pub(super) struct Finite(pub(super) f32);
 
 /// Converts a number read as `f64` to a finite `f32`, or says why it cannot.
 fn finite<E: de::Error>(value: f64) -> Result<f32, E> {
@@ -122,21 +122,21 @@ impl<'de> Deserialize<'de> for Finite {
 }
 
 /// A number together with its position in the file.
-type Number = Spanned<Finite>;
+pub(super) type Number = Spanned<Finite>;
 /// A 3-component array (`[x, y, z]` or `[r, g, b]`), each component with its position.
-type Vector = Spanned<[Number; 3]>;
+pub(super) type Vector = Spanned<[Number; 3]>;
 
-fn number(n: &Number) -> f32 {
+pub(super) fn number(n: &Number) -> f32 {
     n.get_ref().0
 }
 
-fn vec3(v: &Vector) -> Vec3 {
+pub(super) fn vec3(v: &Vector) -> Vec3 {
     let [x, y, z] = v.get_ref();
     Vec3::new(number(x), number(y), number(z))
 }
 
 /// Checks every component of `v` with `ok`; the error names the first failing one.
-fn check_components(source: &Source, v: &Vector, ok: impl Fn(f32) -> bool, requirement: &str) -> Result<()> {
+pub(super) fn check_components(source: &Source, v: &Vector, ok: impl Fn(f32) -> bool, requirement: &str) -> Result<()> {
     match v.get_ref().iter().find(|c| !ok(number(c))) {
         Some(c) => Err(source.error(c.span(), format!("{requirement}, got {}", number(c)))),
         None => Ok(()),
@@ -145,7 +145,7 @@ fn check_components(source: &Source, v: &Vector, ok: impl Fn(f32) -> bool, requi
 
 /// A light's intensity: one number for a grey light, or an `[r, g, b]` array.
 #[derive(Debug)]
-enum Intensity {
+pub(super) enum Intensity {
     Grey(f32),
     Rgb([Number; 3]),
 }
@@ -222,31 +222,6 @@ struct CameraTable {
     jitter: Option<bool>,         // default true
 }
 
-/// `[render]`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RenderTable {
-    spp: Option<Spanned<u32>>,  // samples per pixel, default 1
-    seed: Option<u32>,          // default 0
-    background: Option<Vector>, // radiance of escaping rays, default black
-}
-
-/// `[[material]]`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct MaterialTable {
-    name: Spanned<String>,
-    albedo: Vector,
-}
-
-/// `[[light]]`: a point light.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct LightTable {
-    position: Vector,
-    intensity: Spanned<Intensity>, // W/sr
-}
-
 /// `[[sphere]]`.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -290,7 +265,7 @@ impl SceneFile {
             None => RenderSettings::default(),
         };
         let (materials, by_name) = materials(&self.material, source)?;
-        let lights = self.light.iter().map(|light| point_light(light, source)).collect::<Result<_>>()?;
+        let lights = self.light.iter().map(|table| light(table, source)).collect::<Result<_>>()?;
         let spheres = self
             .sphere
             .iter()
@@ -374,82 +349,6 @@ fn camera(table: &Spanned<CameraTable>, source: &Source) -> Result<Camera> {
         height: size(&camera.height, "height", 480)?,
         jitter: camera.jitter.unwrap_or(true),
     })
-}
-
-fn render_settings(render: &RenderTable, source: &Source) -> Result<RenderSettings> {
-    let defaults = RenderSettings::default();
-    let spp = match &render.spp {
-        Some(spp) if *spp.get_ref() == 0 => {
-            return Err(source.error(spp.span(), "spp must be at least 1"));
-        }
-        Some(spp) => *spp.get_ref(),
-        None => defaults.spp,
-    };
-    let background = match &render.background {
-        Some(background) => {
-            let requirement = "background components must be >= 0";
-            check_components(source, background, |c| c >= 0.0, requirement)?;
-            vec3(background)
-        }
-        None => defaults.background,
-    };
-    Ok(RenderSettings { spp, seed: render.seed.unwrap_or(defaults.seed), background })
-}
-
-/// Material names mapped to their index in `Scene::materials`.
-struct MaterialNames<'a>(HashMap<&'a str, u32>);
-
-impl MaterialNames<'_> {
-    fn resolve(&self, name: &Spanned<String>, source: &Source) -> Result<u32> {
-        if let Some(&index) = self.0.get(name.get_ref().as_str()) {
-            return Ok(index);
-        }
-        let mut known: Vec<&str> = self.0.keys().copied().collect();
-        known.sort_unstable();
-        let msg = if known.is_empty() {
-            format!("unknown material \"{}\" (no [[material]] is defined)", name.get_ref())
-        } else {
-            format!("unknown material \"{}\" (defined: {})", name.get_ref(), known.join(", "))
-        };
-        Err(source.error(name.span(), msg))
-    }
-}
-
-fn materials<'a>(tables: &'a [MaterialTable], source: &Source) -> Result<(Vec<Material>, MaterialNames<'a>)> {
-    let mut materials = Vec::with_capacity(tables.len());
-    let mut by_name: HashMap<&str, u32> = HashMap::with_capacity(tables.len());
-    for (index, table) in tables.iter().enumerate() {
-        let name = table.name.get_ref();
-        if let Some(&first) = by_name.get(name.as_str()) {
-            let (line, _) = line_col(source.text, tables[first as usize].name.span().start);
-            let msg = format!("duplicate material name \"{name}\" (first defined on line {line})");
-            return Err(source.error(table.name.span(), msg));
-        }
-        let requirement = "albedo components must be in [0, 1]";
-        check_components(source, &table.albedo, |c| (0.0..=1.0).contains(&c), requirement)?;
-        by_name.insert(name, index as u32);
-        materials.push(Material { name: name.clone(), albedo: vec3(&table.albedo) });
-    }
-    Ok((materials, MaterialNames(by_name)))
-}
-
-fn point_light(light: &LightTable, source: &Source) -> Result<PointLight> {
-    let intensity = match light.intensity.get_ref() {
-        Intensity::Grey(grey) => {
-            if *grey < 0.0 {
-                let msg = format!("intensity must be >= 0, got {grey}");
-                return Err(source.error(light.intensity.span(), msg));
-            }
-            Vec3::splat(*grey)
-        }
-        Intensity::Rgb(rgb) => {
-            let vector = Spanned::new(light.intensity.span(), rgb.clone());
-            let requirement = "intensity components must be >= 0";
-            check_components(source, &vector, |c| c >= 0.0, requirement)?;
-            vec3(&vector)
-        }
-    };
-    Ok(PointLight { position: vec3(&light.position), intensity })
 }
 
 fn inline_mesh(table: &TrianglesTable, material: u32, source: &Source) -> Result<Mesh> {
@@ -684,7 +583,12 @@ material = "floor"
         let camera = &scene.camera;
         assert_eq!((camera.up, camera.vfov_degrees), (Vec3::NEG_Z, 30.5));
         assert_eq!((camera.width, camera.height, camera.jitter), (320, 200, false));
-        let expected = RenderSettings { spp: 16, seed: 7, background: Vec3::new(0.1, 0.2, 0.3) };
+        let expected = RenderSettings {
+            spp: 16,
+            seed: 7,
+            background: crate::scene::Background::Constant(Vec3::new(0.1, 0.2, 0.3)),
+            ..RenderSettings::default()
+        };
         assert_eq!(scene.settings, expected);
         assert!(scene.lights.is_empty() && scene.object_count() == 0);
     }

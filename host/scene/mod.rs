@@ -6,6 +6,7 @@
 
 pub mod default_scene;
 pub mod file;
+mod shading;
 
 use glam::Vec3;
 use std::path::PathBuf;
@@ -25,18 +26,88 @@ pub struct Camera {
     pub jitter: bool,      // jitter samples inside the pixel (false: pixel centres)
 }
 
-/// A point light: radiant intensity `intensity` (W/sr, per RGB channel) at `position`.
+/// A light. `intensity` is radiant intensity in W/sr for point and spot lights, and
+/// irradiance in W/m^2 (on a surface facing the light) for directional lights.
 #[derive(Clone, Debug, PartialEq)]
-pub struct PointLight {
-    pub position: Vec3,
-    pub intensity: Vec3,
+pub struct Light {
+    pub kind: LightKind,
+    pub intensity: Vec3, // per RGB channel
 }
 
-/// A material. For now only Lambertian diffuse.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LightKind {
+    /// Inverse-square falloff from `position`.
+    Point { position: Vec3 },
+    /// Parallel light travelling along `direction` (unit), from infinitely far away.
+    Directional { direction: Vec3 },
+    /// A point light restricted to a cone around `direction` (unit): full intensity within
+    /// `inner_degrees` of the axis, none beyond `outer_degrees`, smoothstep between.
+    Spot { position: Vec3, direction: Vec3, inner_degrees: f32, outer_degrees: f32 },
+}
+
+impl Light {
+    pub fn point(position: Vec3, intensity: Vec3) -> Light {
+        Light { kind: LightKind::Point { position }, intensity }
+    }
+}
+
+/// A material in Whitted's model: the sum of Lambertian diffuse, classic Phong specular
+/// and ambient terms lit by the lights, plus a perfect mirror term, plus (for glass) a
+/// smooth dielectric interface. Any mix is allowed; the weights are not normalised (the
+/// Phong terms do not conserve energy, as in the classic model).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
     pub name: String,
-    pub albedo: Vec3, // Lambertian reflectance per RGB channel, in [0, 1]
+    pub albedo: Vec3,   // Lambertian reflectance: BRDF albedo / pi
+    pub ambient: Vec3,  // Phong ambient coefficient, times the scene's ambient radiance
+    pub specular: Vec3, // Phong specular coefficient ks: ks (R.V)^n E
+    pub exponent: f32,  // Phong exponent n
+    pub mirror: Vec3,   // perfect mirror reflectance
+    pub glass: Option<Glass>,
+    pub checker: Option<Checker>, // a checkerboard replacing `albedo` in alternate squares
+}
+
+impl Material {
+    /// A Lambertian material.
+    pub fn diffuse(name: &str, albedo: Vec3) -> Material {
+        Material {
+            name: name.into(),
+            albedo,
+            ambient: Vec3::ZERO,
+            specular: Vec3::ZERO,
+            exponent: 32.0,
+            mirror: Vec3::ZERO,
+            glass: None,
+            checker: None,
+        }
+    }
+
+    /// Whether shading this material sends shadow rays (Whitted: not for pure mirrors and glass).
+    pub fn is_lit(&self) -> bool {
+        self.albedo != Vec3::ZERO || self.specular != Vec3::ZERO || self.checker.is_some()
+    }
+}
+
+/// A smooth dielectric: exact Fresnel reflection and refraction, with the other side of
+/// each interface taken to be vacuum (IOR 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Glass {
+    pub ior: f32,         // index of refraction, > 0
+    pub absorption: Vec3, // Beer-Lambert coefficient per unit length inside (0: clear)
+}
+
+/// Where a checkerboard's squares are measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TextureSpace {
+    World, // squares of side 1/scale in world coordinates (a 3-D checker)
+    Uv,    // squares of side 1/scale in the surface's (u, v)
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Checker {
+    pub color: Vec3, // the second colour; the first is the material's albedo
+    pub scale: f32,  // squares per unit
+    pub space: TextureSpace,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -64,17 +135,38 @@ pub struct Mesh {
     pub source: Option<PathBuf>, // the OBJ file it came from, if any
 }
 
+/// Radiance of rays that escape the scene.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Background {
+    Constant(Vec3),
+    /// Linear in the direction's y: `bottom` straight down, `top` straight up.
+    Gradient {
+        top: Vec3,
+        bottom: Vec3,
+    },
+}
+
 /// Render settings a scene may carry; the command line overrides them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
-    pub spp: u32,         // jittered samples per pixel
-    pub seed: u32,        // RNG seed
-    pub background: Vec3, // radiance of rays that escape
+    pub spp: u32,               // jittered samples per pixel
+    pub seed: u32,              // RNG seed
+    pub background: Background, // radiance of rays that escape
+    pub ambient: Vec3,          // ambient radiance for the Phong ambient term
+    pub max_depth: u32,         // mirror and glass bounces followed (0: camera rays only)
+    pub min_weight: f32,        // secondary rays whose weight falls below this are dropped
 }
 
 impl Default for RenderSettings {
     fn default() -> Self {
-        RenderSettings { spp: 1, seed: 0, background: Vec3::ZERO }
+        RenderSettings {
+            spp: 1,
+            seed: 0,
+            background: Background::Constant(Vec3::ZERO),
+            ambient: Vec3::ZERO,
+            max_depth: 5,
+            min_weight: 1e-4,
+        }
     }
 }
 
@@ -84,7 +176,7 @@ impl Default for RenderSettings {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
     pub camera: Camera,
-    pub lights: Vec<PointLight>,
+    pub lights: Vec<Light>,
     pub materials: Vec<Material>,
     pub spheres: Vec<Sphere>,
     pub planes: Vec<Plane>,

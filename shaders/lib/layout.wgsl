@@ -60,16 +60,45 @@ struct Plane {
     pad1: u32,
 }
 
+// flags: MAT_* bits below.
 struct Material {
     albedo: vec3<f32>,
+    flags: u32,
+    specular: vec3<f32>,
+    exponent: f32,
+    ambient: vec3<f32>,
+    ior: f32,
+    mirror: vec3<f32>,
+    checker_scale: f32,
+    absorption: vec3<f32>,
     pad0: u32,
+    checker_color: vec3<f32>,
+    pad1: u32,
 }
 
-struct PointLight {
+const MAT_LIT: u32 = 1u;
+const MAT_GLASS: u32 = 2u;
+const MAT_MIRROR: u32 = 4u;
+const MAT_CHECKER_WORLD: u32 = 8u;
+const MAT_CHECKER_UV: u32 = 16u;
+
+// kind: LIGHT_* below. direction: where the light travels.
+struct Light {
     position: vec3<f32>,
-    pad0: u32,
-    intensity: vec3<f32>, // W/sr
-    pad1: u32,
+    kind: u32,
+    intensity: vec3<f32>,
+    cos_inner: f32,
+    direction: vec3<f32>,
+    cos_outer: f32,
+}
+
+const LIGHT_POINT: u32 = 0u;
+const LIGHT_DIRECTIONAL: u32 = 1u;
+const LIGHT_SPOT: u32 = 2u;
+
+struct PathState {
+    weight: vec3<f32>,
+    pixel: u32,
 }
 
 struct CameraParams {
@@ -87,7 +116,11 @@ struct PassParams {
     count: u32,
     sample: u32,
     seed: u32,
-    first: u32, // first pixel of the tile
+    offset: u32, // queue index of the chunk's first ray
+    depth: u32,
+    max_depth: u32,
+    min_weight: f32,
+    tile_first: u32, // first pixel of the tile
 }
 
 const NO_HIT: u32 = 0xffffffffu;

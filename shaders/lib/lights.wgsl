@@ -1,31 +1,53 @@
-// Point lights: one shadow ray per (pixel, light) slot, slot = pixel * LIGHT_COUNT + light.
+// Direct light: one shadow ray per (ray, light) slot, slot = ray * LIGHT_COUNT + light,
+// carrying the contribution the light makes if nothing blocks it.
 
-fn emit_no_shadow_rays(pixel: u32) {
+fn emit_no_shadow_rays(i: u32) {
     for (var l = 0u; l < LIGHT_COUNT; l += 1u) {
-        let slot = pixel * LIGHT_COUNT + l;
-        shadow_rays[slot] = Ray(vec3<f32>(0.0), 1.0, vec3<f32>(0.0, 0.0, 1.0), 0.0);
+        let slot = i * LIGHT_COUNT + l;
+        shadow_rays[slot] = Ray(vec3<f32>(0.0), 1.0, vec3<f32>(0.0, 0.0, 1.0), 0.0); // empty interval
         shadow_contrib[slot] = vec4<f32>(0.0);
     }
 }
 
-fn shade_lights(pixel: u32, hit: Hit, incoming: vec3<f32>) {
-    let albedo = materials[hit.material].albedo;
-    // Face the normal towards the viewer: both sides of a surface are lit.
-    let n = select(hit.normal, -hit.normal, dot(hit.normal, incoming) > 0.0);
+// Irradiance E at p facing the light (before the cosine), the shadow ray's direction
+// (for point and spot lights unnormalised, so t = 1 is the light) and its tmax.
+struct LightSample {
+    irradiance: vec3<f32>,
+    dir: vec3<f32>,
+    tmax: f32,
+}
+
+fn sample_light(light: Light, p: vec3<f32>) -> LightSample {
+    if light.kind == LIGHT_DIRECTIONAL {
+        return LightSample(light.intensity, -light.direction, MAX_F32);
+    }
+    let to_light = light.position - p;
+    var e = light.intensity / dot(to_light, to_light);
+    if light.kind == LIGHT_SPOT {
+        let cos_axis = dot(-normalize(to_light), light.direction);
+        e *= smoothstep(light.cos_outer, light.cos_inner, cos_axis);
+    }
+    return LightSample(e, to_light, SHADOW_TMAX);
+}
+
+// n: the unit normal on the viewer's side; d: the unit incoming direction.
+fn shade_lights(i: u32, hit: Hit, m: Material, n: vec3<f32>, d: vec3<f32>, weight: vec3<f32>) {
+    let albedo = surface_albedo(m, hit);
     let origin = offset_origin(hit.point, n);
     for (var l = 0u; l < LIGHT_COUNT; l += 1u) {
-        let slot = pixel * LIGHT_COUNT + l;
-        let light = lights[l];
-        let to_light = light.position - hit.point;
-        let dist2 = dot(to_light, to_light);
-        let cos_theta = dot(n, to_light) * inverseSqrt(dist2);
-        if cos_theta <= 0.0 {
-            shadow_rays[slot] = Ray(origin, 1.0, to_light, 0.0); // inactive: tmin > tmax
+        let slot = i * LIGHT_COUNT + l;
+        let s = sample_light(lights[l], hit.point);
+        let wi = normalize(s.dir);
+        let cos_theta = dot(n, wi);
+        if cos_theta <= 0.0 || all(s.irradiance == vec3<f32>(0.0)) {
+            shadow_rays[slot] = Ray(origin, 1.0, wi, 0.0); // empty interval: nothing to test
             shadow_contrib[slot] = vec4<f32>(0.0);
             continue;
         }
-        // Unnormalised direction: t = 1 is the light.
-        shadow_rays[slot] = Ray(origin, 0.0, light.position - origin, SHADOW_TMAX);
-        shadow_contrib[slot] = vec4<f32>(albedo * (1.0 / PI) * light.intensity * (cos_theta / dist2), 0.0);
+        // From the offset origin, t = 1 is still the light for point and spot lights.
+        let dir = select(s.dir + (hit.point - origin), s.dir, lights[l].kind == LIGHT_DIRECTIONAL);
+        shadow_rays[slot] = Ray(origin, 0.0, dir, s.tmax);
+        let brdf = albedo * (1.0 / PI) * cos_theta + phong_specular(m, n, d, wi);
+        shadow_contrib[slot] = vec4<f32>(weight * brdf * s.irradiance, 0.0);
     }
 }
