@@ -1,9 +1,820 @@
-//! Benchmarks behind `raywave bench` (see docs/benchmarks.md).
+//! Benchmarks behind `raywave bench` (see docs/benchmarks.md): closest-hit throughput of
+//! the intersect kernel on generated UV spheres, BVH build time, GPU memory per triangle
+//! and the cold start of `raywave render`. `bench rays --export DIR` writes the meshes,
+//! the rays and raywave's hits as raw little-endian files with a JSON header per ray set,
+//! so that `bench/embree_bench.py` traces exactly the same rays with Embree.
+
+use crate::bvh::{self, BvhPreset};
+use crate::gpu::{Context, ContextOptions, DeviceChoice};
+use crate::layout::{Hit, Ray, NO_HIT};
+use crate::scene::{Camera, Material, Mesh, RenderSettings, Scene};
+use crate::Tracer;
+use anyhow::{bail, ensure, Context as _, Result};
+use glam::Vec3;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
 
 /// Arguments of `raywave bench`.
 #[derive(clap::Args, Debug)]
-pub struct BenchArgs {}
+pub struct BenchArgs {
+    #[command(subcommand)]
+    command: BenchCommand,
+}
 
-pub fn run(_args: &BenchArgs) -> anyhow::Result<()> {
-    anyhow::bail!("not yet written")
+#[derive(clap::Subcommand, Debug)]
+enum BenchCommand {
+    /// Closest-hit throughput (Mrays/s) on UV spheres, coherent and incoherent rays.
+    Rays(RaysArgs),
+    /// BVH build time on the CPU (obvhs build and flattening into the GPU layout).
+    Build(BuildArgs),
+    /// GPU memory of a UV sphere's scene buffers, per triangle.
+    Memory(MemoryArgs),
+    /// Time from process start to written PNG of `raywave render`, cold and warm caches.
+    ColdStart(ColdStartArgs),
+}
+
+/// Options every GPU benchmark takes.
+#[derive(clap::Args, Debug)]
+struct DeviceArgs {
+    /// Device index or part of its name (see `raywave devices`).
+    #[arg(long)]
+    device: Option<DeviceChoice>,
+    /// BVH builder preset.
+    #[arg(long, value_enum, default_value_t = BvhPreset::MediumBuild)]
+    bvh: BvhPreset,
+}
+
+impl DeviceArgs {
+    fn context(&self) -> Result<Context> {
+        Context::new(&ContextOptions { device: self.device.clone().unwrap_or_default(), validation: None })
+            .context("starting Vulkan")
+    }
+}
+
+#[derive(clap::Args, Debug)]
+struct RaysArgs {
+    /// Triangle counts of the UV spheres, comma-separated (each rounded to a UV sphere's count).
+    #[arg(long, value_name = "N,...", value_delimiter = ',', default_values_t = [100_000, 1_000_000])]
+    tris: Vec<usize>,
+    /// Rays per set, rounded to a square image: the pinhole camera has sqrt(rays)^2 pixels.
+    #[arg(long, default_value_t = 1_000_000)]
+    rays: usize,
+    /// Ray sets to trace, comma-separated.
+    #[arg(long, value_name = "SET,...", value_enum, value_delimiter = ',', default_values_t = [RaySet::Coherent, RaySet::Incoherent])]
+    sets: Vec<RaySet>,
+    /// Timed repetitions of each (mesh, ray set).
+    #[arg(long, default_value_t = 5)]
+    reps: usize,
+    /// Seed of the incoherent rays.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write meshes, rays, raywave's hits and figures to this folder (for bench/embree_bench.py).
+    #[arg(long, value_name = "DIR")]
+    export: Option<PathBuf>,
+    #[command(flatten)]
+    gpu: DeviceArgs,
+}
+
+#[derive(clap::Args, Debug)]
+struct BuildArgs {
+    /// Triangle count of the UV sphere.
+    #[arg(long, default_value_t = 1_000_000)]
+    tris: usize,
+    /// Builds to time.
+    #[arg(long, default_value_t = 5)]
+    reps: usize,
+    /// BVH builder preset.
+    #[arg(long, value_enum, default_value_t = BvhPreset::MediumBuild)]
+    bvh: BvhPreset,
+}
+
+#[derive(clap::Args, Debug)]
+struct MemoryArgs {
+    /// Triangle counts of the UV spheres, comma-separated.
+    #[arg(long, value_name = "N,...", value_delimiter = ',', default_values_t = [100_000, 1_000_000])]
+    tris: Vec<usize>,
+    #[command(flatten)]
+    gpu: DeviceArgs,
+}
+
+#[derive(clap::Args, Debug)]
+struct ColdStartArgs {
+    /// Timed runs per cache state.
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+    /// Device index or part of its name, passed on to `raywave render`.
+    #[arg(long)]
+    device: Option<String>,
+}
+
+/// Which rays a set holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum RaySet {
+    /// A pinhole camera's pixel-centre rays, in row order, most of them hitting the sphere.
+    Coherent,
+    /// Random origins on a sphere around the mesh aimed at random points of its bounds.
+    Incoherent,
+}
+
+impl RaySet {
+    fn name(self) -> &'static str {
+        match self {
+            RaySet::Coherent => "coherent",
+            RaySet::Incoherent => "incoherent",
+        }
+    }
+}
+
+pub fn run(args: &BenchArgs) -> Result<()> {
+    match &args.command {
+        BenchCommand::Rays(a) => rays(a),
+        BenchCommand::Build(a) => build(a),
+        BenchCommand::Memory(a) => memory(a),
+        BenchCommand::ColdStart(a) => cold_start(a),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Workload: meshes and rays
+
+/// Radius of the benchmark spheres (centred at the origin).
+const SPHERE_RADIUS: f32 = 1.0;
+/// Distance of the camera and of the incoherent rays' origins from the centre.
+const VIEW_DISTANCE: f32 = 3.0;
+/// tan(vfov / 2) of the coherent camera: the sphere's silhouette (tan 19.5 deg = 0.354)
+/// covers about 90% of the square image.
+const CAMERA_HALF_TAN: f32 = 0.3;
+
+/// A UV sphere of radius `SPHERE_RADIUS` at the origin with about `triangles` triangles:
+/// `stacks` bands of latitude and `slices` of longitude, one vertex at each pole; closed,
+/// counter-clockwise seen from outside. Has `2 slices (stacks - 1)` triangles.
+fn uv_sphere(triangles: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+    let stacks = ((triangles as f64 / 4.0).sqrt().round() as usize).max(2);
+    let slices = ((triangles as f64 / (2.0 * (stacks - 1) as f64)).round() as usize).max(3);
+    let mut positions = vec![Vec3::Y * SPHERE_RADIUS];
+    for k in 1..stacks {
+        let theta = std::f64::consts::PI * k as f64 / stacks as f64;
+        for j in 0..slices {
+            let phi = std::f64::consts::TAU * j as f64 / slices as f64;
+            let p = [theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin()];
+            positions.push(Vec3::from(p.map(|c| c as f32)) * SPHERE_RADIUS);
+        }
+    }
+    positions.push(-Vec3::Y * SPHERE_RADIUS);
+    let south = (positions.len() - 1) as u32;
+    // Vertex j of ring k (1..stacks), wrapping around the seam.
+    let ring = |k: usize, j: usize| (1 + (k - 1) * slices + j % slices) as u32;
+    let mut indices = Vec::with_capacity(2 * slices * (stacks - 1));
+    for j in 0..slices {
+        indices.push([0, ring(1, j + 1), ring(1, j)]);
+    }
+    for k in 1..stacks - 1 {
+        for j in 0..slices {
+            indices.push([ring(k, j), ring(k + 1, j + 1), ring(k + 1, j)]);
+            indices.push([ring(k, j), ring(k, j + 1), ring(k + 1, j + 1)]);
+        }
+    }
+    for j in 0..slices {
+        indices.push([ring(stacks - 1, j), ring(stacks - 1, j + 1), south]);
+    }
+    (positions, indices)
+}
+
+/// A scene holding one mesh and nothing else (no lights): what the tracer needs.
+fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
+    Scene {
+        camera: Camera {
+            eye: Vec3::Z * VIEW_DISTANCE,
+            look_at: Vec3::ZERO,
+            up: Vec3::Y,
+            vfov_degrees: (2.0 * CAMERA_HALF_TAN.atan()).to_degrees(),
+            width: 1000,
+            height: 1000,
+            jitter: false,
+        },
+        lights: vec![],
+        materials: vec![Material::diffuse("grey", Vec3::splat(0.5))],
+        spheres: vec![],
+        planes: vec![],
+        meshes: vec![Mesh { name: "uv sphere".into(), positions, indices, material: 0, source: None }],
+        settings: RenderSettings::default(),
+    }
+}
+
+/// splitmix64 (Steele, Lea, Flood 2014): a small seeded generator for the random rays.
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    fn next_f32(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// Uniform on the unit sphere (Archimedes: z uniform in [-1, 1]).
+    fn on_sphere(&mut self) -> Vec3 {
+        let z = 1.0 - 2.0 * self.next_f32();
+        let phi = std::f32::consts::TAU * self.next_f32();
+        let r = (1.0 - z * z).max(0.0).sqrt();
+        Vec3::new(r * phi.cos(), r * phi.sin(), z)
+    }
+}
+
+/// `side * side` rays, unit directions, t in [0, inf).
+fn make_rays(set: RaySet, side: usize, seed: u64) -> Vec<Ray> {
+    let ray = |origin: Vec3, dir: Vec3| Ray {
+        origin: origin.to_array(),
+        tmin: 0.0,
+        dir: dir.normalize().to_array(),
+        tmax: f32::INFINITY,
+    };
+    match set {
+        RaySet::Coherent => {
+            // Camera on +z looking at the centre; pixel centres, row by row from the top.
+            let eye = Vec3::Z * VIEW_DISTANCE;
+            let (forward, right, up) = (-Vec3::Z, Vec3::X * CAMERA_HALF_TAN, Vec3::Y * CAMERA_HALF_TAN);
+            let mut rays = Vec::with_capacity(side * side);
+            for y in 0..side {
+                for x in 0..side {
+                    let sx = 2.0 * (x as f32 + 0.5) / side as f32 - 1.0;
+                    let sy = 2.0 * (y as f32 + 0.5) / side as f32 - 1.0;
+                    rays.push(ray(eye, forward + sx * right - sy * up));
+                }
+            }
+            rays
+        }
+        RaySet::Incoherent => {
+            // Origins on the sphere of radius VIEW_DISTANCE, targets uniform in the mesh's bounds.
+            let mut rng = SplitMix64(seed);
+            (0..side * side)
+                .map(|_| {
+                    let origin = rng.on_sphere() * VIEW_DISTANCE;
+                    let target = Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * 2.0 - 1.0;
+                    ray(origin, target * SPHERE_RADIUS - origin)
+                })
+                .collect()
+        }
+    }
+}
+
+/// "100k", "1M", "1234": a short label of a requested triangle count.
+fn count_label(n: usize) -> String {
+    if n >= 1_000_000 && n.is_multiple_of(1_000_000) {
+        format!("{}M", n / 1_000_000)
+    } else if n >= 1000 && n.is_multiple_of(1000) {
+        format!("{}k", n / 1000)
+    } else {
+        n.to_string()
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Statistics and output
+
+fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+fn min(values: &[f64]) -> f64 {
+    values.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+fn max(values: &[f64]) -> f64 {
+    values.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+}
+
+fn ms(seconds: f64) -> String {
+    format!("{:.1}", seconds * 1e3)
+}
+
+/// Print a Markdown table.
+fn print_table(header: &[&str], rows: &[Vec<String>]) {
+    println!("| {} |", header.join(" | "));
+    println!("|{}", "---|".repeat(header.len()));
+    for row in rows {
+        println!("| {} |", row.join(" | "));
+    }
+}
+
+/// A preset as the command line spells it ("medium-build").
+fn preset_name(preset: BvhPreset) -> String {
+    use clap::ValueEnum as _;
+    preset.to_possible_value().map_or_else(|| format!("{preset:?}"), |v| v.get_name().to_string())
+}
+
+fn device_line(ctx: &Context) -> String {
+    let info = ctx.info();
+    format!("{} ({}, Vulkan {}, {})", info.name, info.type_name(), info.api_version_string(), info.driver)
+}
+
+/// A JSON string literal.
+fn json_str(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => {
+                let _ = write!(out, "\\u{:04x}", c as u32);
+            }
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+/// A JSON array of numbers (non-finite values as null).
+fn json_nums(values: &[f64]) -> String {
+    let items: Vec<String> =
+        values.iter().map(|v| if v.is_finite() { format!("{v:e}") } else { "null".into() }).collect();
+    format!("[{}]", items.join(", "))
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+fn f32_le(values: impl IntoIterator<Item = f32>) -> Vec<u8> {
+    values.into_iter().flat_map(f32::to_le_bytes).collect()
+}
+
+fn u32_le(values: impl IntoIterator<Item = u32>) -> Vec<u8> {
+    values.into_iter().flat_map(u32::to_le_bytes).collect()
+}
+
+// ---------------------------------------------------------------------------------------
+// bench rays
+
+/// What tracing one ray set `reps` times measured.
+struct Throughput {
+    rays: usize,
+    hits: Vec<Hit>,      // closest hits of the last repetition
+    first_dispatch: f64, // seconds: a 1024-ray trace before timing, where lavapipe JIT-compiles
+    device: Vec<f64>,    // seconds per repetition: device time of the intersect dispatch alone
+    wall: Vec<f64>,      // seconds per repetition: trace_timed's wall time (upload, dispatch, readback)
+}
+
+impl Throughput {
+    fn hit_count(&self) -> usize {
+        self.hits.iter().filter(|h| h.is_hit()).count()
+    }
+
+    fn mrays(&self, seconds: f64) -> f64 {
+        self.rays as f64 / seconds / 1e6
+    }
+}
+
+fn measure(tracer: &Tracer, rays: &[Ray], reps: usize) -> Result<Throughput> {
+    let start = Instant::now();
+    tracer.trace_timed(&rays[..rays.len().min(1024)])?;
+    let first_dispatch = start.elapsed().as_secs_f64();
+    let (mut device, mut wall, mut hits) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..reps {
+        let start = Instant::now();
+        let (h, time) = tracer.trace_timed(rays)?;
+        wall.push(start.elapsed().as_secs_f64());
+        device.push(time.as_secs_f64());
+        hits = h;
+    }
+    Ok(Throughput { rays: rays.len(), hits, first_dispatch, device, wall })
+}
+
+/// The triangles and vertices of a mesh as exported.
+struct ExportedMesh {
+    name: String,  // "sphere-<requested triangles>": the prefix of its files and of its ray sets
+    label: String, // "100k tris"
+    triangles: usize,
+    vertices: usize,
+    vertices_file: String,
+    indices_file: String,
+}
+
+fn export_mesh(dir: &Path, requested: usize, scene: &Scene) -> Result<ExportedMesh> {
+    let mesh = &scene.meshes[0];
+    let name = format!("sphere-{requested}");
+    let exported = ExportedMesh {
+        label: format!("{} tris", count_label(requested)),
+        triangles: mesh.indices.len(),
+        vertices: mesh.positions.len(),
+        vertices_file: format!("{name}.vertices.f32"),
+        indices_file: format!("{name}.indices.u32"),
+        name,
+    };
+    write_file(&dir.join(&exported.vertices_file), &f32_le(mesh.positions.iter().flat_map(|p| p.to_array())))?;
+    write_file(&dir.join(&exported.indices_file), &u32_le(mesh.indices.iter().flatten().copied()))?;
+    Ok(exported)
+}
+
+/// Write a ray set, raywave's hits and figures, and the JSON header that names them all.
+fn export_set(
+    dir: &Path,
+    mesh: &ExportedMesh,
+    set: RaySet,
+    rays: &[Ray],
+    result: &Throughput,
+    ctx: &Context,
+    preset: BvhPreset,
+) -> Result<()> {
+    let set_name = format!("{}-{}", mesh.name, set.name());
+    let label = format!("{}, {}", mesh.label, set.name());
+    let rays_file = format!("{set_name}.rays.f32");
+    let prim_file = format!("{set_name}.raywave-prim.u32");
+    let t_file = format!("{set_name}.raywave-t.f32");
+    write_file(&dir.join(&rays_file), &f32_le(rays.iter().flat_map(|r| r.origin.into_iter().chain(r.dir))))?;
+    write_file(&dir.join(&prim_file), &u32_le(result.hits.iter().map(|h| if h.is_hit() { h.prim } else { NO_HIT })))?;
+    write_file(&dir.join(&t_file), &f32_le(result.hits.iter().map(|h| if h.is_hit() { h.t } else { f32::INFINITY })))?;
+    let info = ctx.info();
+    let (device, wall) = (&result.device, &result.wall);
+    let header = format!(
+        r#"{{
+  "format": "raywave-bench 1",
+  "set": {set},
+  "label": {label},
+  "mesh": {{
+    "triangles": {tris},
+    "vertices": {verts},
+    "vertices_file": {vfile},
+    "indices_file": {ifile},
+    "layout": "vertices: x y z f32 little-endian per vertex; indices: 3 u32 little-endian per triangle, counter-clockwise seen from outside"
+  }},
+  "rays": {{
+    "count": {count},
+    "file": {rfile},
+    "layout": "origin x y z, dir x y z: 6 f32 little-endian per ray, dir unit length",
+    "tmin": 0.0,
+    "tmax": "inf"
+  }},
+  "raywave": {{
+    "device": {dev},
+    "driver": {driver},
+    "bvh": {bvh},
+    "hits": {hits},
+    "prim_file": {prim_file},
+    "t_file": {t_file},
+    "hits_layout": "prim: u32 little-endian per ray, triangle index of the closest hit, 4294967295 on a miss; t: f32 little-endian per ray, inf on a miss",
+    "first_dispatch_seconds": {first:e},
+    "device_seconds": {dev_s},
+    "wall_seconds": {wall_s},
+    "device_mrays_median": {dmed:.4},
+    "device_mrays_min": {dmin:.4},
+    "device_mrays_max": {dmax:.4},
+    "wall_mrays_median": {wmed:.4}
+  }}
+}}
+"#,
+        set = json_str(&set_name),
+        label = json_str(&label),
+        tris = mesh.triangles,
+        verts = mesh.vertices,
+        vfile = json_str(&mesh.vertices_file),
+        ifile = json_str(&mesh.indices_file),
+        count = rays.len(),
+        rfile = json_str(&rays_file),
+        dev = json_str(&info.name),
+        driver = json_str(&info.driver),
+        bvh = json_str(&preset_name(preset)),
+        hits = result.hit_count(),
+        prim_file = json_str(&prim_file),
+        t_file = json_str(&t_file),
+        first = result.first_dispatch,
+        dev_s = json_nums(device),
+        wall_s = json_nums(wall),
+        dmed = result.mrays(median(device)),
+        dmin = result.mrays(max(device)),
+        dmax = result.mrays(min(device)),
+        wmed = result.mrays(median(wall)),
+    );
+    write_file(&dir.join(format!("{set_name}.json")), header.as_bytes())
+}
+
+fn rays(args: &RaysArgs) -> Result<()> {
+    ensure!(args.reps >= 1, "--reps must be at least 1");
+    ensure!(!args.tris.is_empty() && args.tris.iter().all(|&n| n >= 8), "--tris: each count must be at least 8");
+    let side = (args.rays as f64).sqrt().round() as usize;
+    ensure!(side >= 1, "--rays must be at least 1");
+    if let Some(dir) = &args.export {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let ctx = args.gpu.context()?;
+    println!("device: {}", device_line(&ctx));
+    let ray_sets: Vec<(RaySet, Vec<Ray>)> = args.sets.iter().map(|&s| (s, make_rays(s, side, args.seed))).collect();
+    let mut rows = Vec::new();
+    for &requested in &args.tris {
+        let (positions, indices) = uv_sphere(requested);
+        let scene = mesh_scene(positions, indices);
+        let tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
+        let exported = args.export.as_deref().map(|dir| export_mesh(dir, requested, &scene)).transpose()?;
+        for (set, rays) in &ray_sets {
+            eprintln!("tracing {} rays ({}) at {} triangles", rays.len(), set.name(), scene.triangle_count());
+            let result = measure(&tracer, rays, args.reps)?;
+            let label = format!("{} tris, {}", count_label(requested), set.name());
+            if let (Some(dir), Some(mesh)) = (&args.export, &exported) {
+                export_set(dir, mesh, *set, rays, &result, &ctx, args.gpu.bvh)?;
+            }
+            let (device, wall) = (&result.device, &result.wall);
+            rows.push(vec![
+                label,
+                scene.triangle_count().to_string(),
+                rays.len().to_string(),
+                format!("{:.3}", result.hit_count() as f64 / rays.len() as f64),
+                format!("{:.2}", result.mrays(median(device))),
+                format!("{:.2}", result.mrays(max(device))),
+                format!("{:.2}", result.mrays(min(device))),
+                format!("{:.2}", result.mrays(median(wall))),
+                ms(result.first_dispatch),
+            ]);
+        }
+    }
+    println!();
+    println!("Closest-hit throughput, {} timed reps per set, BVH {}", args.reps, preset_name(args.gpu.bvh));
+    println!();
+    print_table(
+        &[
+            "mesh, rays",
+            "triangles",
+            "rays",
+            "hit fraction",
+            "device Mrays/s median", // rays / device time of the intersect dispatch
+            "device min",
+            "device max",
+            "wall Mrays/s median", // rays / (ray upload + dispatch + hit readback)
+            "first dispatch ms",   // a 1024-ray trace before timing: lavapipe compiles here
+        ],
+        &rows,
+    );
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// bench build
+
+fn triangle_boxes(scene: &Scene) -> Vec<([f32; 3], [f32; 3])> {
+    let mesh = &scene.meshes[0];
+    mesh.indices
+        .iter()
+        .map(|idx| {
+            let [a, b, c] = idx.map(|i| mesh.positions[i as usize]);
+            (a.min(b).min(c).to_array(), a.max(b).max(c).to_array())
+        })
+        .collect()
+}
+
+fn build(args: &BuildArgs) -> Result<()> {
+    ensure!(args.reps >= 1, "--reps must be at least 1");
+    ensure!(args.tris >= 8, "--tris must be at least 8");
+    let (positions, indices) = uv_sphere(args.tris);
+    let scene = mesh_scene(positions, indices);
+    let boxes = triangle_boxes(&scene);
+    let mut times = Vec::new();
+    let mut last = None;
+    for _ in 0..args.reps {
+        let flat = bvh::build(&boxes, args.bvh);
+        times.push(flat.build_time.as_secs_f64()); // obvhs build + flattening, single thread
+        last = Some(flat);
+    }
+    let Some(flat) = last else { bail!("no build ran") };
+    println!("BVH build ({}, obvhs single-threaded, {} builds)", preset_name(args.bvh), args.reps);
+    println!();
+    print_table(
+        &["triangles", "median ms", "min ms", "max ms", "inner nodes", "depth", "Mtris/s (median)"],
+        &[vec![
+            boxes.len().to_string(),
+            ms(median(&times)),
+            ms(min(&times)),
+            ms(max(&times)),
+            flat.nodes.len().to_string(),
+            flat.depth.to_string(),
+            format!("{:.2}", boxes.len() as f64 / median(&times) / 1e6),
+        ]],
+    );
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// bench memory
+
+fn memory(args: &MemoryArgs) -> Result<()> {
+    ensure!(!args.tris.is_empty() && args.tris.iter().all(|&n| n >= 8), "--tris: each count must be at least 8");
+    let ctx = args.gpu.context()?;
+    println!("device: {}", device_line(&ctx));
+    let mut rows = Vec::new();
+    for &requested in &args.tris {
+        let (positions, indices) = uv_sphere(requested);
+        let scene = mesh_scene(positions, indices);
+        let tris = scene.triangle_count() as f64;
+        let before = ctx.allocated_bytes();
+        let start = Instant::now();
+        let tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
+        let setup = start.elapsed().as_secs_f64();
+        // The scene's buffers as raywave sizes them, and what the allocator handed out for
+        // them (with its alignment), both while only the tracer is alive.
+        let scene_bytes = tracer.scene_bytes();
+        let allocated = ctx.allocated_bytes().saturating_sub(before);
+        rows.push(vec![
+            scene.triangle_count().to_string(),
+            format!("{scene_bytes} ({:.2} MiB)", scene_bytes as f64 / 1048576.0),
+            format!("{:.2}", scene_bytes as f64 / tris),
+            format!("{allocated} ({:.2} MiB)", allocated as f64 / 1048576.0),
+            format!("{:.2}", allocated as f64 / tris),
+            ms(setup),
+            ms(tracer.bvh_build.as_secs_f64()),
+            ms(tracer.compile.total().as_secs_f64()),
+        ]);
+    }
+    println!();
+    println!("GPU memory of the scene (BVH nodes 64 B each, triangles 48 B each), BVH {}", preset_name(args.gpu.bvh));
+    println!();
+    print_table(
+        &[
+            "triangles",
+            "scene_bytes", // Tracer::scene_bytes(): sum of the scene buffers' sizes
+            "B/tri",
+            "allocator bytes", // growth of ctx.allocated_bytes() across Tracer::new
+            "B/tri",
+            "Tracer::new ms", // BVH build + upload + kernel compile
+            "of which BVH ms",
+            "of which compile ms",
+        ],
+        &rows,
+    );
+    println!();
+    println!("Tracing also holds 80 B per ray in flight (32 B ray + 48 B hit), at most 2^21 rays per submission.");
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// bench cold-start
+
+/// A temporary folder removed on drop.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new(tag: &str) -> Result<TempDir> {
+        let path = std::env::temp_dir().join(format!("raywave-bench-{tag}-{}", std::process::id()));
+        if path.exists() {
+            std::fs::remove_dir_all(&path).with_context(|| format!("removing {}", path.display()))?;
+        }
+        std::fs::create_dir_all(&path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(TempDir(path))
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if let Err(e) = std::fs::remove_dir_all(&self.0) {
+            eprintln!("warning: could not remove {}: {e}", self.0.display());
+        }
+    }
+}
+
+/// Seconds from spawning `raywave render` (640x480, 1 spp, default scene) to its exit with
+/// the PNG written. `cache` becomes XDG_CACHE_HOME (raywave's SPIR-V cache) and holds
+/// Mesa's shader cache; `no_cache` sets RAYWAVE_NO_CACHE=1.
+fn timed_render(exe: &Path, png: &Path, cache: &Path, no_cache: bool, device: Option<&str>) -> Result<f64> {
+    if png.exists() {
+        std::fs::remove_file(png).with_context(|| format!("removing {}", png.display()))?;
+    }
+    let mut cmd = Command::new(exe);
+    cmd.arg("render").arg("-o").arg(png);
+    cmd.args(["--width", "640", "--height", "480", "--spp", "1", "--quiet"]);
+    if let Some(d) = device {
+        cmd.args(["--device", d]);
+    }
+    cmd.env("XDG_CACHE_HOME", cache).env("MESA_SHADER_CACHE_DIR", cache.join("mesa"));
+    if no_cache {
+        cmd.env("RAYWAVE_NO_CACHE", "1");
+    } else {
+        cmd.env_remove("RAYWAVE_NO_CACHE");
+    }
+    let start = Instant::now();
+    let output = cmd.output().with_context(|| format!("running {}", exe.display()))?;
+    let elapsed = start.elapsed().as_secs_f64();
+    if !output.status.success() {
+        bail!("`raywave render` failed ({}): {}", output.status, String::from_utf8_lossy(&output.stderr).trim());
+    }
+    ensure!(png.is_file(), "`raywave render` exited without writing {}", png.display());
+    Ok(elapsed)
+}
+
+fn cold_start(args: &ColdStartArgs) -> Result<()> {
+    ensure!(args.runs >= 1, "--runs must be at least 1");
+    let exe = std::env::current_exe().context("finding the raywave executable")?;
+    let tmp = TempDir::new("cold-start")?;
+    let png = tmp.0.join("cold-start.png");
+    let device = args.device.as_deref();
+    // Cold: no raywave SPIR-V cache, an empty Mesa shader cache each run.
+    let mut cold = Vec::new();
+    for i in 0..args.runs {
+        let cache = tmp.0.join(format!("cold-{i}"));
+        cold.push(timed_render(&exe, &png, &cache, true, device)?);
+    }
+    // Warm: both caches filled by one untimed run, then reused.
+    let warm_cache = tmp.0.join("warm");
+    timed_render(&exe, &png, &warm_cache, false, device)?;
+    let mut warm = Vec::new();
+    for _ in 0..args.runs {
+        warm.push(timed_render(&exe, &png, &warm_cache, false, device)?);
+    }
+    println!(
+        "Cold start: `raywave render -o X.png --width 640 --height 480 --spp 1` (default scene), {} runs each",
+        args.runs
+    );
+    println!();
+    let row = |name: &str, t: &[f64]| vec![name.to_string(), ms(median(t)), ms(min(t)), ms(max(t))];
+    print_table(
+        &["caches", "median ms", "min ms", "max ms"], // process spawn to exit, PNG written
+        &[
+            row("cold (RAYWAVE_NO_CACHE=1, empty Mesa cache)", &cold),
+            row("warm (SPIR-V and Mesa caches filled)", &warm),
+        ],
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashMap;
+
+    #[test]
+    fn uv_sphere_is_closed_and_outward() {
+        for target in [8, 100, 1000, 100_000] {
+            let (positions, indices) = uv_sphere(target);
+            assert!((indices.len() as f64 / target as f64 - 1.0).abs() < 0.2, "{target}: {}", indices.len());
+            // Closed and consistently oriented: each directed edge once, and its reverse once.
+            let mut edges = HashMap::new();
+            for t in &indices {
+                for k in 0..3 {
+                    *edges.entry((t[k], t[(k + 1) % 3])).or_insert(0) += 1;
+                }
+            }
+            assert!(edges.iter().all(|(&(a, b), &n)| n == 1 && edges.get(&(b, a)) == Some(&1)));
+            // Outward: positive signed volume, close to the sphere's.
+            let volume: f64 = indices
+                .iter()
+                .map(|t| {
+                    let [a, b, c] = t.map(|i| positions[i as usize].as_dvec3());
+                    a.dot(b.cross(c)) / 6.0
+                })
+                .sum();
+            assert!(volume > 0.0);
+            if target >= 1000 {
+                assert!((volume / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.05);
+            }
+        }
+    }
+
+    #[test]
+    fn coherent_rays_mostly_hit_the_sphere() {
+        let rays = make_rays(RaySet::Coherent, 100, 0);
+        assert_eq!(rays.len(), 10_000);
+        let hits = rays
+            .iter()
+            .filter(|r| {
+                // Distance of the centre from the ray's line below the radius.
+                let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
+                (o - d * o.dot(d)).length() < SPHERE_RADIUS
+            })
+            .count();
+        assert!((0.85..0.95).contains(&(hits as f64 / 1e4)), "{hits}");
+    }
+
+    #[test]
+    fn incoherent_rays_are_seeded_and_aim_inside_the_bounds() {
+        let a = make_rays(RaySet::Incoherent, 30, 7);
+        assert_eq!(a, make_rays(RaySet::Incoherent, 30, 7));
+        assert_ne!(a, make_rays(RaySet::Incoherent, 30, 8));
+        for r in &a {
+            let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
+            assert!((o.length() - VIEW_DISTANCE).abs() < 1e-4);
+            assert!((d.length() - 1.0).abs() < 1e-5);
+            assert!(o.dot(d) < 0.0, "aimed inwards");
+        }
+    }
+
+    #[test]
+    fn medians_and_labels() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert_eq!(count_label(100_000), "100k");
+        assert_eq!(count_label(1_000_000), "1M");
+        assert_eq!(count_label(1234), "1234");
+        assert_eq!(json_str("a\"b\\c\n"), r#""a\"b\\c\u000a""#);
+    }
 }
