@@ -53,6 +53,13 @@ struct RenderArgs {
     /// BVH builder preset.
     #[arg(long, value_enum, default_value_t = BvhPreset::MediumBuild)]
     bvh: BvhPreset,
+    /// Mirror and glass bounces followed (default: the scene's, else 5).
+    #[arg(long)]
+    max_depth: Option<u32>,
+    /// Secondary rays whose weight (largest channel) falls below this are dropped
+    /// (default: the scene's, else 1e-4).
+    #[arg(long)]
+    min_weight: Option<f32>,
     /// No progress bar or summary.
     #[arg(short, long)]
     quiet: bool,
@@ -156,6 +163,11 @@ fn render(args: RenderArgs) -> Result<()> {
     options.width = args.width.unwrap_or(options.width);
     options.height = args.height.unwrap_or(options.height);
     options.preset = args.bvh;
+    options.max_depth = args.max_depth.unwrap_or(options.max_depth);
+    options.min_weight = args.min_weight.unwrap_or(options.min_weight);
+    if !(0.0..1.0).contains(&options.min_weight) {
+        bail!("--min-weight must be in [0, 1)");
+    }
     if options.spp == 0 || options.width == 0 || options.height == 0 {
         bail!("--spp, --width and --height must be at least 1");
     }
@@ -189,13 +201,15 @@ fn render(args: RenderArgs) -> Result<()> {
             info.name
         );
         println!(
-            "  BVH build {} | shader compile {} ({} cached) + pipelines {} | trace {} | {} rays, {:.2} Mrays/s",
+            "  BVH build {} | shader compile {} ({} cached) + pipelines {} | trace {} | {} rays ({} secondary, depth {}), {:.2} Mrays/s",
             ms(stats.bvh_build),
             ms(stats.compile.compose_and_translate),
             stats.compile.cache_hits,
             ms(stats.compile.pipeline_create),
             ms(stats.trace),
             stats.rays,
+            stats.secondary_rays,
+            stats.deepest,
             stats.mrays_per_second()
         );
         println!(

@@ -24,8 +24,9 @@ pub struct RenderOptions {
     pub width: u32,  // image width in pixels
     pub height: u32, // image height in pixels
     pub preset: BvhPreset,
-    pub max_depth: u32,  // mirror and glass bounces followed
-    pub min_weight: f32, // secondary rays of a lower weight are dropped
+    pub max_depth: u32,   // mirror and glass bounces followed
+    pub min_weight: f32,  // secondary rays of a lower weight are dropped
+    pub tile_pixels: u32, // pixels per tile (0: as many as the device's buffer range allows)
     /// Called after each sample pass of each tile with (passes done, passes in all).
     pub progress: Option<fn(u64, u64)>,
 }
@@ -40,6 +41,7 @@ impl RenderOptions {
             preset: BvhPreset::default(),
             max_depth: scene.settings.max_depth,
             min_weight: scene.settings.min_weight,
+            tile_pixels: 0,
             progress: None,
         }
     }
@@ -141,11 +143,16 @@ impl Renderer {
         let lights = self.scene.features.lights;
         let sh = &self.scene.features.shading;
         let spawns = options.max_depth > 0 && (sh.mirror || sh.glass);
-        let tile = tile_pixels(ctx, pixels, lights) as usize;
+        let mut tile = tile_pixels(ctx, pixels, lights) as usize;
+        if options.tile_pixels > 0 {
+            tile = tile.min(options.tile_pixels.max(2) as usize);
+        }
         // A chunk's children (at most two a ray) must fit in one level's queue.
         let chunk = if spawns { tile.div_ceil(2) } else { tile };
         let slots = chunk * lights as usize;
         let children = if spawns { 2 * chunk } else { 0 };
+        // Every level's queue holds a tile of camera rays, or all the children of a chunk.
+        let capacity = tile.max(children);
 
         let camera: Buffer<CameraParams> =
             Buffer::from_slice(ctx, &[camera_params(&self.camera_scene, w, h)], "camera")?;
@@ -163,8 +170,8 @@ impl Renderer {
         let mut queue_count = Buffer::<u32>::new(ctx, 1, "queue_count")?;
         let new_level = |d: usize| -> Result<Level> {
             Ok(Level {
-                rays: Buffer::new(ctx, tile, &format!("queue {d} rays"))?,
-                paths: Buffer::new(ctx, tile, &format!("queue {d} paths"))?,
+                rays: Buffer::new(ctx, capacity, &format!("queue {d} rays"))?,
+                paths: Buffer::new(ctx, capacity, &format!("queue {d} paths"))?,
             })
         };
         let mut levels = vec![new_level(0)?];
