@@ -33,6 +33,34 @@ enum BenchCommand {
     Memory(MemoryArgs),
     /// Time from process start to written PNG of `raywave render`, cold and warm caches.
     ColdStart(ColdStartArgs),
+    /// The Whitted scene at several spp and depths: time, rays per second, queue memory.
+    Whitted(WhittedArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct WhittedArgs {
+    /// Scene to render (the classic Whitted scene by default).
+    #[arg(long, default_value = "scenes/whitted.toml")]
+    scene: PathBuf,
+    /// Samples per pixel, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1, 4, 16])]
+    spp: Vec<u32>,
+    /// Recursion depths, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [1, 3, 10])]
+    depths: Vec<u32>,
+    /// Image size.
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    /// Timed repetitions of each setting (after one untimed warm-up render).
+    #[arg(long, default_value_t = 3)]
+    reps: usize,
+    /// Also report the queue memory of a 1920x1080 render at the deepest depth.
+    #[arg(long, default_value_t = true)]
+    hd_memory: bool,
+    #[command(flatten)]
+    gpu: DeviceArgs,
 }
 
 /// Options every GPU benchmark takes.
@@ -133,7 +161,56 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Build(a) => build(a),
         BenchCommand::Memory(a) => memory(a),
         BenchCommand::ColdStart(a) => cold_start(a),
+        BenchCommand::Whitted(a) => whitted(a),
     }
+}
+
+/// Median render time of the Whitted scene per (spp, depth), with rays per second from
+/// the render's own count (camera, secondary and shadow-ray slots) and device time.
+fn whitted(args: &WhittedArgs) -> Result<()> {
+    let ctx = args.gpu.context()?;
+    let scene = crate::scene::load_scene(&args.scene)?;
+    let mut renderer = crate::render::Renderer::new(&ctx, &scene, args.gpu.bvh)?;
+    println!("{} at {}x{} on {}", args.scene.display(), args.width, args.height, ctx.info().name);
+    println!("| spp | depth | median s | min s | rays | secondary | Mrays/s | queues MiB |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for &spp in &args.spp {
+        for &depth in &args.depths {
+            let mut options = crate::render::RenderOptions::from_scene(&scene);
+            (options.width, options.height, options.spp, options.max_depth) = (args.width, args.height, spp, depth);
+            renderer.render(&options)?; // warm-up: the driver compiles at the first dispatch
+            let mut times = Vec::new();
+            let mut last = None;
+            for _ in 0..args.reps.max(1) {
+                let (_, stats) = renderer.render(&options)?;
+                times.push(stats.trace.as_secs_f64());
+                last = Some(stats);
+            }
+            let stats = last.expect("at least one rep");
+            let med = median(&times);
+            println!(
+                "| {spp} | {depth} | {med:.3} | {:.3} | {} | {} | {:.2} | {:.1} |",
+                times.iter().cloned().fold(f64::INFINITY, f64::min),
+                stats.rays,
+                stats.secondary_rays,
+                stats.rays as f64 / med / 1e6,
+                stats.working_bytes as f64 / 1048576.0
+            );
+        }
+    }
+    if args.hd_memory {
+        let depth = args.depths.iter().copied().max().unwrap_or(10);
+        let mut options = crate::render::RenderOptions::from_scene(&scene);
+        (options.width, options.height, options.spp, options.max_depth) = (1920, 1080, 1, depth);
+        let (_, stats) = renderer.render(&options)?;
+        println!(
+            "1920x1080, depth {depth}, 1 spp: queues {:.1} MiB (deepest level reached {}), trace {:.3} s",
+            stats.working_bytes as f64 / 1048576.0,
+            stats.deepest,
+            stats.trace.as_secs_f64()
+        );
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------

@@ -86,12 +86,21 @@ struct Level {
     paths: Buffer<PathState>,
 }
 
-/// The most pixels one tile holds: queues of one tile stay inside the device's
-/// maximum storage-buffer range (128 MiB on lavapipe).
-fn tile_pixels(ctx: &Context, pixels: u32, lights: u32) -> u32 {
+/// Device memory the queues of one tile may take; deep ray trees get smaller tiles.
+const QUEUE_BUDGET: u64 = 256 << 20;
+
+/// The most pixels one tile holds: every queue of a tile stays inside the device's maximum
+/// storage-buffer range (128 MiB on lavapipe), and all of them together inside
+/// `QUEUE_BUDGET` with (levels) ray-tree levels.
+fn tile_pixels(ctx: &Context, pixels: u32, lights: u32, levels: u32) -> u32 {
     let range = ctx.info().max_storage_buffer_range as u64;
     let widest = (size_of::<Hit>() as u64).max(size_of::<Ray>() as u64 * lights.max(1) as u64);
-    (range / widest).min(1 << 20).min(pixels as u64).max(1) as u32
+    let level = (size_of::<Ray>() + size_of::<PathState>()) as u64;
+    // Per pixel of a tile: its queue entry at each level, the accumulator, and per ray of
+    // a (half-tile) chunk: hit, contribution, child slots and counts, shadow-ray slots.
+    let per_chunk_ray = size_of::<Hit>() as u64 + 16 + 8 + 2 * level + lights as u64 * (size_of::<Ray>() as u64 + 20);
+    let per_pixel = levels as u64 * level + 16 + per_chunk_ray / 2;
+    (range / widest).min(QUEUE_BUDGET / per_pixel).min(1 << 20).min(pixels as u64).max(1) as u32
 }
 
 impl Renderer {
@@ -143,7 +152,8 @@ impl Renderer {
         let lights = self.scene.features.lights;
         let sh = &self.scene.features.shading;
         let spawns = options.max_depth > 0 && (sh.mirror || sh.glass);
-        let mut tile = tile_pixels(ctx, pixels, lights) as usize;
+        let levels = if spawns { options.max_depth + 1 } else { 1 };
+        let mut tile = tile_pixels(ctx, pixels, lights, levels) as usize;
         if options.tile_pixels > 0 {
             tile = tile.min(options.tile_pixels.max(2) as usize);
         }
