@@ -60,6 +60,9 @@ struct RenderArgs {
     /// (default: the scene's, else 1e-4).
     #[arg(long)]
     min_weight: Option<f32>,
+    /// Tone mapping of PNG output (EXR keeps linear radiance).
+    #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
+    tonemap: raywave::output::ToneMap,
     /// No progress bar or summary.
     #[arg(short, long)]
     quiet: bool,
@@ -189,7 +192,7 @@ fn render(args: RenderArgs) -> Result<()> {
     options.progress = Some(progress);
     let (image, stats) = renderer.render(&options)?;
     bar.finish_and_clear();
-    raywave::output::save(&image, &args.output)?;
+    raywave::output::save_with(&image, &args.output, args.tonemap)?;
     if !args.quiet {
         let info = ctx.info();
         println!(

@@ -29,9 +29,37 @@ pub fn linear_to_srgb(x: f32) -> f32 {
     }
 }
 
-/// 8-bit sRGB RGB bytes of an image (clamp tone mapping).
+/// How linear radiance becomes display values in [0, 1] before sRGB encoding (PNG only;
+/// EXR keeps linear radiance).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum ToneMap {
+    /// Values above 1 are clipped.
+    #[default]
+    Clamp,
+    /// The ACES filmic curve fitted by Narkowicz (2015): a soft shoulder instead of clipping.
+    Filmic,
+}
+
+impl ToneMap {
+    pub fn apply(self, x: f32) -> f32 {
+        match self {
+            ToneMap::Clamp => x,
+            ToneMap::Filmic => {
+                let x = x.max(0.0);
+                (x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14)
+            }
+        }
+    }
+}
+
+/// 8-bit sRGB RGB bytes of an image, clamp tone mapping.
 pub fn to_srgb8(image: &Image) -> Vec<u8> {
-    image.pixels.iter().flat_map(|p| p.map(|c| (linear_to_srgb(c) * 255.0 + 0.5) as u8)).collect()
+    to_srgb8_with(image, ToneMap::Clamp)
+}
+
+/// 8-bit sRGB RGB bytes of an image with the given tone mapping.
+pub fn to_srgb8_with(image: &Image, tone: ToneMap) -> Vec<u8> {
+    image.pixels.iter().flat_map(|p| p.map(|c| (linear_to_srgb(tone.apply(c)) * 255.0 + 0.5) as u8)).collect()
 }
 
 /// Write `bytes` to `path` through a temporary file in the same directory and a rename.
@@ -74,14 +102,19 @@ impl Format {
     }
 }
 
-/// Encode and write an image: PNG as sRGB 8-bit, EXR as linear f32 RGB.
+/// Encode and write an image: PNG as sRGB 8-bit (clamped), EXR as linear f32 RGB.
 pub fn save(image: &Image, path: &Path) -> Result<()> {
+    save_with(image, path, ToneMap::Clamp)
+}
+
+/// `save` with a tone mapping for PNG output.
+pub fn save_with(image: &Image, path: &Path, tone: ToneMap) -> Result<()> {
     let format = Format::from_path(path)?;
     let image_err = |e: image::ImageError| Error::Image { path: path.into(), msg: e.to_string() };
     let mut bytes = std::io::Cursor::new(Vec::new());
     match format {
         Format::Png => {
-            let buf = image::RgbImage::from_raw(image.width, image.height, to_srgb8(image))
+            let buf = image::RgbImage::from_raw(image.width, image.height, to_srgb8_with(image, tone))
                 .expect("pixel count matches the size");
             buf.write_to(&mut bytes, image::ImageFormat::Png).map_err(image_err)?;
         }
@@ -126,6 +159,19 @@ mod tests {
             .collect();
         assert!(leftovers.is_empty());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn filmic_curve_is_monotone_and_soft() {
+        let f = |x| ToneMap::Filmic.apply(x);
+        assert_eq!(f(0.0), 0.0);
+        let mut last = 0.0;
+        for i in 1..1000 {
+            let y = f(i as f32 * 0.05);
+            assert!(y > last && y < 1.05, "monotone, bounded: f({}) = {y}", i as f32 * 0.05);
+            last = y;
+        }
+        assert!(f(1.0) < 1.0 && f(1.0) > 0.7, "no clipping at 1: {}", f(1.0));
     }
 
     #[test]
