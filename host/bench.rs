@@ -275,7 +275,8 @@ fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
         materials: vec![Material::diffuse("grey", Vec3::splat(0.5))],
         spheres: vec![],
         planes: vec![],
-        meshes: vec![Mesh { name: "uv sphere".into(), positions, indices, material: 0, source: None }],
+        meshes: vec![Mesh::new("uv sphere", positions, indices, 0)],
+        textures: Vec::new(),
         settings: RenderSettings::default(),
     }
 }

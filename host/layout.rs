@@ -124,20 +124,44 @@ pub const MAT_CHECKER_UV: u32 = 16;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Material {
-    pub albedo: [f32; 3],     // Lambertian reflectance, linear RGB
-    pub flags: u32,           // MAT_* bits
-    pub specular: [f32; 3],   // Phong ks
-    pub exponent: f32,        // Phong n
-    pub ambient: [f32; 3],    // Phong ka (times the scene's ambient radiance)
-    pub ior: f32,             // index of refraction (MAT_GLASS)
-    pub mirror: [f32; 3],     // mirror reflectance (MAT_MIRROR)
-    pub checker_scale: f32,   // checker squares per unit
-    pub absorption: [f32; 3], // Beer-Lambert coefficient per unit length inside glass
-    pub pad0: u32,
+    pub albedo: [f32; 3],        // Lambertian reflectance, linear RGB
+    pub flags: u32,              // MAT_* bits
+    pub specular: [f32; 3],      // Phong ks
+    pub exponent: f32,           // Phong n
+    pub ambient: [f32; 3],       // Phong ka (times the scene's ambient radiance)
+    pub ior: f32,                // index of refraction (MAT_GLASS)
+    pub mirror: [f32; 3],        // mirror reflectance (MAT_MIRROR)
+    pub checker_scale: f32,      // checker squares per unit
+    pub absorption: [f32; 3],    // Beer-Lambert coefficient per unit length inside glass
+    pub texture: u32,            // index into the texture table multiplying the albedo, or NO_TEXTURE
     pub checker_color: [f32; 3], // the checker's second albedo
     pub pad1: u32,
 }
 const _: () = assert!(size_of::<Material>() == 96);
+
+/// `Material::texture` of an untextured material; `object_uv_base` of a mesh without (u, v).
+pub const NO_TEXTURE: u32 = u32::MAX;
+
+/// Where a texture's texels start in the texel buffer, and its size. repr(C), Pod, 16 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct TextureInfo {
+    pub offset: u32, // index of the first texel (rows top to bottom, linear RGBA f32)
+    pub width: u32,
+    pub height: u32,
+    pub pad0: u32,
+}
+const _: () = assert!(size_of::<TextureInfo>() == 16);
+
+/// Texture coordinates of a triangle's three vertices. repr(C), Pod, 24 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct TriangleUv {
+    pub uv0: [f32; 2],
+    pub uv1: [f32; 2],
+    pub uv2: [f32; 2],
+}
+const _: () = assert!(size_of::<TriangleUv>() == 24);
 
 /// `Light::kind` of a point light.
 pub const LIGHT_POINT: u32 = 0;
@@ -229,10 +253,12 @@ pub fn shared_structs() -> Vec<StructLayout> {
             mirror,
             checker_scale,
             absorption,
-            pad0,
+            texture,
             checker_color,
             pad1
         }),
+        layout!(TextureInfo { offset, width, height, pad0 }),
+        layout!(TriangleUv { uv0, uv1, uv2 }),
         layout!(Light { position, kind, intensity, cos_inner, direction, cos_outer }),
         layout!(PathState { weight, pixel }),
         layout!(CameraParams { eye, width, forward, height, right, jitter, up, pad0 }),
@@ -268,6 +294,6 @@ mod tests {
             }
             checked += 1;
         }
-        assert_eq!(checked, 11);
+        assert_eq!(checked, 13);
     }
 }

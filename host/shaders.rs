@@ -34,6 +34,9 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/phong.wgsl", include_str!("../shaders/lib/phong.wgsl")),
     ("lib/checker.wgsl", include_str!("../shaders/lib/checker.wgsl")),
     ("lib/glass.wgsl", include_str!("../shaders/lib/glass.wgsl")),
+    ("lib/texture.wgsl", include_str!("../shaders/lib/texture.wgsl")),
+    ("lib/surface_uv.wgsl", include_str!("../shaders/lib/surface_uv.wgsl")),
+    ("lib/environment.wgsl", include_str!("../shaders/lib/environment.wgsl")),
 ];
 
 /// The embedded source of a file under `shaders/`.
@@ -70,8 +73,11 @@ pub struct ShadingFeatures {
     pub mirror: bool,  // some material has a mirror term
     pub glass: bool,   // some material is a dielectric
     pub background_top: [f32; 3],
-    pub background_bottom: [f32; 3], // equal to top for a constant background
-    pub ambient: [f32; 3],           // ambient radiance
+    pub background_bottom: [f32; 3],     // equal to top for a constant background
+    pub ambient: [f32; 3],               // ambient radiance
+    pub textures: bool,                  // some material or the background uses an image
+    pub uvs: bool,                       // some mesh has texture coordinates
+    pub environment: Option<(u32, f32)>, // (texture, scale) of an environment image
 }
 
 /// The kernels of the wavefront.
@@ -167,6 +173,14 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
                 v.push(b("lights", "Light", false));
                 v.push(b("shadow_rays", "Ray", true));
                 v.push(b("shadow_contrib", "vec4<f32>", true));
+            }
+            if f.shading.textures {
+                v.push(b("texels", "vec4<f32>", false));
+                v.push(b("texture_infos", "TextureInfo", false));
+            }
+            if f.shading.uvs {
+                v.push(b("tri_uvs", "TriangleUv", false));
+                v.push(b("object_uv_base", "u32", false));
             }
         }
         Stage::Accumulate => {
@@ -276,7 +290,26 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
             header.push_str(&any);
         }
         Stage::Shade => {
-            modules.push(lib("lib/background.wgsl"));
+            match sh.environment {
+                Some((texture, scale)) => {
+                    modules.push(lib("lib/environment.wgsl"));
+                    let _ = writeln!(header, "const ENVIRONMENT: u32 = {texture}u;");
+                    let _ = writeln!(header, "const ENVIRONMENT_SCALE: f32 = {};", float(scale));
+                }
+                None => modules.push(lib("lib/background.wgsl")),
+            }
+            if sh.textures {
+                modules.push(lib("lib/texture.wgsl"));
+            } else {
+                header.push_str(
+                    "fn textured(m: Material, hit: Hit, albedo: vec3<f32>) -> vec3<f32> {\n    return albedo;\n}\n",
+                );
+            }
+            if sh.uvs {
+                modules.push(lib("lib/surface_uv.wgsl"));
+            } else {
+                header.push_str("fn surface_uv(hit: Hit) -> vec2<f32> {\n    return vec2<f32>(hit.u, hit.v);\n}\n");
+            }
             if f.lights > 0 && sh.lit {
                 modules.push(lib("lib/lights.wgsl"));
                 if sh.phong {
@@ -527,6 +560,9 @@ mod tests {
                 background_top: [0.1, 0.2, 0.3],
                 background_bottom: [0.3, 0.2, 0.1],
                 ambient: [0.01, 0.01, 0.01],
+                textures: true,
+                uvs: true,
+                environment: Some((0, 2.0)),
             },
         }
     }

@@ -45,6 +45,7 @@ fn empty_scene() -> Scene {
         spheres: vec![],
         planes: vec![],
         meshes: vec![],
+        textures: Vec::new(),
         settings: RenderSettings::default(),
     }
 }
@@ -145,7 +146,7 @@ fn mesh_hits_match_f64_reference() {
     let ctx = common::context();
     let mut scene = empty_scene();
     let (positions, indices) = icosphere(3, Vec3::new(0.05, 0.1, -0.1), 1.2);
-    scene.meshes.push(Mesh { name: "icosphere".into(), positions, indices, material: 0, source: None });
+    scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
     let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
     let mesh = &scene.meshes[0];
     let pos: Vec<DVec3> = mesh.positions.iter().map(|p| p.as_dvec3()).collect();
@@ -182,7 +183,7 @@ fn any_hit_agrees_with_closest_hit() {
     let ctx = common::context();
     let mut scene = empty_scene();
     let (positions, indices) = icosphere(2, Vec3::ZERO, 1.0);
-    scene.meshes.push(Mesh { name: "icosphere".into(), positions, indices, material: 0, source: None });
+    scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
     scene.spheres.push(Sphere { center: Vec3::new(0.5, 0.5, 0.5), radius: 0.6, material: 0 });
     let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
     let mut rays: Vec<Ray> = random_rays(10_000, 3).iter().map(|&(o, d)| to_ray(o, d)).collect();

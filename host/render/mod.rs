@@ -23,6 +23,10 @@ pub struct GpuScene {
     pub plane_prims: Option<Buffer<layout::Plane>>,
     pub materials: Buffer<layout::Material>,
     pub lights: Option<Buffer<layout::Light>>,
+    pub texels: Option<Buffer<[f32; 4]>>,
+    pub texture_infos: Option<Buffer<layout::TextureInfo>>,
+    pub tri_uvs: Option<Buffer<layout::TriangleUv>>,
+    pub object_uv_base: Option<Buffer<u32>>,
 }
 
 impl GpuScene {
@@ -40,6 +44,16 @@ impl GpuScene {
                 .transpose()?,
             materials: Buffer::from_slice(ctx, &data.materials, "materials")?,
             lights: (!data.lights.is_empty()).then(|| Buffer::from_slice(ctx, &data.lights, "lights")).transpose()?,
+            texels: (!data.texels.is_empty()).then(|| Buffer::from_slice(ctx, &data.texels, "texels")).transpose()?,
+            texture_infos: (!data.texture_infos.is_empty())
+                .then(|| Buffer::from_slice(ctx, &data.texture_infos, "texture_infos"))
+                .transpose()?,
+            tri_uvs: (!data.tri_uvs.is_empty())
+                .then(|| Buffer::from_slice(ctx, &data.tri_uvs, "tri_uvs"))
+                .transpose()?,
+            object_uv_base: (!data.tri_uvs.is_empty())
+                .then(|| Buffer::from_slice(ctx, &data.object_uv_base, "object_uv_base"))
+                .transpose()?,
         })
     }
 
@@ -56,17 +70,33 @@ impl GpuScene {
             "plane_prims" => opt(&self.plane_prims),
             "materials" => Some(&self.materials),
             "lights" => opt(&self.lights),
+            "texels" => opt(&self.texels),
+            "texture_infos" => opt(&self.texture_infos),
+            "tri_uvs" => opt(&self.tri_uvs),
+            "object_uv_base" => opt(&self.object_uv_base),
             _ => None,
         }
     }
 
     /// Bytes of device memory the scene's buffers take.
     pub fn size_bytes(&self) -> u64 {
-        ["tri_nodes", "tri_prims", "sphere_nodes", "sphere_prims", "plane_prims", "materials", "lights"]
-            .iter()
-            .filter_map(|n| self.lookup(n))
-            .map(|b| b.raw().size_bytes())
-            .sum()
+        [
+            "tri_nodes",
+            "tri_prims",
+            "sphere_nodes",
+            "sphere_prims",
+            "plane_prims",
+            "materials",
+            "lights",
+            "texels",
+            "texture_infos",
+            "tri_uvs",
+            "object_uv_base",
+        ]
+        .iter()
+        .filter_map(|n| self.lookup(n))
+        .map(|b| b.raw().size_bytes())
+        .sum()
     }
 }
 

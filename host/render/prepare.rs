@@ -18,6 +18,10 @@ pub struct SceneData {
     pub materials: Vec<layout::Material>,
     pub lights: Vec<layout::Light>,
     pub shading: ShadingFeatures,
+    pub texels: Vec<[f32; 4]>, // every texture's texels, one after another
+    pub texture_infos: Vec<layout::TextureInfo>,
+    pub tri_uvs: Vec<layout::TriangleUv>, // (u, v) of the triangles of meshes that have them
+    pub object_uv_base: Vec<u32>,         // per object id: its first entry in tri_uvs, or NO_TEXTURE
 }
 
 fn arr(v: Vec3) -> [f32; 3] {
@@ -92,6 +96,28 @@ impl SceneData {
             materials: scene.materials.iter().map(gpu_material).collect(),
             lights: scene.lights.iter().map(gpu_light).collect(),
             shading: shading_features(scene),
+            texels: scene.textures.iter().flat_map(|t| t.texels.iter().copied()).collect(),
+            texture_infos: scene
+                .textures
+                .iter()
+                .scan(0u32, |offset, t| {
+                    let info = layout::TextureInfo { offset: *offset, width: t.width, height: t.height, pad0: 0 };
+                    *offset += t.width * t.height;
+                    Some(info)
+                })
+                .collect(),
+            tri_uvs: scene
+                .meshes
+                .iter()
+                .filter(|m| !m.uvs.is_empty())
+                .flat_map(|m| {
+                    m.indices.iter().map(|i| {
+                        let [a, b, c] = i.map(|v| m.uvs[v as usize]);
+                        layout::TriangleUv { uv0: a, uv1: b, uv2: c }
+                    })
+                })
+                .collect(),
+            object_uv_base: object_uv_base(scene),
         }
     }
 
@@ -158,6 +184,7 @@ fn gpu_material(m: &crate::scene::Material) -> layout::Material {
         checker_scale: m.checker.as_ref().map_or(1.0, |c| c.scale),
         absorption: arr(m.glass.as_ref().map_or(Vec3::ZERO, |g| g.absorption)),
         checker_color: arr(m.checker.as_ref().map_or(Vec3::ZERO, |c| c.color)),
+        texture: m.texture.unwrap_or(layout::NO_TEXTURE),
         ..Default::default()
     }
 }
@@ -182,9 +209,10 @@ fn gpu_light(l: &crate::scene::Light) -> layout::Light {
 
 fn shading_features(scene: &Scene) -> ShadingFeatures {
     let any = |f: fn(&crate::scene::Material) -> bool| scene.materials.iter().any(f);
-    let (top, bottom) = match scene.settings.background {
-        Background::Constant(c) => (c, c),
-        Background::Gradient { top, bottom } => (top, bottom),
+    let (top, bottom, environment) = match scene.settings.background {
+        Background::Constant(c) => (c, c, None),
+        Background::Gradient { top, bottom } => (top, bottom, None),
+        Background::Environment { texture, scale } => (Vec3::ZERO, Vec3::ZERO, Some((texture, scale))),
     };
     ShadingFeatures {
         lit: any(|m| m.is_lit()),
@@ -195,5 +223,21 @@ fn shading_features(scene: &Scene) -> ShadingFeatures {
         background_top: arr(top),
         background_bottom: arr(bottom),
         ambient: arr(scene.settings.ambient),
+        textures: !scene.textures.is_empty(),
+        uvs: scene.meshes.iter().any(|m| !m.uvs.is_empty()),
+        environment,
     }
+}
+
+/// Per object id, where its triangles' (u, v) start in `SceneData::tri_uvs`.
+fn object_uv_base(scene: &Scene) -> Vec<u32> {
+    let mut base = vec![layout::NO_TEXTURE; scene.object_count()];
+    let mut next = 0u32;
+    for (k, mesh) in scene.meshes.iter().enumerate() {
+        if !mesh.uvs.is_empty() {
+            base[scene.object_id(crate::scene::ObjectRef::Mesh(k)) as usize] = next;
+            next += mesh.indices.len() as u32;
+        }
+    }
+    base
 }

@@ -49,7 +49,8 @@ pub fn default_scene() -> Scene {
             sphere(0.9, 2.0, 0.45, 4),
         ],
         planes: vec![Plane { point: Vec3::ZERO, normal: Vec3::Y, material: 0 }],
-        meshes: vec![Mesh { name: "icosphere".into(), positions, indices, material: 5, source: None }],
+        meshes: vec![Mesh::new("icosphere", positions, indices, 5)],
+        textures: Vec::new(),
         settings: RenderSettings::default(),
     }
 }

@@ -7,7 +7,7 @@
 //! at the offending value. Numbers are read through [`Finite`], so NaN and infinities are
 //! rejected where they are read, with their own position.
 
-use super::shading::{light, materials, render_settings, LightTable, MaterialTable, RenderTable};
+use super::shading::{light, materials, render_settings, LightTable, MaterialTable, RenderTable, TextureSet};
 use super::{Camera, Mesh, Plane, RenderSettings, Scene, Sphere};
 use crate::error::{Error, Result};
 use glam::Vec3;
@@ -260,11 +260,13 @@ struct MeshTable {
 impl SceneFile {
     fn into_scene(self, source: &Source) -> Result<Scene> {
         let camera = camera(&self.camera, source)?;
+        let mut textures = TextureSet::default();
         let settings = match &self.render {
-            Some(render) => render_settings(render, source)?,
+            Some(render) => render_settings(render, source, &mut textures)?,
             None => RenderSettings::default(),
         };
-        let (materials, by_name) = materials(&self.material, source)?;
+        let (materials, by_name) = materials(&self.material, source, &mut textures)?;
+        let textures = textures.into_vec();
         let lights = self.light.iter().map(|table| light(table, source)).collect::<Result<_>>()?;
         let spheres = self
             .sphere
@@ -304,7 +306,7 @@ impl SceneFile {
             let material = by_name.resolve(&mesh.material, source)?;
             meshes.push(obj_mesh(mesh, material, source)?);
         }
-        Ok(Scene { camera, lights, materials, spheres, planes, meshes, settings })
+        Ok(Scene { camera, lights, materials, spheres, planes, meshes, textures, settings })
     }
 }
 
@@ -395,7 +397,7 @@ fn inline_mesh(table: &TrianglesTable, material: u32, source: &Source) -> Result
             (0..count / 3).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect()
         }
     };
-    Ok(Mesh { name: "triangles".into(), positions, indices, material, source: None })
+    Ok(Mesh::new("triangles", positions, indices, material))
 }
 
 fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
@@ -419,12 +421,18 @@ fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
 
     let mut positions = Vec::new();
     let mut indices = Vec::new();
+    // Texture coordinates are kept when every model of the file has them.
+    let textured = models.iter().all(|m| m.mesh.texcoords.len() == m.mesh.positions.len() / 3 * 2);
+    let mut uvs = Vec::new();
     for model in &models {
         let mesh = &model.mesh;
         let base = u32::try_from(positions.len())
             .map_err(|_| fail(format!("OBJ file {} has too many vertices", path.display())))?;
         let count = mesh.positions.len() / 3;
         positions.extend(mesh.positions.chunks_exact(3).map(|p| Vec3::new(p[0], p[1], p[2])));
+        if textured {
+            uvs.extend(mesh.texcoords.chunks_exact(2).map(|t| [t[0], t[1]]));
+        }
         for triangle in mesh.indices.chunks_exact(3) {
             if triangle.iter().any(|&i| i as usize >= count) {
                 let msg = format!("OBJ file {} has a face with a missing vertex", path.display());
@@ -442,7 +450,10 @@ fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
     }
     let name =
         path.file_name().map_or_else(|| table.file.get_ref().clone(), |name| name.to_string_lossy().into_owned());
-    Ok(Mesh { name, positions, indices, material, source: Some(path) })
+    if !uvs.iter().flatten().all(|c| c.is_finite()) {
+        return Err(fail(format!("OBJ file {} has a non-finite texture coordinate", path.display())));
+    }
+    Ok(Mesh { name, positions, indices, material, source: Some(path), uvs })
 }
 
 #[cfg(test)]
@@ -921,8 +932,10 @@ material = "floor"
         }
         loaded.sort_by(|a, b| a.0.cmp(&b.0));
         let names: Vec<&str> = loaded.iter().map(|(name, _)| name.as_str()).collect();
-        assert_eq!(names, ["analytic_plane", "default", "mesh", "spheres"]);
-        let mesh_scene = &loaded[2].1;
+                for expected in ["analytic_plane", "default", "mesh", "spheres", "whitted", "textured"] {
+            assert!(names.contains(&expected), "scenes/{expected}.toml is missing: {names:?}");
+        }
+        let mesh_scene = &loaded.iter().find(|(name, _)| name == "mesh").unwrap().1;
         assert_eq!(mesh_scene.meshes.len(), 3);
         assert_eq!(mesh_scene.meshes[2].name, "house.obj");
         assert_eq!(mesh_scene.meshes[2].indices.len(), 6 * 2 + 2 + 4);

@@ -65,6 +65,7 @@ pub struct Material {
     pub mirror: Vec3,   // perfect mirror reflectance
     pub glass: Option<Glass>,
     pub checker: Option<Checker>, // a checkerboard replacing `albedo` in alternate squares
+    pub texture: Option<u32>,     // an image (Scene::textures) multiplying the albedo, by (u, v)
 }
 
 impl Material {
@@ -79,12 +80,13 @@ impl Material {
             mirror: Vec3::ZERO,
             glass: None,
             checker: None,
+            texture: None,
         }
     }
 
     /// Whether shading this material sends shadow rays (Whitted: not for pure mirrors and glass).
     pub fn is_lit(&self) -> bool {
-        self.albedo != Vec3::ZERO || self.specular != Vec3::ZERO || self.checker.is_some()
+        self.albedo != Vec3::ZERO || self.specular != Vec3::ZERO || self.checker.is_some() || self.texture.is_some()
     }
 }
 
@@ -133,6 +135,24 @@ pub struct Mesh {
     pub indices: Vec<[u32; 3]>, // triangles, counter-clockwise seen from the front
     pub material: u32,
     pub source: Option<PathBuf>, // the OBJ file it came from, if any
+    pub uvs: Vec<[f32; 2]>,      // texture coordinates per vertex, or empty
+}
+
+impl Mesh {
+    /// A mesh without texture coordinates.
+    pub fn new(name: &str, positions: Vec<Vec3>, indices: Vec<[u32; 3]>, material: u32) -> Mesh {
+        Mesh { name: name.into(), positions, indices, material, source: None, uvs: Vec::new() }
+    }
+}
+
+/// An image texture, decoded to linear RGBA (8-bit PNG files are sRGB-decoded; EXR files
+/// are linear already). Rows top to bottom.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Texture {
+    pub path: PathBuf,
+    pub width: u32,
+    pub height: u32,
+    pub texels: Vec<[f32; 4]>,
 }
 
 /// Radiance of rays that escape the scene.
@@ -143,6 +163,12 @@ pub enum Background {
     Gradient {
         top: Vec3,
         bottom: Vec3,
+    },
+    /// An equirectangular image (`Scene::textures[texture]`) times `scale`: +y is up, the
+    /// image's centre looks along -z.
+    Environment {
+        texture: u32,
+        scale: f32,
     },
 }
 
@@ -181,6 +207,7 @@ pub struct Scene {
     pub spheres: Vec<Sphere>,
     pub planes: Vec<Plane>,
     pub meshes: Vec<Mesh>,
+    pub textures: Vec<Texture>, // images that materials and the background refer to
     pub settings: RenderSettings,
 }
 

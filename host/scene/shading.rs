@@ -3,7 +3,7 @@
 //! the offending value (see `file.rs` for the machinery: spans, [`Finite`] numbers).
 
 use super::file::{check_components, line_col, number, vec3, Intensity, Number, Source, Vector};
-use super::{Background, Checker, Glass, Light, LightKind, Material, RenderSettings, TextureSpace};
+use super::{Background, Checker, Glass, Light, LightKind, Material, RenderSettings, Texture, TextureSpace};
 use crate::error::Result;
 use glam::Vec3;
 use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
@@ -22,6 +22,8 @@ pub(super) struct RenderTable {
     ambient: Option<Vector>,                      // ambient radiance, default black
     max_depth: Option<Spanned<u32>>,              // mirror/glass bounces, default 5
     min_weight: Option<Number>,                   // ray weight cut-off, default 1e-4
+    environment: Option<Spanned<String>>,         // equirectangular image (PNG or EXR) for escaping rays
+    environment_scale: Option<Number>,            // multiplies the environment image, default 1
 }
 
 /// `background = [r, g, b]` or `background = { top = [r, g, b], bottom = [r, g, b] }`.
@@ -79,6 +81,7 @@ pub(super) struct MaterialTable {
     ior: Option<Number>,        // index of refraction > 0: a glass (dielectric) material
     absorption: Option<Vector>, // Beer-Lambert coefficient >= 0, glass only
     checker: Option<CheckerTable>,
+    texture: Option<Spanned<String>>, // PNG or EXR image multiplying the albedo, by (u, v)
 }
 
 #[derive(Debug, Deserialize)]
@@ -116,7 +119,63 @@ fn spanned_rgb(span: std::ops::Range<usize>, rgb: &[Number; 3]) -> Vector {
     Spanned::new(span, rgb.clone())
 }
 
-pub(super) fn render_settings(render: &RenderTable, source: &Source) -> Result<RenderSettings> {
+/// The textures a scene file names, each loaded once, in order of first mention.
+#[derive(Default)]
+pub(super) struct TextureSet {
+    textures: Vec<Texture>,
+    by_path: HashMap<std::path::PathBuf, u32>,
+}
+
+impl TextureSet {
+    pub(super) fn into_vec(self) -> Vec<Texture> {
+        self.textures
+    }
+
+    /// Load the image `file` names (relative to the scene file) and return its index.
+    fn load(&mut self, file: &Spanned<String>, source: &Source) -> Result<u32> {
+        let path = source.path.parent().unwrap_or(std::path::Path::new("")).join(file.get_ref());
+        if let Some(&i) = self.by_path.get(&path) {
+            return Ok(i);
+        }
+        let fail = |msg: String| source.error(file.span(), msg);
+        let bytes = std::fs::read(&path).map_err(|e| fail(format!("cannot read image {}: {e}", path.display())))?;
+        let decoded = image::load_from_memory(&bytes)
+            .map_err(|e| fail(format!("cannot decode image {}: {e} (PNG and EXR are supported)", path.display())))?;
+        let (width, height) = (decoded.width(), decoded.height());
+        // 8-bit and 16-bit images are sRGB-encoded: decode to linear; float images are linear.
+        let linear = matches!(decoded.color(), image::ColorType::Rgb32F | image::ColorType::Rgba32F);
+        let texels = decoded
+            .to_rgba32f()
+            .pixels()
+            .map(|p| {
+                let c = |v: f32| if linear { v } else { srgb_to_linear(v) };
+                [c(p[0]), c(p[1]), c(p[2]), p[3]]
+            })
+            .collect::<Vec<_>>();
+        if texels.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(fail(format!("image {} has non-finite texels", path.display())));
+        }
+        let index = self.textures.len() as u32;
+        self.textures.push(Texture { path: path.clone(), width, height, texels });
+        self.by_path.insert(path, index);
+        Ok(index)
+    }
+}
+
+/// The inverse of the sRGB transfer function.
+pub fn srgb_to_linear(v: f32) -> f32 {
+    if v <= 0.04045 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+pub(super) fn render_settings(
+    render: &RenderTable,
+    source: &Source,
+    textures: &mut TextureSet,
+) -> Result<RenderSettings> {
     let defaults = RenderSettings::default();
     let spp = match &render.spp {
         Some(spp) if *spp.get_ref() == 0 => return Err(source.error(spp.span(), "spp must be at least 1")),
@@ -134,6 +193,23 @@ pub(super) fn render_settings(render: &RenderTable, source: &Source) -> Result<R
             },
         },
         None => defaults.background,
+    };
+    let background = match (&render.environment, &render.environment_scale) {
+        (Some(file), scale) => {
+            if let Some(b) = &render.background {
+                return Err(source.error(b.span(), "give either background or environment, not both"));
+            }
+            let scale = match scale {
+                Some(s) if number(s) < 0.0 => {
+                    return Err(source.error(s.span(), format!("environment_scale must be >= 0, got {}", number(s))));
+                }
+                Some(s) => number(s),
+                None => 1.0,
+            };
+            Background::Environment { texture: textures.load(file, source)?, scale }
+        }
+        (None, Some(s)) => return Err(source.error(s.span(), "environment_scale needs environment")),
+        (None, None) => background,
     };
     let ambient = match &render.ambient {
         Some(a) => non_negative(source, a, "ambient")?,
@@ -178,7 +254,7 @@ impl MaterialNames<'_> {
     }
 }
 
-fn material(table: &MaterialTable, source: &Source) -> Result<Material> {
+fn material(table: &MaterialTable, source: &Source, textures: &mut TextureSet) -> Result<Material> {
     let name = table.name.get_ref();
     if table.albedo.is_none()
         && table.specular.is_none()
@@ -186,8 +262,11 @@ fn material(table: &MaterialTable, source: &Source) -> Result<Material> {
         && table.ior.is_none()
         && table.ambient.is_none()
         && table.checker.is_none()
+        && table.texture.is_none()
     {
-        let msg = format!("material \"{name}\" needs at least one of albedo, ambient, specular, mirror, ior, checker");
+        let msg = format!(
+            "material \"{name}\" needs at least one of albedo, ambient, specular, mirror, ior, checker, texture"
+        );
         return Err(source.error(table.name.span(), msg));
     }
     let mut m = Material::diffuse(name, Vec3::ZERO);
@@ -199,6 +278,12 @@ fn material(table: &MaterialTable, source: &Source) -> Result<Material> {
     }
     if let Some(v) = &table.specular {
         m.specular = non_negative(source, v, "specular")?;
+    }
+    if let Some(file) = &table.texture {
+        m.texture = Some(textures.load(file, source)?);
+        if table.albedo.is_none() {
+            m.albedo = Vec3::ONE; // the image alone gives the colour
+        }
     }
     if let Some(e) = &table.exponent {
         if number(e) < 0.0 {
@@ -251,6 +336,7 @@ fn material(table: &MaterialTable, source: &Source) -> Result<Material> {
 pub(super) fn materials<'a>(
     tables: &'a [MaterialTable],
     source: &Source,
+    textures: &mut TextureSet,
 ) -> Result<(Vec<Material>, MaterialNames<'a>)> {
     let mut materials = Vec::with_capacity(tables.len());
     let mut by_name: HashMap<&str, u32> = HashMap::with_capacity(tables.len());
@@ -262,7 +348,7 @@ pub(super) fn materials<'a>(
             return Err(source.error(table.name.span(), msg));
         }
         by_name.insert(name, index as u32);
-        materials.push(material(table, source)?);
+        materials.push(material(table, source, textures)?);
     }
     Ok((materials, MaterialNames(by_name)))
 }
@@ -380,7 +466,7 @@ mod tests {
         let m = |body: &str| format!("{CAMERA}[[material]]\nname = \"a\"\n{body}\n");
         assert_eq!(
             error(&m("")),
-            "s.toml:6:8: material \"a\" needs at least one of albedo, ambient, specular, mirror, ior, checker"
+            "s.toml:6:8: material \"a\" needs at least one of albedo, ambient, specular, mirror, ior, checker, texture"
         );
         assert_eq!(error(&m("ior = -1")), "s.toml:7:7: ior must be > 0, got -1");
         assert_eq!(error(&m("mirror = [0, 2, 0]")), "s.toml:7:14: mirror components must be in [0, 1], got 2");

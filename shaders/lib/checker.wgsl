@@ -6,7 +6,7 @@ fn surface_albedo(m: Material, hit: Hit) -> vec3<f32> {
     if (m.flags & MAT_CHECKER_WORLD) != 0u {
         c = floor(hit.point * m.checker_scale + 1.0e-3);
     } else if (m.flags & MAT_CHECKER_UV) != 0u {
-        c = vec3<f32>(floor(vec2<f32>(hit.u, hit.v) * m.checker_scale), 0.0);
+                c = vec3<f32>(floor(surface_uv(hit) * m.checker_scale), 0.0);
     } else {
         return m.albedo;
     }

@@ -70,8 +70,8 @@ struct Material {
     ior: f32,
     mirror: vec3<f32>,
     checker_scale: f32,
-    absorption: vec3<f32>,
-    pad0: u32,
+        absorption: vec3<f32>,
+    texture: u32, // NO_TEXTURE: none
     checker_color: vec3<f32>,
     pad1: u32,
 }
@@ -90,6 +90,22 @@ struct Light {
     cos_inner: f32,
     direction: vec3<f32>,
     cos_outer: f32,
+}
+
+const NO_TEXTURE: u32 = 0xffffffffu;
+
+// Texels from offset on: rows top to bottom, linear RGBA.
+struct TextureInfo {
+    offset: u32,
+    width: u32,
+    height: u32,
+    pad0: u32,
+}
+
+struct TriangleUv {
+    uv0: vec2<f32>,
+    uv1: vec2<f32>,
+    uv2: vec2<f32>,
 }
 
 const LIGHT_POINT: u32 = 0u;

@@ -32,7 +32,7 @@ fn sample_light(light: Light, p: vec3<f32>) -> LightSample {
 
 // n: the unit normal on the viewer's side; d: the unit incoming direction.
 fn shade_lights(i: u32, hit: Hit, m: Material, n: vec3<f32>, d: vec3<f32>, weight: vec3<f32>) {
-    let albedo = surface_albedo(m, hit);
+        let albedo = textured(m, hit, surface_albedo(m, hit));
     let origin = offset_origin(hit.point, n);
     for (var l = 0u; l < LIGHT_COUNT; l += 1u) {
         let slot = i * LIGHT_COUNT + l;
