@@ -35,8 +35,10 @@ impl Tracer {
     pub fn from_data(ctx: &Context, data: &SceneData) -> Result<Tracer> {
         let gpu = GpuScene::upload(ctx, data)?;
         let mut compile = CompileStats::default();
-        let intersect =
-            StageKernels::new(ctx, Stage::Intersect, &gpu.features, &["closest", "occlusion"], &mut compile)?;
+        // Queries answer plain visibility: no shading options reach the intersect stage.
+        let mut features = gpu.features.clone();
+        features.shading.transmit_shadows = false;
+        let intersect = StageKernels::new(ctx, Stage::Intersect, &features, &["closest", "occlusion"], &mut compile)?;
         Ok(Tracer { ctx: ctx.clone(), scene: gpu, intersect, compile, bvh_build: data.bvh_build_time() })
     }
 

@@ -34,6 +34,9 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/phong.wgsl", include_str!("../shaders/lib/phong.wgsl")),
     ("lib/checker.wgsl", include_str!("../shaders/lib/checker.wgsl")),
     ("lib/glass.wgsl", include_str!("../shaders/lib/glass.wgsl")),
+    ("lib/fresnel.wgsl", include_str!("../shaders/lib/fresnel.wgsl")),
+    ("transmit.wgsl", include_str!("../shaders/transmit.wgsl")),
+    ("lib/light_transmit.wgsl", include_str!("../shaders/lib/light_transmit.wgsl")),
     ("lib/texture.wgsl", include_str!("../shaders/lib/texture.wgsl")),
     ("lib/surface_uv.wgsl", include_str!("../shaders/lib/surface_uv.wgsl")),
     ("lib/environment.wgsl", include_str!("../shaders/lib/environment.wgsl")),
@@ -78,6 +81,7 @@ pub struct ShadingFeatures {
     pub textures: bool,                  // some material or the background uses an image
     pub uvs: bool,                       // some mesh has texture coordinates
     pub environment: Option<(u32, f32)>, // (texture, scale) of an environment image
+    pub transmit_shadows: bool,          // shadow rays pass through glass (glass_shadows = "transmit")
 }
 
 /// The kernels of the wavefront.
@@ -148,6 +152,10 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             v.push(b("rays", "Ray", false));
             v.push(b("hits", "Hit", true));
             v.push(b("occluded", "u32", true));
+            if f.shading.transmit_shadows {
+                v.push(b("materials", "Material", false));
+                v.push(b("transmittance", "vec4<f32>", true));
+            }
             if f.triangles.is_some() {
                 v.push(b("tri_nodes", "BvhNode", false));
                 v.push(b("tri_prims", "Triangle", false));
@@ -189,7 +197,11 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             v.push(b("accum", "vec4<f32>", true));
             if f.lights > 0 {
                 v.push(b("shadow_contrib", "vec4<f32>", false));
-                v.push(b("occluded", "u32", false));
+                if f.shading.transmit_shadows {
+                    v.push(b("transmittance", "vec4<f32>", false));
+                } else {
+                    v.push(b("occluded", "u32", false));
+                }
             }
         }
         Stage::Compact => {
@@ -339,13 +351,16 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 );
             }
             if sh.glass {
+                modules.push(lib("lib/fresnel.wgsl"));
                 modules.push(lib("lib/glass.wgsl"));
             } else {
                 header.push_str("fn spawn_glass(i: u32, pixel: u32, p: vec3<f32>, n: vec3<f32>, d: vec3<f32>, front: bool, ior: f32, weight: vec3<f32>) {}\n");
             }
         }
         Stage::Accumulate => {
-            if f.lights > 0 {
+            if f.lights > 0 && f.shading.transmit_shadows {
+                modules.push(lib("lib/light_transmit.wgsl"));
+            } else if f.lights > 0 {
                 modules.push(lib("lib/light_sum.wgsl"));
             } else {
                 header.push_str("fn light_sum(i: u32) -> vec3<f32> {\n    return vec3<f32>(0.0);\n}\n");
@@ -354,6 +369,10 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
         Stage::Compact => {}
     }
     modules.push(lib(stage.entry_file()));
+    if stage == Stage::Intersect && f.shading.transmit_shadows {
+        modules.push(lib("lib/fresnel.wgsl"));
+        modules.push(lib("transmit.wgsl"));
+    }
 
     let mut source = header;
     let mut line_map = vec![(1, "generated".to_string())];
@@ -563,6 +582,7 @@ mod tests {
                 textures: true,
                 uvs: true,
                 environment: Some((0, 2.0)),
+                transmit_shadows: true,
             },
         }
     }

@@ -243,3 +243,31 @@ fn depth_changes_the_mirror_image() {
     let diff: f32 = a.pixels.iter().zip(&b.pixels).map(|(p, q)| (p[0] - q[0]).abs()).sum();
     assert!(diff > 10.0, "total difference {diff}");
 }
+
+#[test]
+fn glass_shadows_opaque_or_transmitted() {
+    // A floor point straight below a glass sphere (R = 0.5, IOR 1.5, absorbing red) lit by a
+    // directional light from straight above: Whitted's opaque glass shadow is black; the
+    // transmit option lets through (1 - F)^2 at normal incidence, times exp(-sigma 2R).
+    let src = |mode: &str| {
+        format!(
+            "[camera]\neye = [4, 0.5, 0]\nlook_at = [0, 0, 0]\nfov = 1\nwidth = 1\nheight = 1\njitter = false\n\
+             [render]\nglass_shadows = \"{mode}\"\n\
+             [[material]]\nname = \"floor\"\nalbedo = [0.5, 0.5, 0.5]\n\
+             [[material]]\nname = \"glass\"\nior = 1.5\nabsorption = [0.5, 0, 0]\n\
+             [[light]]\ntype = \"directional\"\ndirection = [0, -1, 0]\nintensity = 2\n\
+             [[plane]]\npoint = [0, 0, 0]\nnormal = [0, 1, 0]\nmaterial = \"floor\"\n\
+             [[sphere]]\ncenter = [0, 2, 0]\nradius = 0.5\nmaterial = \"glass\"\n"
+        )
+    };
+    let (opaque, _) = render(&scene(&src("opaque")), |_| {});
+    assert_eq!(opaque.pixels[0], [0.0; 3]);
+    let (through, _) = render(&scene(&src("transmit")), |_| {});
+    let f = ((1.5f64 - 1.0) / 2.5).powi(2);
+    let lit = 0.5 / std::f64::consts::PI * 2.0;
+    let expected = [lit * (1.0 - f).powi(2) * (-0.5f64).exp(), lit * (1.0 - f).powi(2), lit * (1.0 - f).powi(2)];
+    for (got, want) in through.pixels[0].iter().zip(expected) {
+        assert!(((*got as f64) - want).abs() < 1e-4 * want, "{got} vs {want}");
+    }
+    assert!(parse_scene(&src("frosted"), Path::new("s.toml")).is_err());
+}

@@ -3,7 +3,7 @@
 
 use crate::bvh::{self, BvhPreset, FlatBvh};
 use crate::layout;
-use crate::scene::{Background, LightKind, TextureSpace};
+use crate::scene::{Background, GlassShadows, LightKind, TextureSpace};
 use crate::scene::{ObjectRef, Scene};
 use crate::shaders::{Features, ShadingFeatures};
 use glam::Vec3;
@@ -226,6 +226,9 @@ fn shading_features(scene: &Scene) -> ShadingFeatures {
         textures: !scene.textures.is_empty(),
         uvs: scene.meshes.iter().any(|m| !m.uvs.is_empty()),
         environment,
+        transmit_shadows: scene.settings.glass_shadows == GlassShadows::Transmit
+            && !scene.lights.is_empty()
+            && scene.materials.iter().any(|m| m.glass.is_some()),
     }
 }
 

@@ -112,7 +112,9 @@ impl Renderer {
         let f = gpu.features.clone();
         let mut compile = CompileStats::default();
         let generate = StageKernels::new(ctx, Stage::Generate, &f, &["generate"], &mut compile)?;
-        let intersect = StageKernels::new(ctx, Stage::Intersect, &f, &["closest", "occlusion"], &mut compile)?;
+        let entries: &[&str] =
+            if f.shading.transmit_shadows { &["closest", "occlusion", "transmit"] } else { &["closest", "occlusion"] };
+        let intersect = StageKernels::new(ctx, Stage::Intersect, &f, entries, &mut compile)?;
         let shade = StageKernels::new(ctx, Stage::Shade, &f, &["shade"], &mut compile)?;
         let accumulate = StageKernels::new(ctx, Stage::Accumulate, &f, &["accumulate"], &mut compile)?;
         let compact =
@@ -171,7 +173,9 @@ impl Renderer {
         let mut accum = Buffer::<[f32; 4]>::new(ctx, tile, "accum")?;
         let shadow_rays = Buffer::<Ray>::new(ctx, slots, "shadow_rays")?;
         let shadow_contrib = Buffer::<[f32; 4]>::new(ctx, slots, "shadow_contrib")?;
-        let occluded = Buffer::<u32>::new(ctx, slots, "occluded")?;
+        let transmit = sh.transmit_shadows;
+        let occluded = Buffer::<u32>::new(ctx, if transmit { 0 } else { slots }, "occluded")?;
+        let transmittance = Buffer::<[f32; 4]>::new(ctx, if transmit { slots } else { 0 }, "transmittance")?;
         let child_count = Buffer::<u32>::new(ctx, chunk, "child_count")?;
         let child_offset = Buffer::<u32>::new(ctx, if spawns { chunk } else { 0 }, "child_offset")?;
         let child_rays = Buffer::<Ray>::new(ctx, children, "child_rays")?;
@@ -231,7 +235,7 @@ impl Renderer {
                     }
                     let p = PassParams { count: m, sample, offset, depth: d as u32, ..base };
                     let (cur, next) = (&levels[d], levels.get(d + 1).unwrap_or(&levels[d]));
-                    let named: [(&str, &dyn Bind); 17] = [
+                    let named: [(&str, &dyn Bind); 18] = [
                         ("rays", &cur.rays),
                         ("paths", &cur.paths),
                         ("hits", &hits),
@@ -240,6 +244,7 @@ impl Renderer {
                         ("shadow_rays", &shadow_rays),
                         ("shadow_contrib", &shadow_contrib),
                         ("occluded", &occluded),
+                        ("transmittance", &transmittance),
                         ("child_count", &child_count),
                         ("child_offset", &child_offset),
                         ("child_rays", &child_rays),
@@ -269,7 +274,7 @@ impl Renderer {
                         shadow[0] = ("rays", &shadow_rays);
                         let ps = PassParams { count: m * lights, offset: 0, ..p };
                         rec.dispatch(
-                            &self.intersect.kernels[1],
+                            &self.intersect.kernels[if transmit { 2 } else { 1 }],
                             &bind_list(&self.intersect.composition.bindings, &self.scene, &shadow),
                             &ps,
                             m * lights,
@@ -315,7 +320,16 @@ impl Renderer {
             let inv = 1.0 / options.spp.max(1) as f32;
             image.pixels.extend(sums[..count as usize].iter().map(|s| [s[0] * inv, s[1] * inv, s[2] * inv]));
         }
-        let fixed = [&hits as &dyn Bind, &contrib, &accum, &shadow_rays, &shadow_contrib, &occluded, &child_count];
+        let fixed = [
+            &hits as &dyn Bind,
+            &contrib,
+            &accum,
+            &shadow_rays,
+            &shadow_contrib,
+            &occluded,
+            &transmittance,
+            &child_count,
+        ];
         let more = [&child_offset as &dyn Bind, &child_rays, &child_paths, &block_sums];
         stats.working_bytes = fixed.iter().chain(&more).map(|b| b.raw().size_bytes()).sum::<u64>()
             + levels.iter().map(|l| l.rays.size_bytes() + l.paths.size_bytes()).sum::<u64>();

@@ -932,7 +932,7 @@ material = "floor"
         }
         loaded.sort_by(|a, b| a.0.cmp(&b.0));
         let names: Vec<&str> = loaded.iter().map(|(name, _)| name.as_str()).collect();
-                for expected in ["analytic_plane", "default", "mesh", "spheres", "whitted", "textured"] {
+        for expected in ["analytic_plane", "default", "mesh", "spheres", "whitted", "textured"] {
             assert!(names.contains(&expected), "scenes/{expected}.toml is missing: {names:?}");
         }
         let mesh_scene = &loaded.iter().find(|(name, _)| name == "mesh").unwrap().1;

@@ -181,6 +181,18 @@ pub struct RenderSettings {
     pub ambient: Vec3,          // ambient radiance for the Phong ambient term
     pub max_depth: u32,         // mirror and glass bounces followed (0: camera rays only)
     pub min_weight: f32,        // secondary rays whose weight falls below this are dropped
+    pub glass_shadows: GlassShadows,
+}
+
+/// How glass shadows light.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum GlassShadows {
+    /// Whitted's model: glass blocks shadow rays like any surface.
+    #[default]
+    Opaque,
+    /// Non-physical: shadow rays pass straight through glass, weighted by 1 - F at each
+    /// surface and by its absorption (light is not refracted on its way).
+    Transmit,
 }
 
 impl Default for RenderSettings {
@@ -192,6 +204,7 @@ impl Default for RenderSettings {
             ambient: Vec3::ZERO,
             max_depth: 5,
             min_weight: 1e-4,
+            glass_shadows: GlassShadows::Opaque,
         }
     }
 }

@@ -3,7 +3,9 @@
 //! the offending value (see `file.rs` for the machinery: spans, [`Finite`] numbers).
 
 use super::file::{check_components, line_col, number, vec3, Intensity, Number, Source, Vector};
-use super::{Background, Checker, Glass, Light, LightKind, Material, RenderSettings, Texture, TextureSpace};
+use super::{
+    Background, Checker, Glass, GlassShadows, Light, LightKind, Material, RenderSettings, Texture, TextureSpace,
+};
 use crate::error::Result;
 use glam::Vec3;
 use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
@@ -23,7 +25,8 @@ pub(super) struct RenderTable {
     max_depth: Option<Spanned<u32>>,              // mirror/glass bounces, default 5
     min_weight: Option<Number>,                   // ray weight cut-off, default 1e-4
     environment: Option<Spanned<String>>,         // equirectangular image (PNG or EXR) for escaping rays
-    environment_scale: Option<Number>,            // multiplies the environment image, default 1
+    environment_scale: Option<Number>,
+    glass_shadows: Option<Spanned<String>>, // "opaque" (default) or "transmit"            // multiplies the environment image, default 1
 }
 
 /// `background = [r, g, b]` or `background = { top = [r, g, b], bottom = [r, g, b] }`.
@@ -229,7 +232,23 @@ pub(super) fn render_settings(
         Some(w) => number(w),
         None => defaults.min_weight,
     };
-    Ok(RenderSettings { spp, seed: render.seed.unwrap_or(defaults.seed), background, ambient, max_depth, min_weight })
+    let glass_shadows = match render.glass_shadows.as_ref().map(|s| (s.get_ref().as_str(), s.span())) {
+        None | Some(("opaque", _)) => GlassShadows::Opaque,
+        Some(("transmit", _)) => GlassShadows::Transmit,
+        Some((other, span)) => {
+            let msg = format!("glass_shadows must be \"opaque\" or \"transmit\", got \"{other}\"");
+            return Err(source.error(span, msg));
+        }
+    };
+    Ok(RenderSettings {
+        glass_shadows,
+        spp,
+        seed: render.seed.unwrap_or(defaults.seed),
+        background,
+        ambient,
+        max_depth,
+        min_weight,
+    })
 }
 
 /// The deepest recursion a scene may ask for.

@@ -1,0 +1,45 @@
+// Shadow rays through glass (the scene option glass_shadows = "transmit", a non-physical
+// alternative to Whitted's opaque glass shadows): the ray goes on in a straight line
+// through each glass surface it meets, weighted by 1 - F there and by Beer-Lambert
+// absorption inside; any other surface blocks it. Composed into the intersect stage.
+
+// Surfaces a shadow ray may cross before it counts as blocked.
+const MAX_GLASS_CROSSINGS: u32 = 16u;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn transmit(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    let i = thread_index(group, local);
+    if i >= params.count {
+        return;
+    }
+    var ray = rays[params.offset + i];
+    var weight = vec3<f32>(1.0);
+    let d = normalize(ray.dir);
+    let length_d = length(ray.dir);
+    var last_t = ray.tmin;
+    for (var k = 0u; k < MAX_GLASS_CROSSINGS; k += 1u) {
+        if ray.tmin >= ray.tmax {
+            break;
+        }
+        let hit = trace_closest(ray);
+        if hit.object == NO_HIT {
+            transmittance[i] = vec4<f32>(weight, 0.0);
+            return;
+        }
+        let m = materials[hit.material];
+        if (m.flags & MAT_GLASS) == 0u {
+            break;
+        }
+        let front = dot(hit.normal, d) < 0.0;
+        let n = select(-hit.normal, hit.normal, front);
+        let f = fresnel_dielectric(min(-dot(n, d), 1.0), select(1.0 / m.ior, m.ior, front));
+        weight *= 1.0 - f;
+        if !front {
+            weight *= exp(-m.absorption * (hit.t - last_t) * length_d);
+        }
+        last_t = hit.t;
+        // Step past the surface: the next search starts just beyond this hit.
+        ray.tmin = hit.t * (1.0 + 1.0e-5) + 1.0e-6 / length_d;
+    }
+    transmittance[i] = vec4<f32>(0.0);
+}
