@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up (ci/setup.sh) and run the whole test suite on lavapipe with the Khronos
-# validation layer on: any validation error fails the test that caused it.
+# validation layer on: any validation error fails the test that caused it. The GPU
+# tests then run once more on Debian 12's own, older lavapipe (Mesa 22.3).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash ci/setup.sh
@@ -9,3 +10,5 @@ export RAYWAVE_VALIDATION=1
 export RAYWAVE_NO_CACHE=1
 cargo fmt --check
 cargo test --locked -- --test-threads=2
+echo "== the GPU tests again on Debian 12's lavapipe"
+bash ci/with-mesa-bookworm.sh cargo test --locked --tests -- --test-threads=2
