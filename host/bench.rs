@@ -276,6 +276,7 @@ fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
         spheres: vec![],
         planes: vec![],
         meshes: vec![Mesh::new("uv sphere", positions, indices, 0)],
+        shapes: Vec::new(),
         textures: Vec::new(),
         settings: RenderSettings::default(),
     }

@@ -109,6 +109,34 @@ pub struct Plane {
 }
 const _: () = assert!(size_of::<Plane>() == 32);
 
+/// `Shape::kind` values: which canonical object-space shape a record holds (see
+/// `scene::ShapeKind` for each shape's definition). The WGSL twins are SHAPE_* in
+/// layout.wgsl.
+pub const SHAPE_SPHERE: u32 = 0;
+pub const SHAPE_DISK: u32 = 1;
+pub const SHAPE_BOX: u32 = 2;
+pub const SHAPE_CYLINDER: u32 = 3;
+pub const SHAPE_CONE: u32 = 4;
+pub const SHAPE_TORUS: u32 = 5;
+
+/// An analytic shape: a canonical shape in object space and the affine map from world
+/// to object space (M^-1, rows 0..2 of the 4x4 matrix; row 3 is [0, 0, 0, 1]). A world
+/// ray (o, d) is intersected as (M^-1 o, M^-1 d) without normalising the direction, so
+/// t is the same in both spaces; normals go back by the inverse transpose, (M^-1)^T n.
+/// repr(C), Pod, 64 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Shape {
+    pub to_object0: [f32; 4], // row 0 of M^-1: xyz the linear part, w the translation
+    pub to_object1: [f32; 4], // row 1
+    pub to_object2: [f32; 4], // row 2
+    pub kind: u32,            // SHAPE_*
+    pub object: u32,          // object id
+    pub material: u32,        // material index
+    pub param: f32,           // torus: minor / major radius (the major radius is folded into M); else 0
+}
+const _: () = assert!(size_of::<Shape>() == 64);
+
 /// Material flag: shading sends shadow rays (diffuse, Phong or checker terms present).
 pub const MAT_LIT: u32 = 1;
 /// Material flag: a smooth dielectric (ior, absorption).
@@ -261,6 +289,7 @@ pub fn shared_structs() -> Vec<StructLayout> {
         layout!(TriangleUv { uv0, uv1, uv2 }),
         layout!(Light { position, kind, intensity, cos_inner, direction, cos_outer }),
         layout!(PathState { weight, pixel }),
+        layout!(Shape { to_object0, to_object1, to_object2, kind, object, material, param }),
         layout!(CameraParams { eye, width, forward, height, right, jitter, up, pad0 }),
         layout!(PassParams { count, sample, seed, offset, depth, max_depth, min_weight, tile_first }),
     ]
@@ -294,6 +323,6 @@ mod tests {
             }
             checked += 1;
         }
-        assert_eq!(checked, 13);
+        assert_eq!(checked, 14);
     }
 }

@@ -28,6 +28,13 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/sphere.wgsl", include_str!("../shaders/lib/sphere.wgsl")),
     ("lib/plane.wgsl", include_str!("../shaders/lib/plane.wgsl")),
     ("compact.wgsl", include_str!("../shaders/compact.wgsl")),
+    ("lib/shape.wgsl", include_str!("../shaders/lib/shape.wgsl")),
+    ("lib/unit_sphere.wgsl", include_str!("../shaders/lib/unit_sphere.wgsl")),
+    ("lib/disk.wgsl", include_str!("../shaders/lib/disk.wgsl")),
+    ("lib/box.wgsl", include_str!("../shaders/lib/box.wgsl")),
+    ("lib/cylinder.wgsl", include_str!("../shaders/lib/cylinder.wgsl")),
+    ("lib/cone.wgsl", include_str!("../shaders/lib/cone.wgsl")),
+    ("lib/torus.wgsl", include_str!("../shaders/lib/torus.wgsl")),
     ("lib/lights.wgsl", include_str!("../shaders/lib/lights.wgsl")),
     ("lib/light_sum.wgsl", include_str!("../shaders/lib/light_sum.wgsl")),
     ("lib/background.wgsl", include_str!("../shaders/lib/background.wgsl")),
@@ -62,8 +69,10 @@ pub struct BvhShape {
 pub struct Features {
     pub triangles: Option<BvhShape>,
     pub spheres: Option<BvhShape>,
-    pub planes: u32, // count of infinite planes
-    pub lights: u32, // count of lights
+    pub planes: u32,              // count of infinite planes
+    pub shapes: Option<BvhShape>, // the BVH over analytic shapes (layout::Shape)
+    pub shape_kinds: u32,         // bit set of the shape kinds present: 1 << layout::SHAPE_*
+    pub lights: u32,              // count of lights
     pub shading: ShadingFeatures,
 }
 
@@ -167,6 +176,10 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             if f.planes > 0 {
                 v.push(b("plane_prims", "Plane", false));
             }
+            if f.shapes.is_some() {
+                v.push(b("shape_nodes", "BvhNode", false));
+                v.push(b("shape_prims", "Shape", false));
+            }
         }
         Stage::Shade => {
             v.push(b("rays", "Ray", false));
@@ -232,7 +245,7 @@ fn float(x: f32) -> String {
 pub fn compose(stage: Stage, f: &Features) -> Composition {
     let bindings = bindings(stage, f);
     let mut header = String::new();
-    let stack = [f.triangles, f.spheres].iter().flatten().map(|s| s.depth).max().unwrap_or(0).max(1);
+    let stack = [f.triangles, f.spheres, f.shapes].iter().flatten().map(|s| s.depth).max().unwrap_or(0).max(1);
     let _ = writeln!(header, "// Generated for this scene by host/shaders.rs.");
     let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;");
     let _ = writeln!(header, "const PI: f32 = 3.14159265358979;");
@@ -245,6 +258,10 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     let _ = writeln!(header, "const BACKGROUND_BOTTOM: vec3<f32> = {};", vec3(sh.background_bottom));
     let _ = writeln!(header, "const AMBIENT: vec3<f32> = {};", vec3(sh.ambient));
     let _ = writeln!(header, "const KIND_SPHERE: u32 = 0u;\nconst KIND_TRI: u32 = 1u;\nconst KIND_PLANE: u32 = 2u;");
+    let _ = writeln!(header, "const KIND_SHAPE: u32 = 3u;");
+    if let Some(s) = f.shapes {
+        let _ = writeln!(header, "const shape_ROOT: u32 = {}u;", s.root);
+    }
     if let Some(t) = f.triangles {
         let _ = writeln!(header, "const tri_ROOT: u32 = {}u;", t.root);
     }
@@ -284,6 +301,22 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 let _ = writeln!(any, "    if traverse_{kind}(ray, true, &hit) {{\n        return true;\n    }}");
                 let _ =
                     writeln!(finalize, "        case {tag}: {{\n            {kind}_finalize(ray, &hit);\n        }}");
+            }
+            if f.shapes.is_some() {
+                modules.push(lib("lib/shape.wgsl"));
+                let present: Vec<_> = SHAPE_KINDS.iter().filter(|k| f.shape_kinds & (1 << k.kind) != 0).collect();
+                for k in &present {
+                    modules.push(lib(k.file));
+                }
+                header.push_str(&shape_dispatch(&present));
+                let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", "shape");
+                modules.push(("lib/bvh.wgsl[shape]".to_string(), template));
+                let _ = writeln!(closest, "    traverse_shape(ray, false, &hit);");
+                let _ = writeln!(any, "    if traverse_shape(ray, true, &hit) {{\n        return true;\n    }}");
+                let _ = writeln!(
+                    finalize,
+                    "        case KIND_SHAPE: {{\n            shape_finalize(ray, &hit);\n        }}"
+                );
             }
             if f.planes > 0 {
                 modules.push(lib("lib/plane.wgsl"));
@@ -387,6 +420,84 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
         }
     }
     Composition { stage, source, modules: names, bindings, line_map }
+}
+
+/// An analytic shape kind's WGSL module: `{prefix}_intersect(o, d, tmin, tmax, param)
+/// -> ShapeHit` and `{prefix}_surface(p, part, param) -> ShapeSurface` (lib/shape.wgsl).
+struct ShapeModule {
+    kind: u32,              // layout::SHAPE_*
+    constant: &'static str, // its WGSL name
+    prefix: &'static str,
+    file: &'static str,
+}
+
+const SHAPE_KINDS: [ShapeModule; 6] = {
+    use crate::layout::*;
+    [
+        ShapeModule {
+            kind: SHAPE_SPHERE,
+            constant: "SHAPE_SPHERE",
+            prefix: "unit_sphere",
+            file: "lib/unit_sphere.wgsl",
+        },
+        ShapeModule { kind: SHAPE_DISK, constant: "SHAPE_DISK", prefix: "disk", file: "lib/disk.wgsl" },
+        ShapeModule { kind: SHAPE_BOX, constant: "SHAPE_BOX", prefix: "box", file: "lib/box.wgsl" },
+        ShapeModule { kind: SHAPE_CYLINDER, constant: "SHAPE_CYLINDER", prefix: "cylinder", file: "lib/cylinder.wgsl" },
+        ShapeModule { kind: SHAPE_CONE, constant: "SHAPE_CONE", prefix: "cone", file: "lib/cone.wgsl" },
+        ShapeModule { kind: SHAPE_TORUS, constant: "SHAPE_TORUS", prefix: "torus", file: "lib/torus.wgsl" },
+    ]
+};
+
+/// `shape_leaf` (the BVH template's leaf test) and `shape_finalize`, switching over the
+/// shape kinds present only. During traversal Hit.u holds the candidate's part (which
+/// face or cap it hit, see each module) as a float.
+fn shape_dispatch(present: &[&ShapeModule]) -> String {
+    let mut intersect = String::new();
+    let mut surface = String::new();
+    for k in present {
+        let _ = writeln!(
+            intersect,
+            "            case {}: {{\n                c = {}_intersect(o, d, ray.tmin, (*hit).t, s.param);\n            }}",
+            k.constant, k.prefix
+        );
+        let _ = writeln!(
+            surface,
+            "        case {}: {{\n            surface = {}_surface(p, part, s.param);\n        }}",
+            k.constant, k.prefix
+        );
+    }
+    format!(
+        "fn shape_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {{
+    for (var i = first; i < first + count; i += 1u) {{
+        let s = shape_prims[i];
+        let o = shape_point_to_object(s, ray.origin);
+        let d = shape_dir_to_object(s, ray.dir);
+        var c = shape_miss();
+        switch s.kind {{
+{intersect}            default: {{}}
+        }}
+        if c.part != SHAPE_NO_PART && record_hit(hit, c.t, ray.tmin, i, KIND_SHAPE) {{
+            (*hit).u = f32(c.part);
+            if any_hit {{
+                return true;
+            }}
+        }}
+    }}
+    return false;
+}}
+
+fn shape_finalize(ray: Ray, hit: ptr<function, Hit>) {{
+    let s = shape_prims[(*hit).prim];
+    let part = u32((*hit).u);
+    let p = shape_point_to_object(s, ray.origin) + (*hit).t * shape_dir_to_object(s, ray.dir);
+    var surface: ShapeSurface;
+    switch s.kind {{
+{surface}        default: {{}}
+    }}
+    shape_finish(s, ray, surface, hit);
+}}
+"
+    )
 }
 
 /// naga's capabilities that our WGSL uses: push constants, and f64 for the f64 mode.
@@ -569,6 +680,8 @@ mod tests {
             triangles: Some(BvhShape { root: 0, depth: 12 }),
             spheres: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
             planes: 2,
+            shapes: Some(BvhShape { root: 0, depth: 4 }),
+            shape_kinds: (1 << SHAPE_KINDS.len()) - 1,
             lights: 3,
             shading: ShadingFeatures {
                 lit: true,
@@ -628,6 +741,13 @@ mod tests {
                 ..Default::default()
             },
         ];
+        // Each shape kind alone, in a single-leaf BVH.
+        let shape_mixes = SHAPE_KINDS.iter().map(|k| Features {
+            shapes: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
+            shape_kinds: 1 << k.kind,
+            ..Default::default()
+        });
+        let mixes: Vec<Features> = mixes.into_iter().chain(shape_mixes).collect();
         for f in &mixes {
             for stage in ALL_STAGES {
                 let c = compose(stage, f);

@@ -32,6 +32,11 @@ fn golden_mesh() {
 }
 
 #[test]
+fn golden_shapes() {
+    common::assert_golden("shapes", &render("shapes.toml", 320, 240, 4), 0.02);
+}
+
+#[test]
 fn same_seed_same_bytes() {
     let a = render("default.toml", 160, 120, 2);
     let b = render("default.toml", 160, 120, 2);

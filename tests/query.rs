@@ -46,6 +46,7 @@ fn empty_scene() -> Scene {
         planes: vec![],
         meshes: vec![],
         textures: Vec::new(),
+        shapes: vec![],
         settings: RenderSettings::default(),
     }
 }

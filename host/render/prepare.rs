@@ -4,9 +4,9 @@
 use crate::bvh::{self, BvhPreset, FlatBvh};
 use crate::layout;
 use crate::scene::{Background, GlassShadows, LightKind, TextureSpace};
-use crate::scene::{ObjectRef, Scene};
+use crate::scene::{ObjectRef, Scene, Shape, ShapeKind};
 use crate::shaders::{Features, ShadingFeatures};
-use glam::Vec3;
+use glam::{DAffine3, DVec3, Vec3};
 use std::time::Duration;
 
 /// Everything of a scene that goes to the GPU, as host arrays. Absent kinds are `None`.
@@ -15,6 +15,10 @@ pub struct SceneData {
     pub triangles: Option<(FlatBvh, Vec<layout::Triangle>)>,
     pub spheres: Option<(FlatBvh, Vec<layout::Sphere>)>,
     pub planes: Vec<layout::Plane>,
+    /// Analytic shapes (scene::Shape) in leaf order, and a bit set of the kinds present
+    /// (1 << layout::SHAPE_*).
+    pub shapes: Option<(FlatBvh, Vec<layout::Shape>)>,
+    pub shape_kinds: u32,
     pub materials: Vec<layout::Material>,
     pub lights: Vec<layout::Light>,
     pub shading: ShadingFeatures,
@@ -89,10 +93,13 @@ impl SceneData {
                 }
             })
             .collect();
+        let (shapes, shape_kinds) = shape_data(scene, preset);
         SceneData {
             triangles,
             spheres,
             planes,
+            shapes,
+            shape_kinds,
             materials: scene.materials.iter().map(gpu_material).collect(),
             lights: scene.lights.iter().map(gpu_light).collect(),
             shading: shading_features(scene),
@@ -126,6 +133,8 @@ impl SceneData {
             triangles: self.triangles.as_ref().map(|(b, _)| b.shape()),
             spheres: self.spheres.as_ref().map(|(b, _)| b.shape()),
             planes: self.planes.len() as u32,
+            shapes: self.shapes.as_ref().map(|(b, _)| b.shape()),
+            shape_kinds: self.shape_kinds,
             lights: self.lights.len() as u32,
             shading: self.shading.clone(),
         }
@@ -133,8 +142,78 @@ impl SceneData {
 
     /// Time spent building BVHs.
     pub fn bvh_build_time(&self) -> Duration {
-        self.triangles.iter().map(|(b, _)| b.build_time).chain(self.spheres.iter().map(|(b, _)| b.build_time)).sum()
+        self.triangles
+            .iter()
+            .map(|(b, _)| b.build_time)
+            .chain(self.spheres.iter().map(|(b, _)| b.build_time))
+            .sum::<Duration>()
+            + self.shapes.iter().map(|(b, _)| b.build_time).sum::<Duration>()
     }
+}
+
+/// The GPU record of a scene shape, and its world-space bounding box: the eight corners
+/// of its object-space box moved by M (in f64), padded outwards by 1e-5 of the box's
+/// size so that rounding to f32 cannot cut into the shape.
+pub fn shape_record(shape: &Shape, object: u32) -> (layout::Shape, ([f32; 3], [f32; 3])) {
+    let (kind, m, param) = match shape.kind {
+        ShapeKind::Sphere => (layout::SHAPE_SPHERE, shape.transform, 0.0),
+        ShapeKind::Disk => (layout::SHAPE_DISK, shape.transform, 0.0),
+        ShapeKind::Box => (layout::SHAPE_BOX, shape.transform, 0.0),
+        ShapeKind::Cylinder => (layout::SHAPE_CYLINDER, shape.transform, 0.0),
+        ShapeKind::Cone => (layout::SHAPE_CONE, shape.transform, 0.0),
+        // The GPU's torus has major radius 1: the major radius becomes a uniform scale.
+        ShapeKind::Torus { major_radius, minor_radius } => {
+            let scale = DAffine3::from_scale(DVec3::splat(major_radius as f64));
+            (layout::SHAPE_TORUS, shape.transform * scale, (minor_radius as f64 / major_radius as f64) as f32)
+        }
+    };
+    let (lo, hi) = match shape.kind {
+        ShapeKind::Torus { .. } => {
+            let (big, small) = (1.0 + param as f64, param as f64);
+            (DVec3::new(-big, -small, -big), DVec3::new(big, small, big))
+        }
+        kind => {
+            let (lo, hi) = kind.bounds();
+            (DVec3::from(lo), DVec3::from(hi))
+        }
+    };
+    let (mut wlo, mut whi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    for corner in 0..8 {
+        let c = DVec3::new(
+            if corner & 1 == 0 { lo.x } else { hi.x },
+            if corner & 2 == 0 { lo.y } else { hi.y },
+            if corner & 4 == 0 { lo.z } else { hi.z },
+        );
+        let w = m.transform_point3(c);
+        wlo = wlo.min(w);
+        whi = whi.max(w);
+    }
+    let pad = (whi - wlo).max_element() * 1e-5 + wlo.abs().max(whi.abs()) * 1e-6;
+    let bounds = ((wlo - pad).as_vec3().to_array(), (whi + pad).as_vec3().to_array());
+    let inv = m.inverse();
+    let row = |i: usize| [inv.matrix3.x_axis[i], inv.matrix3.y_axis[i], inv.matrix3.z_axis[i], inv.translation[i]];
+    let record = layout::Shape {
+        to_object0: row(0).map(|x| x as f32),
+        to_object1: row(1).map(|x| x as f32),
+        to_object2: row(2).map(|x| x as f32),
+        kind,
+        object,
+        material: shape.material,
+        param,
+    };
+    (record, bounds)
+}
+
+fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout::Shape>)>, u32) {
+    if scene.shapes.is_empty() {
+        return (None, 0);
+    }
+    let (records, boxes): (Vec<_>, Vec<_>) =
+        scene.shapes.iter().enumerate().map(|(i, s)| shape_record(s, scene.object_id(ObjectRef::Shape(i)))).unzip();
+    let kinds = records.iter().fold(0, |k, r| k | (1 << r.kind));
+    let flat = bvh::build(&boxes, preset);
+    let ordered = flat.primitive_order.iter().map(|&i| records[i as usize]).collect();
+    (Some((flat, ordered)), kinds)
 }
 
 /// The camera as the generate kernel reads it, for an image of `width` x `height`.

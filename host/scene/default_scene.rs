@@ -51,6 +51,7 @@ pub fn default_scene() -> Scene {
         planes: vec![Plane { point: Vec3::ZERO, normal: Vec3::Y, material: 0 }],
         meshes: vec![Mesh::new("icosphere", positions, indices, 5)],
         textures: Vec::new(),
+        shapes: vec![],
         settings: RenderSettings::default(),
     }
 }

@@ -7,6 +7,7 @@
 //! at the offending value. Numbers are read through [`Finite`], so NaN and infinities are
 //! rejected where they are read, with their own position.
 
+use super::geometry;
 use super::shading::{light, materials, render_settings, LightTable, MaterialTable, RenderTable, TextureSet};
 use super::{Camera, Mesh, Plane, RenderSettings, Scene, Sphere};
 use crate::error::{Error, Result};
@@ -207,6 +208,16 @@ struct SceneFile {
     triangles: Vec<TrianglesTable>,
     #[serde(default)]
     mesh: Vec<MeshTable>,
+    #[serde(default)]
+    disk: Vec<geometry::ShapeTable>,
+    #[serde(default, rename = "box")]
+    boxes: Vec<geometry::BoxTable>,
+    #[serde(default)]
+    cylinder: Vec<geometry::ShapeTable>,
+    #[serde(default)]
+    cone: Vec<geometry::ShapeTable>,
+    #[serde(default)]
+    torus: Vec<geometry::TorusTable>,
 }
 
 /// `[camera]`.
@@ -229,6 +240,7 @@ struct SphereTable {
     center: Vector,
     radius: Number,
     material: Spanned<String>,
+    transform: Option<geometry::TransformList>, // makes it an analytic shape (an ellipsoid in general)
 }
 
 /// `[[plane]]`.
@@ -238,6 +250,7 @@ struct PlaneTable {
     point: Vector,
     normal: Vector, // any non-zero length
     material: Spanned<String>,
+    transform: Option<geometry::TransformList>, // baked into point and normal
 }
 
 /// `[[triangles]]`: inline triangle data.
@@ -247,6 +260,7 @@ struct TrianglesTable {
     vertices: Spanned<Vec<Vector>>,
     indices: Option<Spanned<Vec<[Spanned<u32>; 3]>>>, // default: consecutive triples
     material: Spanned<String>,
+    transform: Option<geometry::TransformList>, // baked into the vertices
 }
 
 /// `[[mesh]]`: an OBJ file.
@@ -255,6 +269,7 @@ struct TrianglesTable {
 struct MeshTable {
     file: Spanned<String>, // relative to the scene file's directory
     material: Spanned<String>,
+    transform: Option<geometry::TransformList>, // baked into the vertices
 }
 
 impl SceneFile {
@@ -268,22 +283,22 @@ impl SceneFile {
         let (materials, by_name) = materials(&self.material, source, &mut textures)?;
         let textures = textures.into_vec();
         let lights = self.light.iter().map(|table| light(table, source)).collect::<Result<_>>()?;
-        let spheres = self
-            .sphere
-            .iter()
-            .map(|sphere| {
-                let radius = number(&sphere.radius);
-                if radius <= 0.0 {
-                    let msg = format!("radius must be > 0, got {radius}");
-                    return Err(source.error(sphere.radius.span(), msg));
-                }
-                Ok(Sphere {
-                    center: vec3(&sphere.center),
-                    radius,
-                    material: by_name.resolve(&sphere.material, source)?,
-                })
-            })
-            .collect::<Result<_>>()?;
+        // A sphere with a transform is an analytic shape (the unit sphere placed by
+        // transform * translate(center) * scale(radius)), listed first among the shapes.
+        let (mut spheres, mut shapes) = (Vec::new(), Vec::new());
+        for sphere in &self.sphere {
+            let radius = number(&sphere.radius);
+            if radius <= 0.0 {
+                let msg = format!("radius must be > 0, got {radius}");
+                return Err(source.error(sphere.radius.span(), msg));
+            }
+            let sphere_value =
+                Sphere { center: vec3(&sphere.center), radius, material: by_name.resolve(&sphere.material, source)? };
+            match &sphere.transform {
+                None => spheres.push(sphere_value),
+                Some(list) => shapes.push(geometry::transformed_sphere(&sphere_value, list, source)?),
+            }
+        }
         let planes = self
             .plane
             .iter()
@@ -292,7 +307,9 @@ impl SceneFile {
                 if normal == Vec3::ZERO {
                     return Err(source.error(plane.normal.span(), "normal must be non-zero"));
                 }
-                Ok(Plane { point: vec3(&plane.point), normal, material: by_name.resolve(&plane.material, source)? })
+                let plane_value =
+                    Plane { point: vec3(&plane.point), normal, material: by_name.resolve(&plane.material, source)? };
+                geometry::transformed_plane(plane_value, &plane.transform, source)
             })
             .collect::<Result<_>>()?;
         // Inline triangles first, then OBJ meshes, each in file order (TOML does not
@@ -300,13 +317,23 @@ impl SceneFile {
         let mut meshes = Vec::with_capacity(self.triangles.len() + self.mesh.len());
         for triangles in &self.triangles {
             let material = by_name.resolve(&triangles.material, source)?;
-            meshes.push(inline_mesh(triangles, material, source)?);
+            let mesh = inline_mesh(triangles, material, source)?;
+            meshes.push(geometry::transformed_mesh(mesh, &triangles.transform, source)?);
         }
         for mesh in &self.mesh {
             let material = by_name.resolve(&mesh.material, source)?;
-            meshes.push(obj_mesh(mesh, material, source)?);
+            let loaded = obj_mesh(mesh, material, source)?;
+            meshes.push(geometry::transformed_mesh(loaded, &mesh.transform, source)?);
         }
-        Ok(Scene { camera, lights, materials, spheres, planes, meshes, textures, settings })
+        let tables = geometry::ShapeTables {
+            disk: &self.disk,
+            boxes: &self.boxes,
+            cylinder: &self.cylinder,
+            cone: &self.cone,
+            torus: &self.torus,
+        };
+        shapes.extend(geometry::shapes(&tables, source, &|name| by_name.resolve(name, source))?);
+        Ok(Scene { camera, lights, materials, spheres, planes, meshes, shapes, textures, settings })
     }
 }
 
@@ -620,17 +647,17 @@ material = "floor"
     #[test]
     fn unknown_key_in_sphere() {
         let src = with_material("[[sphere]]\ncenter = [0, 0, 0]\nradius = 1\nmaterial = \"a\"\ncolour = 1\n");
-        let msg = "unknown field `colour`, expected one of `center`, `radius`, `material`";
+        let msg = "unknown field `colour`, expected one of `center`, `radius`, `material`, `transform`";
         assert_error(&src, &format!("12:1: {msg}"));
     }
 
     #[test]
     fn unknown_top_level_key() {
         let msg = "unknown field `shadows`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `disk`, `box`, `cylinder`, `cone`, `torus`";
         assert_error(&format!("shadows = true\n{CAMERA}"), &format!("1:1: {msg}"));
         let msg = "unknown field `spheres`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `disk`, `box`, `cylinder`, `cone`, `torus`";
         assert_error(&format!("{CAMERA}[[spheres]]\nradius = 1\n"), &format!("5:3: {msg}"));
     }
 
@@ -932,7 +959,7 @@ material = "floor"
         }
         loaded.sort_by(|a, b| a.0.cmp(&b.0));
         let names: Vec<&str> = loaded.iter().map(|(name, _)| name.as_str()).collect();
-        for expected in ["analytic_plane", "default", "mesh", "spheres", "whitted", "textured"] {
+        for expected in ["analytic_plane", "default", "mesh", "shapes", "spheres", "whitted", "textured"] {
             assert!(names.contains(&expected), "scenes/{expected}.toml is missing: {names:?}");
         }
         let mesh_scene = &loaded.iter().find(|(name, _)| name == "mesh").unwrap().1;

@@ -6,9 +6,10 @@
 
 pub mod default_scene;
 pub mod file;
+mod geometry;
 mod shading;
 
-use glam::Vec3;
+use glam::{DAffine3, Vec3};
 use std::path::PathBuf;
 
 pub use default_scene::default_scene;
@@ -172,6 +173,49 @@ pub enum Background {
     },
 }
 
+/// An analytic shape, defined in its own object space and placed in the world by
+/// `transform` (object to world, M). The renderer intersects it in object space with
+/// M^-1 applied to the ray (the direction not normalised, so t is the same in both spaces).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Shape {
+    pub kind: ShapeKind,
+    pub transform: DAffine3, // object to world; invertible (the scene file checks)
+    pub material: u32,
+}
+
+/// The canonical shapes, in object space (see docs/scene-format.md).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ShapeKind {
+    /// The unit sphere |p| = 1 (a `[[sphere]]` that has a transform).
+    Sphere,
+    /// The unit disk: y = 0, x^2 + z^2 <= 1, normal +y.
+    Disk,
+    /// The box [-1, 1]^3.
+    Box,
+    /// The lecture's cylinder: x^2 + z^2 = 1 for -1 <= y <= 1, closed by caps at y = +-1.
+    Cylinder,
+    /// A cone with its apex at (0, 1, 0) and base radius 1 at y = -1, x^2 + z^2 =
+    /// ((1 - y) / 2)^2 for -1 <= y <= 1, closed by a cap at y = -1.
+    Cone,
+    /// A ring torus around the y axis: the circle of radius `major_radius` in the y = 0
+    /// plane, swept by a circle of radius `minor_radius` (0 < minor < major).
+    Torus { major_radius: f32, minor_radius: f32 },
+}
+
+impl ShapeKind {
+    /// The object-space bounding box (lo, hi).
+    pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
+        match *self {
+            ShapeKind::Disk => ([-1.0, 0.0, -1.0], [1.0, 0.0, 1.0]),
+            ShapeKind::Torus { major_radius, minor_radius } => {
+                let (big, small) = ((major_radius + minor_radius) as f64, minor_radius as f64);
+                ([-big, -small, -big], [big, small, big])
+            }
+            _ => ([-1.0; 3], [1.0; 3]),
+        }
+    }
+}
+
 /// Render settings a scene may carry; the command line overrides them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
@@ -209,9 +253,11 @@ impl Default for RenderSettings {
     }
 }
 
-/// A whole scene. Object ids are assigned in the order spheres, planes, meshes:
+/// A whole scene. Object ids are assigned in the order spheres, planes, meshes, shapes:
 /// sphere i has id i, plane j has id spheres.len() + j, mesh k has id spheres.len() +
-/// planes.len() + k (see [`Scene::object_id`]).
+/// planes.len() + k, shape l has id spheres.len() + planes.len() + meshes.len() + l (see
+/// [`Scene::object_id`]). The scene file fills `shapes` with transformed spheres, then
+/// disks, boxes, cylinders, cones and tori, each kind in file order.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
     pub camera: Camera,
@@ -221,6 +267,7 @@ pub struct Scene {
     pub planes: Vec<Plane>,
     pub meshes: Vec<Mesh>,
     pub textures: Vec<Texture>, // images that materials and the background refer to
+    pub shapes: Vec<Shape>,
     pub settings: RenderSettings,
 }
 
@@ -230,11 +277,12 @@ pub enum ObjectRef {
     Sphere(usize),
     Plane(usize),
     Mesh(usize),
+    Shape(usize),
 }
 
 impl Scene {
     pub fn object_count(&self) -> usize {
-        self.spheres.len() + self.planes.len() + self.meshes.len()
+        self.spheres.len() + self.planes.len() + self.meshes.len() + self.shapes.len()
     }
 
     /// The id of an object, as reported in hits.
@@ -243,6 +291,7 @@ impl Scene {
             ObjectRef::Sphere(i) => i,
             ObjectRef::Plane(i) => self.spheres.len() + i,
             ObjectRef::Mesh(i) => self.spheres.len() + self.planes.len() + i,
+            ObjectRef::Shape(i) => self.spheres.len() + self.planes.len() + self.meshes.len() + i,
         }) as u32
     }
 
@@ -257,7 +306,11 @@ impl Scene {
             return Some(ObjectRef::Plane(i));
         }
         i -= self.planes.len();
-        (i < self.meshes.len()).then_some(ObjectRef::Mesh(i))
+        if i < self.meshes.len() {
+            return Some(ObjectRef::Mesh(i));
+        }
+        i -= self.meshes.len();
+        (i < self.shapes.len()).then_some(ObjectRef::Shape(i))
     }
 
     pub fn triangle_count(&self) -> usize {

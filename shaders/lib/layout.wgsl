@@ -60,6 +60,25 @@ struct Plane {
     pad1: u32,
 }
 
+// An analytic shape (host/layout.rs): rows of the world-to-object map M^-1 (xyz linear,
+// w translation), the kind (SHAPE_*), ids, and param (torus: minor / major radius).
+struct Shape {
+    to_object0: vec4<f32>,
+    to_object1: vec4<f32>,
+    to_object2: vec4<f32>,
+    kind: u32,
+    object: u32,
+    material: u32,
+    param: f32,
+}
+
+const SHAPE_SPHERE: u32 = 0u;
+const SHAPE_DISK: u32 = 1u;
+const SHAPE_BOX: u32 = 2u;
+const SHAPE_CYLINDER: u32 = 3u;
+const SHAPE_CONE: u32 = 4u;
+const SHAPE_TORUS: u32 = 5u;
+
 // flags: MAT_* bits below.
 struct Material {
     albedo: vec3<f32>,

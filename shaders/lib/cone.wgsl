@@ -1,0 +1,50 @@
+// A capped cone: apex (0, 1, 0), base radius 1 at y = -1, the body
+// f(p) = x^2 + z^2 - ((1 - y) / 2)^2 = 0 for -1 <= y <= 1 (y <= 1 keeps the lower nappe
+// of the double cone), closed by the cap x^2 + z^2 <= 1 at y = -1.
+// The quadratic a t^2 + 2 b t + c = 0 is solved from the ray's closest approach to the
+// origin (o' = o + ts d), which keeps b^2 - a c from cancelling for far rays, with the
+// stable pair q / a, c / q (a = 0, a ray parallel to a generator, leaves the one root c / q).
+// Parts: 0 body, 1 cap. (u, v): azimuth in [0, 1], and (y + 1) / 2 on the body or the
+// distance from the axis on the cap. The apex normal (f's gradient vanishes) is +y.
+
+fn cone_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+    var best = shape_miss();
+    let ts = -dot(o, d) / dot(d, d);
+    let p = o + ts * d;
+    let h = 1.0 - p.y;
+    let a = d.x * d.x + d.z * d.z - 0.25 * d.y * d.y;
+    let b = p.x * d.x + p.z * d.z + 0.25 * h * d.y;
+    let c = p.x * p.x + p.z * p.z - 0.25 * h * h;
+    let disc = b * b - a * c;
+    if disc >= 0.0 {
+        let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
+        let s0 = q / a;
+        let s1 = select(c / q, s0, q == 0.0);
+        if abs(p.y + s0 * d.y) <= 1.0 {
+            best = shape_nearer(best, ts + s0, 0u, tmin, tmax);
+        }
+        if abs(p.y + s1 * d.y) <= 1.0 {
+            best = shape_nearer(best, ts + s1, 0u, tmin, tmax);
+        }
+    }
+    let t = (-1.0 - o.y) / d.y;
+    let x = o.x + t * d.x;
+    let z = o.z + t * d.z;
+    if x * x + z * z <= 1.0 {
+        best = shape_nearer(best, t, 1u, tmin, tmax);
+    }
+    return best;
+}
+
+fn cone_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
+    let u = shape_azimuth(p.x, p.z);
+    if part == 0u {
+        // The gradient of f, halved: (x, (1 - y) / 4, z).
+        var n = vec3<f32>(p.x, 0.25 * (1.0 - p.y), p.z);
+        if !(dot(n, n) > 0.0) {
+            n = vec3<f32>(0.0, 1.0, 0.0);
+        }
+        return ShapeSurface(n, vec2<f32>(u, clamp(p.y * 0.5 + 0.5, 0.0, 1.0)));
+    }
+    return ShapeSurface(vec3<f32>(0.0, -1.0, 0.0), vec2<f32>(u, min(length(p.xz), 1.0)));
+}

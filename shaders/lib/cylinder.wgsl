@@ -1,0 +1,47 @@
+// The lecture's capped cylinder: the body x^2 + z^2 = 1 for -1 <= y <= 1 (the quadratic
+// (ox + t dx)^2 + (oz + t dz)^2 = 1, its discriminant as a (1 - |l|^2) with l the
+// closest approach to the axis, as for spheres), closed by the caps
+// x^2 + z^2 <= 1 at y = 1 and y = -1 (t = (+-1 - oy) / dy). Parts: 0 body, 1 top cap,
+// 2 bottom cap. (u, v): azimuth in [0, 1], and (y + 1) / 2 on the body or the distance
+// from the axis on a cap.
+
+fn cylinder_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+    var best = shape_miss();
+    let a = d.x * d.x + d.z * d.z;
+    if a > 0.0 {
+        let b = o.x * d.x + o.z * d.z; // half the linear coefficient
+        let c = o.x * o.x + o.z * o.z - 1.0;
+        let l = o.xz - (b / a) * d.xz;
+        let disc = a * (1.0 - dot(l, l));
+        if disc >= 0.0 {
+            let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
+            let t0 = q / a;
+            let t1 = select(c / q, t0, q == 0.0);
+            if abs(o.y + t0 * d.y) <= 1.0 {
+                best = shape_nearer(best, t0, 0u, tmin, tmax);
+            }
+            if abs(o.y + t1 * d.y) <= 1.0 {
+                best = shape_nearer(best, t1, 0u, tmin, tmax);
+            }
+        }
+    }
+    for (var cap = 1u; cap <= 2u; cap += 1u) {
+        let y = select(-1.0, 1.0, cap == 1u);
+        let t = (y - o.y) / d.y;
+        let x = o.x + t * d.x;
+        let z = o.z + t * d.z;
+        if x * x + z * z <= 1.0 {
+            best = shape_nearer(best, t, cap, tmin, tmax);
+        }
+    }
+    return best;
+}
+
+fn cylinder_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
+    let u = shape_azimuth(p.x, p.z);
+    if part == 0u {
+        return ShapeSurface(vec3<f32>(p.x, 0.0, p.z), vec2<f32>(u, clamp(p.y * 0.5 + 0.5, 0.0, 1.0)));
+    }
+    let n = vec3<f32>(0.0, select(-1.0, 1.0, part == 1u), 0.0);
+    return ShapeSurface(n, vec2<f32>(u, min(length(p.xz), 1.0)));
+}

@@ -1,0 +1,17 @@
+// The unit disk: the plane y = 0, x^2 + z^2 <= 1, normal +y (both sides report +y).
+// t = -o.y / d.y; a ray parallel to the plane gives +-inf or NaN, which shape_nearer
+// rejects. One part (0); (u, v) = (azimuth in [0, 1], distance from the centre).
+
+fn disk_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+    let t = -o.y / d.y;
+    let x = o.x + t * d.x;
+    let z = o.z + t * d.z;
+    if x * x + z * z <= 1.0 {
+        return shape_nearer(shape_miss(), t, 0u, tmin, tmax);
+    }
+    return shape_miss();
+}
+
+fn disk_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
+    return ShapeSurface(vec3<f32>(0.0, 1.0, 0.0), vec2<f32>(shape_azimuth(p.x, p.z), min(length(p.xz), 1.0)));
+}

@@ -1,0 +1,67 @@
+// Analytic shapes (layout.wgsl's Shape): each kind is intersected in its own object
+// space. A world ray (o, d) becomes (M^-1 o, M^-1 d), the direction NOT normalised, so
+// a hit's t is the same in both spaces; normals return by the inverse transpose. The
+// kind modules (unit_sphere, disk, box, cylinder, cone, torus.wgsl) each provide
+//   KIND_intersect(o, d, tmin, tmax, param) -> ShapeHit: the closest hit in (tmin, tmax)
+//   KIND_surface(p, part, param) -> ShapeSurface: normal and (u, v) at object point p
+// and the host composes shape_leaf / shape_finalize over the kinds present.
+
+// A candidate hit in object space: t, and which part of the shape (a face, a cap);
+// part == SHAPE_NO_PART for none.
+struct ShapeHit {
+    t: f32,
+    part: u32,
+}
+
+// Object-space surface data at a hit: the outward normal (any length) and (u, v).
+struct ShapeSurface {
+    normal: vec3<f32>,
+    uv: vec2<f32>,
+}
+
+const SHAPE_NO_PART: u32 = 0xffffffffu;
+const TAU: f32 = 6.28318530717959;
+
+fn shape_miss() -> ShapeHit {
+    return ShapeHit(0.0, SHAPE_NO_PART);
+}
+
+// best, or (t, part) if t lies in (tmin, tmax) and is closer. NaN and +-inf never pass.
+fn shape_nearer(best: ShapeHit, t: f32, part: u32, tmin: f32, tmax: f32) -> ShapeHit {
+    if t > tmin && t < tmax && (best.part == SHAPE_NO_PART || t < best.t) {
+        return ShapeHit(t, part);
+    }
+    return best;
+}
+
+fn shape_point_to_object(s: Shape, p: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(
+        dot(s.to_object0.xyz, p) + s.to_object0.w,
+        dot(s.to_object1.xyz, p) + s.to_object1.w,
+        dot(s.to_object2.xyz, p) + s.to_object2.w,
+    );
+}
+
+fn shape_dir_to_object(s: Shape, d: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(dot(s.to_object0.xyz, d), dot(s.to_object1.xyz, d), dot(s.to_object2.xyz, d));
+}
+
+// (M^-1)^T n: the rows of M^-1 weighted by n's components.
+fn shape_normal_to_world(s: Shape, n: vec3<f32>) -> vec3<f32> {
+    return normalize(s.to_object0.xyz * n.x + s.to_object1.xyz * n.y + s.to_object2.xyz * n.z);
+}
+
+// The azimuth of (x, z) about the y axis, mapped to [0, 1] (as the world sphere's u).
+fn shape_azimuth(x: f32, z: f32) -> f32 {
+    return atan2(z, x) * (1.0 / TAU) + 0.5;
+}
+
+fn shape_finish(s: Shape, ray: Ray, surface: ShapeSurface, hit: ptr<function, Hit>) {
+    (*hit).normal = shape_normal_to_world(s, surface.normal);
+    (*hit).point = ray.origin + (*hit).t * ray.dir;
+    (*hit).u = surface.uv.x;
+    (*hit).v = surface.uv.y;
+    (*hit).object = s.object;
+    (*hit).material = s.material;
+    (*hit).prim = 0u;
+}

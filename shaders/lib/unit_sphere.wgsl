@@ -1,0 +1,24 @@
+// The unit sphere |p| = 1 in object space (a transformed [[sphere]]): the quadratic
+// |o + t d|^2 = 1 with the discriminant as a (1 - |l|^2), l the closest approach to the
+// centre, which keeps its precision far from the sphere (Haines et al., Ray Tracing
+// Gems ch. 7). One part (0); (u, v) = longitude and colatitude in [0, 1] as lib/sphere.wgsl.
+
+fn unit_sphere_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+    let a = dot(d, d);
+    let b = dot(o, d); // half the linear coefficient
+    let c = dot(o, o) - 1.0;
+    let l = o - (b / a) * d;
+    let disc = a * (1.0 - dot(l, l));
+    if !(disc >= 0.0) {
+        return shape_miss();
+    }
+    let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
+    let t0 = q / a;
+    let t1 = select(c / q, t0, q == 0.0);
+    return shape_nearer(shape_nearer(shape_miss(), t0, 0u, tmin, tmax), t1, 0u, tmin, tmax);
+}
+
+fn unit_sphere_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
+    let n = normalize(p);
+    return ShapeSurface(n, vec2<f32>(shape_azimuth(n.x, n.z), acos(clamp(n.y, -1.0, 1.0)) / PI));
+}
