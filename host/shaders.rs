@@ -25,6 +25,8 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/ray.wgsl", include_str!("../shaders/lib/ray.wgsl")),
     ("lib/bvh.wgsl", include_str!("../shaders/lib/bvh.wgsl")),
     ("lib/triangle.wgsl", include_str!("../shaders/lib/triangle.wgsl")),
+    ("lib/triangle_mt.wgsl", include_str!("../shaders/lib/triangle_mt.wgsl")),
+    ("lib/triangle_watertight.wgsl", include_str!("../shaders/lib/triangle_watertight.wgsl")),
     ("lib/sphere.wgsl", include_str!("../shaders/lib/sphere.wgsl")),
     ("lib/plane.wgsl", include_str!("../shaders/lib/plane.wgsl")),
     ("compact.wgsl", include_str!("../shaders/compact.wgsl")),
@@ -68,6 +70,7 @@ pub struct BvhShape {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Features {
     pub triangles: Option<BvhShape>,
+    pub moller_trumbore: bool, // triangles by Moller-Trumbore instead of the watertight test
     pub spheres: Option<BvhShape>,
     pub planes: u32,              // count of infinite planes
     pub shapes: Option<BvhShape>, // the BVH over analytic shapes (layout::Shape)
@@ -295,6 +298,13 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                     continue;
                 }
                 modules.push(lib(file));
+                if kind == "tri" {
+                    modules.push(lib(if f.moller_trumbore {
+                        "lib/triangle_mt.wgsl"
+                    } else {
+                        "lib/triangle_watertight.wgsl"
+                    }));
+                }
                 let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", kind);
                 modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
                 let _ = writeln!(closest, "    traverse_{kind}(ray, false, &hit);");
@@ -678,6 +688,7 @@ mod tests {
     fn all_features() -> Features {
         Features {
             triangles: Some(BvhShape { root: 0, depth: 12 }),
+            moller_trumbore: false,
             spheres: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
             planes: 2,
             shapes: Some(BvhShape { root: 0, depth: 4 }),
@@ -726,7 +737,8 @@ mod tests {
         let mixes = [
             Features::default(),
             all_features(),
-            Features { triangles: tri, ..Default::default() },
+                        Features { triangles: tri, ..Default::default() },
+            Features { triangles: tri, moller_trumbore: true, ..Default::default() },
             Features { spheres: tri, lights: 1, ..Default::default() },
             Features { planes: 1, lights: 2, ..Default::default() },
             Features {

@@ -207,3 +207,50 @@ fn any_hit_agrees_with_closest_hit() {
     assert!(occluded.iter().filter(|&&o| o).count() > 1000);
     common::assert_no_validation_errors();
 }
+
+/// Rays from interior points of a closed icosphere aimed exactly at its vertices and at
+/// its edges' midpoints: the watertight test lets none escape; Moller-Trumbore's escapes
+/// are counted and printed for comparison.
+#[test]
+fn closed_mesh_is_watertight_at_vertices_and_edges() {
+    let ctx = common::context();
+    let mut report = Vec::new();
+    for scale in [1e-3f32, 1.0, 1e3] {
+        for test in [raywave::scene::TriangleTest::Watertight, raywave::scene::TriangleTest::MollerTrumbore] {
+            let mut scene = empty_scene();
+            scene.settings.triangle_test = test;
+            let (positions, indices) = icosphere(3, Vec3::new(0.3, -0.2, 0.1) * scale, scale);
+            let mut targets: Vec<Vec3> = positions.clone();
+            for t in &indices {
+                for k in 0..3 {
+                    targets.push((positions[t[k] as usize] + positions[t[(k + 1) % 3] as usize]) * 0.5);
+                }
+            }
+            let center = Vec3::new(0.3, -0.2, 0.1) * scale;
+            scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
+            let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
+            let mut rng = Rng(7);
+            let mut rays = Vec::new();
+            for _ in 0..40 {
+                let o = center + rng.in_ball(0.6 * scale as f64).as_vec3();
+                rays.extend(targets.iter().map(|&p| Ray {
+                    origin: o.to_array(),
+                    tmin: 0.0,
+                    dir: (p - o).to_array(),
+                    tmax: f32::INFINITY,
+                }));
+            }
+            let escapes = tracer.trace(&rays).unwrap().iter().filter(|h| !h.is_hit()).count();
+            let blocked = tracer.occluded(&rays).unwrap().iter().filter(|&&o| !o).count();
+            report.push(format!(
+                "scale {scale:e} {test:?}: {escapes} of {} rays escaped ({blocked} by any-hit)",
+                rays.len()
+            ));
+            if test == raywave::scene::TriangleTest::Watertight {
+                assert_eq!((escapes, blocked), (0, 0), "watertight at scale {scale}");
+            }
+        }
+    }
+    eprintln!("{}", report.join("\n"));
+    common::assert_no_validation_errors();
+}

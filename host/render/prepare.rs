@@ -22,6 +22,7 @@ pub struct SceneData {
     pub materials: Vec<layout::Material>,
     pub lights: Vec<layout::Light>,
     pub shading: ShadingFeatures,
+    pub moller_trumbore: bool, // the scene asks for Moller-Trumbore triangles
     pub texels: Vec<[f32; 4]>, // every texture's texels, one after another
     pub texture_infos: Vec<layout::TextureInfo>,
     pub tri_uvs: Vec<layout::TriangleUv>, // (u, v) of the triangles of meshes that have them
@@ -103,6 +104,7 @@ impl SceneData {
             materials: scene.materials.iter().map(gpu_material).collect(),
             lights: scene.lights.iter().map(gpu_light).collect(),
             shading: shading_features(scene),
+            moller_trumbore: scene.settings.triangle_test == crate::scene::TriangleTest::MollerTrumbore,
             texels: scene.textures.iter().flat_map(|t| t.texels.iter().copied()).collect(),
             texture_infos: scene
                 .textures
@@ -131,6 +133,7 @@ impl SceneData {
     pub fn features(&self) -> Features {
         Features {
             triangles: self.triangles.as_ref().map(|(b, _)| b.shape()),
+            moller_trumbore: self.moller_trumbore,
             spheres: self.spheres.as_ref().map(|(b, _)| b.shape()),
             planes: self.planes.len() as u32,
             shapes: self.shapes.as_ref().map(|(b, _)| b.shape()),

@@ -226,6 +226,17 @@ pub struct RenderSettings {
     pub max_depth: u32,         // mirror and glass bounces followed (0: camera rays only)
     pub min_weight: f32,        // secondary rays whose weight falls below this are dropped
     pub glass_shadows: GlassShadows,
+    pub triangle_test: TriangleTest,
+}
+
+/// The ray-triangle intersection test.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TriangleTest {
+    /// Woop, Benthin and Wald (2013): no ray slips between the triangles of a closed mesh.
+    #[default]
+    Watertight,
+    /// Moller and Trumbore (1997): a little faster, but rays through shared edges can miss.
+    MollerTrumbore,
 }
 
 /// How glass shadows light.
@@ -249,6 +260,7 @@ impl Default for RenderSettings {
             max_depth: 5,
             min_weight: 1e-4,
             glass_shadows: GlassShadows::Opaque,
+            triangle_test: TriangleTest::Watertight,
         }
     }
 }

@@ -26,7 +26,8 @@ pub(super) struct RenderTable {
     min_weight: Option<Number>,                   // ray weight cut-off, default 1e-4
     environment: Option<Spanned<String>>,         // equirectangular image (PNG or EXR) for escaping rays
     environment_scale: Option<Number>,
-    glass_shadows: Option<Spanned<String>>, // "opaque" (default) or "transmit"            // multiplies the environment image, default 1
+    glass_shadows: Option<Spanned<String>>, // "opaque" (default) or "transmit"
+    triangle_test: Option<Spanned<String>>, // "watertight" (default) or "moller-trumbore"            // multiplies the environment image, default 1
 }
 
 /// `background = [r, g, b]` or `background = { top = [r, g, b], bottom = [r, g, b] }`.
@@ -240,8 +241,17 @@ pub(super) fn render_settings(
             return Err(source.error(span, msg));
         }
     };
+    let triangle_test = match render.triangle_test.as_ref().map(|s| (s.get_ref().as_str(), s.span())) {
+        None | Some(("watertight", _)) => super::TriangleTest::Watertight,
+        Some(("moller-trumbore", _)) => super::TriangleTest::MollerTrumbore,
+        Some((other, span)) => {
+            let msg = format!("triangle_test must be \"watertight\" or \"moller-trumbore\", got \"{other}\"");
+            return Err(source.error(span, msg));
+        }
+    };
     Ok(RenderSettings {
         glass_shadows,
+        triangle_test,
         spp,
         seed: render.seed.unwrap_or(defaults.seed),
         background,

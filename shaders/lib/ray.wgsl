@@ -7,14 +7,21 @@ fn no_hit() -> Hit {
 
 // Slab test of the box [lo, hi] against a ray given by origin and 1/dir, within (tmin, tmax).
 // Returns the entry distance, or a value > tmax on a miss. Directions with a zero
-// component give +-inf in inv_dir (IEEE), which the min/max order handles.
+// component give +-inf in inv_dir (IEEE), which the min/max order handles. Each slab's
+// exit distance is enlarged by 1 + 2 gamma(3) (Ize 2013; pbrt-v4 6.1.2), which bounds the
+// rounding of the subtraction and the multiplication: a ray through a box's corner or
+// edge, where a primitive's vertex lies, is never culled by rounding.
 fn ray_box(origin: vec3<f32>, inv_dir: vec3<f32>, tmin: f32, tmax: f32, lo: vec3<f32>, hi: vec3<f32>) -> f32 {
     let t0 = (lo - origin) * inv_dir;
     let t1 = (hi - origin) * inv_dir;
+    let exit = max(t0, t1) * ROBUST_EXIT;
     let near = max(max(min(t0.x, t1.x), min(t0.y, t1.y)), max(min(t0.z, t1.z), tmin));
-    let far = min(min(max(t0.x, t1.x), max(t0.y, t1.y)), min(max(t0.z, t1.z), tmax));
+    let far = min(min(exit.x, exit.y), min(exit.z, tmax));
     return select(BOX_MISS, near, near <= far);
 }
+
+// 1 + 2 gamma(3), gamma(n) = n eps / (1 - n eps), eps = 2^-24.
+const ROBUST_EXIT: f32 = 1.0000003576;
 
 const BOX_MISS: f32 = 3.0e38;
 

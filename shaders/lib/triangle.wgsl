@@ -1,39 +1,7 @@
-// Triangles by Moller and Trumbore (1997). During traversal Hit.prim holds the slot in
-// tri_prims and Hit.object the kind tag KIND_TRI; tri_finalize fills in the rest.
-
-// Tests triangles first..first+count; returns true when any_hit and one was hit.
-fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
-    for (var i = first; i < first + count; i += 1u) {
-        let tri = tri_prims[i];
-        let e1 = tri.v1 - tri.v0;
-        let e2 = tri.v2 - tri.v0;
-        let s1 = cross(ray.dir, e2);
-        let det = dot(s1, e1);
-        if det == 0.0 {
-            continue; // ray parallel to the plane, or a zero-area triangle
-        }
-        let inv_det = 1.0 / det;
-        let s = ray.origin - tri.v0;
-        let b1 = dot(s, s1) * inv_det;
-        if b1 < 0.0 || b1 > 1.0 {
-            continue;
-        }
-        let s2 = cross(s, e1);
-        let b2 = dot(ray.dir, s2) * inv_det;
-        if b2 < 0.0 || b1 + b2 > 1.0 {
-            continue;
-        }
-        let t = dot(e2, s2) * inv_det;
-        if record_hit(hit, t, ray.tmin, i, KIND_TRI) {
-            (*hit).u = b1;
-            (*hit).v = b2;
-            if any_hit {
-                return true;
-            }
-        }
-    }
-    return false;
-}
+// Triangles. The leaf test is composed from lib/triangle_watertight.wgsl (the default)
+// or lib/triangle_mt.wgsl. During traversal Hit.prim holds the slot in tri_prims, Hit.object
+// the kind tag KIND_TRI and (Hit.u, Hit.v) the barycentrics of v1 and v2; tri_finalize
+// fills in the rest.
 
 fn tri_finalize(ray: Ray, hit: ptr<function, Hit>) {
     let tri = tri_prims[(*hit).prim];

@@ -1,0 +1,63 @@
+// The watertight ray-triangle test of Woop, Benthin and Wald (JCGT 2013): vertices are
+// moved into a ray-aligned frame (shear and permutation, so the ray is the +z axis) and
+// the 2-D edge functions U, V, W are evaluated there. A point exactly on an edge gives an
+// edge function of exactly 0 in both triangles sharing the edge, and zero is accepted by
+// both: no ray passes between two triangles of a closed mesh. (The paper's recomputation
+// of an exactly-zero edge function in double precision is not done: an edge ray may then
+// report either triangle, never neither.)
+
+// Tests triangles first..first+count; returns true when any_hit and one was hit.
+fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
+    // The ray's frame: kz the direction's largest axis, kx, ky the others (swapped when
+    // dir[kz] < 0 to keep the winding), and the shear that maps dir to (0, 0, 1 / dir[kz]).
+    let a = abs(ray.dir);
+    var kz = 2u;
+    if a.x > a.y && a.x > a.z {
+        kz = 0u;
+    } else if a.y > a.z {
+        kz = 1u;
+    }
+    var kx = (kz + 1u) % 3u;
+    var ky = (kx + 1u) % 3u;
+    if ray.dir[kz] < 0.0 {
+        let k = kx;
+        kx = ky;
+        ky = k;
+    }
+    let sz = 1.0 / ray.dir[kz];
+    let sx = ray.dir[kx] * sz;
+    let sy = ray.dir[ky] * sz;
+    for (var i = first; i < first + count; i += 1u) {
+        let tri = tri_prims[i];
+        let pa = tri.v0 - ray.origin;
+        let pb = tri.v1 - ray.origin;
+        let pc = tri.v2 - ray.origin;
+        let ax = pa[kx] - sx * pa[kz];
+        let ay = pa[ky] - sy * pa[kz];
+        let bx = pb[kx] - sx * pb[kz];
+        let by = pb[ky] - sy * pb[kz];
+        let cx = pc[kx] - sx * pc[kz];
+        let cy = pc[ky] - sy * pc[kz];
+        let u = cx * by - cy * bx;
+        let v = ax * cy - ay * cx;
+        let w = bx * ay - by * ax;
+        if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+            continue;
+        }
+        let det = u + v + w;
+        if det == 0.0 {
+            continue; // seen edge-on, or a zero-area triangle
+        }
+        let t_scaled = (u * pa[kz] + v * pb[kz] + w * pc[kz]) * sz;
+        let inv_det = 1.0 / det;
+        let t = t_scaled * inv_det;
+        if record_hit(hit, t, ray.tmin, i, KIND_TRI) {
+            (*hit).u = v * inv_det;
+            (*hit).v = w * inv_det;
+            if any_hit {
+                return true;
+            }
+        }
+    }
+    return false;
+}
