@@ -35,6 +35,20 @@ enum BenchCommand {
     ColdStart(ColdStartArgs),
     /// The Whitted scene at several spp and depths: time, rays per second, queue memory.
     Whitted(WhittedArgs),
+    /// Closest-hit throughput per shape kind (one shape of radius about 1 at the origin).
+    Shapes(ShapesArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct ShapesArgs {
+    /// Rays per set, rounded to a square image as in `bench rays`.
+    #[arg(long, default_value_t = 1_000_000)]
+    rays: usize,
+    /// Timed repetitions of each (shape, ray set).
+    #[arg(long, default_value_t = 5)]
+    reps: usize,
+    #[command(flatten)]
+    gpu: DeviceArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -162,7 +176,57 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Memory(a) => memory(a),
         BenchCommand::ColdStart(a) => cold_start(a),
         BenchCommand::Whitted(a) => whitted(a),
+        BenchCommand::Shapes(a) => shapes(a),
     }
+}
+
+/// Closest-hit Mrays/s for a scene of one shape of each kind, coherent and incoherent rays
+/// (the `bench rays` sets, aimed at the unit ball around the origin).
+fn shapes(args: &ShapesArgs) -> Result<()> {
+    use crate::scene::{Shape, ShapeKind, Sphere};
+    let ctx = args.gpu.context()?;
+    println!("Closest-hit throughput per shape kind, {} timed reps per set, on {}", args.reps, ctx.info().name);
+    let side = (args.rays as f64).sqrt().round().max(1.0) as usize;
+    let kinds: [(&str, Option<ShapeKind>); 7] = [
+        ("sphere (world space)", None),
+        ("sphere (transformed)", Some(ShapeKind::Sphere)),
+        ("disk", Some(ShapeKind::Disk)),
+        ("box", Some(ShapeKind::Box)),
+        ("cylinder", Some(ShapeKind::Cylinder)),
+        ("cone", Some(ShapeKind::Cone)),
+        ("torus", Some(ShapeKind::Torus { major_radius: 0.7, minor_radius: 0.3 })),
+    ];
+    let mut rows = Vec::new();
+    for (name, kind) in kinds {
+        let mut scene = mesh_scene(Vec::new(), Vec::new());
+        scene.meshes.clear();
+        match kind {
+            None => scene.spheres.push(Sphere { center: Vec3::ZERO, radius: 1.0, material: 0 }),
+            Some(kind) => {
+                // A slight rotation, so that no shape is axis-aligned with the rays.
+                let transform = glam::DAffine3::from_axis_angle(glam::DVec3::new(1.0, 1.0, 0.0).normalize(), 0.3);
+                scene.shapes.push(Shape { kind, transform, material: 0 });
+            }
+        }
+        let tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
+        for set in [RaySet::Coherent, RaySet::Incoherent] {
+            let rays = make_rays(set, side, 1);
+            let t = measure(&tracer, &rays, args.reps)?;
+            rows.push(vec![
+                name.to_string(),
+                set.name().to_string(),
+                format!("{:.3}", t.hit_count() as f64 / t.rays as f64),
+                format!("{:.2}", t.mrays(median(&t.device))),
+                format!("{:.2}", t.mrays(min(&t.device))),
+                format!("{:.1}", t.first_dispatch * 1e3),
+            ]);
+        }
+    }
+    print_table(
+        &["shape", "rays", "hit fraction", "device Mrays/s median", "at the fastest rep", "first dispatch ms"],
+        &rows,
+    );
+    Ok(())
 }
 
 /// Median render time of the Whitted scene per (spp, depth), with rays per second from
