@@ -139,10 +139,19 @@ fn devices() -> Result<()> {
     Ok(())
 }
 
-static BAR: OnceLock<indicatif::ProgressBar> = OnceLock::new();
+/// The render's progress bar and when the render started; the bar stays hidden for the
+/// first half second, so quick renders print only their summary.
+static BAR: OnceLock<(indicatif::ProgressBar, Instant)> = OnceLock::new();
+static BAR_SHOWN: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+const BAR_DELAY: Duration = Duration::from_millis(500);
 
 fn progress(done: u64, total: u64) {
-    if let Some(bar) = BAR.get() {
+    use std::sync::atomic::Ordering;
+    if let Some((bar, start)) = BAR.get() {
+        if start.elapsed() >= BAR_DELAY && !BAR_SHOWN.swap(true, Ordering::Relaxed) {
+            bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+            bar.enable_steady_tick(Duration::from_millis(250));
+        }
         bar.set_length(total);
         bar.set_position(done);
     }
@@ -182,14 +191,12 @@ fn render(args: RenderArgs) -> Result<()> {
         indicatif::ProgressStyle::with_template("{spinner} rendering [{bar:30}] {pos}/{len} passes, {elapsed}")
             .expect("valid template"),
     );
-    // The bar only appears on renders longer than a moment.
-    if args.quiet {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    } else {
-        bar.enable_steady_tick(Duration::from_millis(250));
+        // The bar appears only on renders longer than BAR_DELAY (see `progress`).
+    bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    if !args.quiet {
+        let _ = BAR.set((bar.clone(), Instant::now()));
+        options.progress = Some(progress);
     }
-    let _ = BAR.set(bar.clone());
-    options.progress = Some(progress);
     let (image, stats) = renderer.render(&options)?;
     bar.finish_and_clear();
     raywave::output::save_with(&image, &args.output, args.tonemap)?;
