@@ -2,18 +2,8 @@
 
 mod common;
 
-use glam::DVec3;
-use raywave::render::{camera_params, RenderOptions, Renderer};
+use raywave::render::{RenderOptions, Renderer};
 use raywave::scene::LightKind;
-
-/// The pixel-centre camera ray of pixel (x, y), in f64, as generate.wgsl builds it.
-fn pixel_ray(scene: &raywave::scene::Scene, x: u32, y: u32) -> (DVec3, DVec3) {
-    let c = camera_params(scene, scene.camera.width, scene.camera.height);
-    let v = |a: [f32; 3]| DVec3::new(a[0] as f64, a[1] as f64, a[2] as f64);
-    let sx = 2.0 * (x as f64 + 0.5) / c.width as f64 - 1.0;
-    let sy = 2.0 * (y as f64 + 0.5) / c.height as f64 - 1.0;
-    (v(c.eye), (v(c.forward) + sx * v(c.right) - sy * v(c.up)).normalize())
-}
 
 #[test]
 fn diffuse_plane_under_point_light() {
@@ -31,7 +21,7 @@ fn diffuse_plane_under_point_light() {
     let (mut lit, mut shadowed) = (0, 0);
     for y in (0..scene.camera.height).step_by(7) {
         for x in (0..scene.camera.width).step_by(7) {
-            let (o, d) = pixel_ray(&scene, x, y);
+            let (o, d) = common::pixel_ray(&scene, x, y);
             let t = -o.y / d.y; // the plane y = 0
             let p = o + t * d;
             // Pixels that see the sphere, or whose plane point is near the shadow's edge, are skipped.

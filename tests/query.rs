@@ -6,54 +6,12 @@ mod common;
 
 use glam::{DVec3, Vec3};
 use raywave::bvh::BvhPreset;
-use raywave::scene::{default_scene::icosphere, Camera, Material, Mesh, RenderSettings, Scene, Sphere};
+use raywave::scene::{default_scene::icosphere, Mesh, Sphere};
 use raywave::{Ray, Tracer};
-
-/// splitmix64: a small seeded generator for test rays.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e3779b97f4a7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn in_ball(&mut self, r: f64) -> DVec3 {
-        loop {
-            let p = DVec3::new(self.next(), self.next(), self.next()) * 2.0 - 1.0;
-            if p.length_squared() <= 1.0 {
-                return p * r;
-            }
-        }
-    }
-}
-
-fn empty_scene() -> Scene {
-    Scene {
-        camera: Camera {
-            eye: Vec3::Z,
-            look_at: Vec3::ZERO,
-            up: Vec3::Y,
-            vfov_degrees: 45.0,
-            width: 4,
-            height: 4,
-            jitter: false,
-        },
-        lights: vec![],
-        materials: vec![Material::diffuse("m", Vec3::splat(0.5))],
-        spheres: vec![],
-        planes: vec![],
-        meshes: vec![],
-        textures: Vec::new(),
-        shapes: vec![],
-        settings: RenderSettings::default(),
-    }
-}
 
 /// Rays from a shell of radius 3..6 around the origin towards points in a ball of radius 1.5.
 fn random_rays(n: usize, seed: u64) -> Vec<(DVec3, DVec3)> {
-    let mut rng = Rng(seed);
+    let mut rng = common::Rng(seed);
     (0..n)
         .map(|_| {
             let o = rng.in_ball(1.0).normalize() * (3.0 + 3.0 * rng.next());
@@ -70,7 +28,7 @@ fn to_ray(o: DVec3, d: DVec3) -> Ray {
 #[test]
 fn sphere_hits_match_f64_reference() {
     let ctx = common::context();
-    let mut scene = empty_scene();
+    let mut scene = common::empty_scene();
     let (center, radius) = (DVec3::new(0.1, -0.2, 0.3), 1.1);
     scene.spheres.push(Sphere { center: center.as_vec3(), radius: radius as f32, material: 0 });
     let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
@@ -145,7 +103,7 @@ fn reference_mesh_hit(o: DVec3, d: DVec3, pos: &[DVec3], tris: &[[u32; 3]]) -> (
 #[test]
 fn mesh_hits_match_f64_reference() {
     let ctx = common::context();
-    let mut scene = empty_scene();
+    let mut scene = common::empty_scene();
     let (positions, indices) = icosphere(3, Vec3::new(0.05, 0.1, -0.1), 1.2);
     scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
     let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
@@ -182,7 +140,7 @@ fn mesh_hits_match_f64_reference() {
 #[test]
 fn any_hit_agrees_with_closest_hit() {
     let ctx = common::context();
-    let mut scene = empty_scene();
+    let mut scene = common::empty_scene();
     let (positions, indices) = icosphere(2, Vec3::ZERO, 1.0);
     scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
     scene.spheres.push(Sphere { center: Vec3::new(0.5, 0.5, 0.5), radius: 0.6, material: 0 });
@@ -217,7 +175,7 @@ fn closed_mesh_is_watertight_at_vertices_and_edges() {
     let mut report = Vec::new();
     for scale in [1e-3f32, 1.0, 1e3] {
         for test in [raywave::scene::TriangleTest::Watertight, raywave::scene::TriangleTest::MollerTrumbore] {
-            let mut scene = empty_scene();
+            let mut scene = common::empty_scene();
             scene.settings.triangle_test = test;
             let (positions, indices) = icosphere(3, Vec3::new(0.3, -0.2, 0.1) * scale, scale);
             let mut targets: Vec<Vec3> = positions.clone();
@@ -229,7 +187,7 @@ fn closed_mesh_is_watertight_at_vertices_and_edges() {
             let center = Vec3::new(0.3, -0.2, 0.1) * scale;
             scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
             let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
-            let mut rng = Rng(7);
+            let mut rng = common::Rng(7);
             let mut rays = Vec::new();
             for _ in 0..40 {
                 let o = center + rng.in_ball(0.6 * scale as f64).as_vec3();

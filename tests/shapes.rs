@@ -17,44 +17,14 @@ mod common;
 use glam::{DAffine3, DMat3, DQuat, DVec3, Vec3};
 use raywave::bvh::BvhPreset;
 use raywave::render::SceneData;
-use raywave::scene::{Camera, Material, RenderSettings, Scene, Shape, ShapeKind, Sphere};
+use raywave::scene::{Shape, ShapeKind, Sphere};
 use raywave::shaders::{compose, Stage};
 use raywave::{Hit, Ray, Tracer};
 
-/// splitmix64: a small seeded generator for test rays and transforms.
-struct Rng(u64);
+use common::Rng;
 
+/// Random transforms for the shape tests.
 impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e3779b97f4a7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
-    }
-
-    fn unit(&mut self) -> DVec3 {
-        loop {
-            let p = DVec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0));
-            let l = p.length_squared();
-            if l > 1e-6 && l <= 1.0 {
-                return p / l.sqrt();
-            }
-        }
-    }
-
-    /// A uniformly random rotation (Shoemake's method).
-    fn rotation(&mut self) -> DQuat {
-        let (u1, u2, u3) =
-            (self.next(), self.range(0.0, std::f64::consts::TAU), self.range(0.0, std::f64::consts::TAU));
-        let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
-        DQuat::from_xyzw(a * u2.sin(), a * u2.cos(), b * u3.sin(), b * u3.cos()).normalize()
-    }
-
     /// translate * rotate * scale: an overall size log-uniform in [1e-3, 1e3] times a
     /// per-axis factor log-uniform in [1/10, 10], each axis clamped to [1e-3, 1e3]
     /// (aspect ratios up to 100; see `extreme_aspect_ratios` for more).
@@ -69,28 +39,6 @@ impl Rng {
     fn place(&mut self, scale: DVec3) -> DAffine3 {
         let translation = self.unit() * self.range(0.0, 3.0) * scale.max_element();
         DAffine3::from_scale_rotation_translation(scale, self.rotation(), translation)
-    }
-}
-
-fn empty_scene() -> Scene {
-    Scene {
-        camera: Camera {
-            eye: Vec3::Z,
-            look_at: Vec3::ZERO,
-            up: Vec3::Y,
-            vfov_degrees: 45.0,
-            width: 4,
-            height: 4,
-            jitter: false,
-        },
-        lights: vec![],
-        materials: vec![Material::diffuse("m", Vec3::splat(0.5))],
-        spheres: vec![],
-        planes: vec![],
-        meshes: vec![],
-        shapes: vec![],
-        textures: Vec::new(),
-        settings: RenderSettings::default(),
     }
 }
 
@@ -329,7 +277,7 @@ struct Counts {
 /// Traces `rays` at a scene holding `shape` alone (object id 0) and compares with the
 /// reference.
 fn check_shape(ctx: &raywave::gpu::Context, shape: &Shape, rays: &[Ray], counts: &mut Counts) {
-    let mut scene = empty_scene();
+    let mut scene = common::empty_scene();
     scene.shapes.push(shape.clone());
     let tracer = Tracer::new(ctx, &scene, BvhPreset::default()).unwrap();
     let hits = tracer.trace(rays).unwrap();
@@ -518,7 +466,7 @@ fn box_rays_parallel_to_faces_and_starting_on_them() {
                 }
             }
         }
-        let mut scene = empty_scene();
+        let mut scene = common::empty_scene();
         scene.shapes.push(shape.clone());
         let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
         let hits = tracer.trace(&rays).unwrap();
@@ -576,7 +524,7 @@ fn torus_grazing_rays() {
         expect_hit.push(hits);
     }
     let shape = Shape { kind, transform: DAffine3::IDENTITY, material: 0 };
-    let mut scene = empty_scene();
+    let mut scene = common::empty_scene();
     scene.shapes.push(shape.clone());
     let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
     let hits = tracer.trace(&rays).unwrap();
@@ -606,7 +554,7 @@ fn mixed_scene_closest_object_and_occlusion() {
     let ctx = common::context();
     let mut rng = Rng(71);
     let kinds = [ShapeKind::Sphere, ShapeKind::Disk, ShapeKind::Box, ShapeKind::Cylinder, ShapeKind::Cone, TORUS];
-    let mut scene = empty_scene();
+    let mut scene = common::empty_scene();
     scene.spheres.push(Sphere { center: Vec3::new(0.0, 0.0, 0.0), radius: 0.7, material: 0 });
     for i in 0..60 {
         let scale = DVec3::new(rng.range(0.2, 0.8), rng.range(0.2, 0.8), rng.range(0.2, 0.8));
@@ -686,7 +634,7 @@ fn extreme_aspect_ratios() {
         let scale = DVec3::new(rng.range(-3.0, 3.0), rng.range(-3.0, 3.0), rng.range(-3.0, 3.0)).map(|e| 10f64.powf(e));
         let shape = Shape { kind: kinds[i % kinds.len()], transform: rng.place(scale), material: 0 };
         let rays = rays_at(&shape, 2_000, &mut rng);
-        let mut scene = empty_scene();
+        let mut scene = common::empty_scene();
         scene.shapes.push(shape.clone());
         let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
         let hits = tracer.trace(&rays).unwrap();
@@ -727,7 +675,7 @@ fn extreme_aspect_ratios() {
 /// Scenes without a kind carry none of its code, and no shape buffer without shapes.
 #[test]
 fn absent_shape_kinds_bring_no_code_and_no_buffer() {
-    let mut scene = empty_scene();
+    let mut scene = common::empty_scene();
     scene.spheres.push(Sphere { center: Vec3::ZERO, radius: 1.0, material: 0 });
     let data = SceneData::new(&scene, BvhPreset::default());
     assert!(data.shapes.is_none());

@@ -5,7 +5,7 @@
 mod common;
 
 use glam::DVec3;
-use raywave::render::{camera_params, RenderOptions, Renderer};
+use raywave::render::{RenderOptions, Renderer};
 use raywave::scene::{parse_scene, Scene};
 use std::path::Path;
 
@@ -24,15 +24,6 @@ fn render(
     let out = renderer.render(&o).unwrap();
     common::assert_no_validation_errors();
     out
-}
-
-/// The pixel-centre camera ray of pixel (x, y), in f64, as generate.wgsl builds it.
-fn pixel_ray(scene: &Scene, x: u32, y: u32) -> (DVec3, DVec3) {
-    let c = camera_params(scene, scene.camera.width, scene.camera.height);
-    let v = |a: [f32; 3]| DVec3::new(a[0] as f64, a[1] as f64, a[2] as f64);
-    let sx = 2.0 * (x as f64 + 0.5) / c.width as f64 - 1.0;
-    let sy = 2.0 * (y as f64 + 0.5) / c.height as f64 - 1.0;
-    (v(c.eye), (v(c.forward) + sx * v(c.right) - sy * v(c.up)).normalize())
 }
 
 #[test]
@@ -54,7 +45,7 @@ fn mirror_shows_its_reflectance_times_the_lit_plane() {
     let mut checked = 0;
     for y in 0..120 {
         for x in 0..160 {
-            let (o, d) = pixel_ray(&s, x, y);
+            let (o, d) = common::pixel_ray(&s, x, y);
             let t_mirror = (2.0 - o.x) / d.x;
             let t_floor = -o.y / d.y;
             if !(t_mirror > 0.0 && (t_floor <= 0.0 || t_mirror < t_floor)) {
@@ -162,7 +153,7 @@ fn total_internal_reflection_inside_a_glass_sphere() {
     let (mut dark, mut bright) = (0, 0);
     for y in 0..64 {
         for x in 0..64 {
-            let (o, d) = pixel_ray(&s, x, y);
+            let (o, d) = common::pixel_ray(&s, x, y);
             let b = o.cross(d).length(); // distance of the ray's line from the centre
             let got = image.get(x, y)[0];
             if b > 1.0 / 1.5 + 1e-3 {

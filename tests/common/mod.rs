@@ -1,8 +1,11 @@
 //! Shared helpers of the GPU tests: a device context, the validation check, golden images.
 #![allow(dead_code)]
 
+use glam::{DQuat, DVec3, Vec3};
 use raywave::gpu::{validation_error_count, Context, ContextOptions};
 use raywave::output::Image;
+use raywave::render::camera_params;
+use raywave::scene::{Camera, Material, RenderSettings, Scene};
 use std::path::{Path, PathBuf};
 
 /// A context on the default device. Validation follows RAYWAVE_VALIDATION (on in CI).
@@ -62,4 +65,83 @@ pub fn assert_golden(name: &str, image: &Image, threshold: f32) {
 fn with_suffix(path: &Path, suffix: &str) -> PathBuf {
     let stem = path.file_stem().unwrap().to_string_lossy();
     path.with_file_name(format!("{stem}-{suffix}.png"))
+}
+
+/// splitmix64 (Steele, Lea, Flood 2014): a small seeded generator for test rays and shapes.
+pub struct Rng(pub u64);
+
+impl Rng {
+    /// A uniform number in [0, 1).
+    pub fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e3779b97f4a7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58476d1ce4e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d049bb133111eb);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+
+    /// A uniform point in the ball of radius r.
+    pub fn in_ball(&mut self, r: f64) -> DVec3 {
+        loop {
+            let p = DVec3::new(self.next(), self.next(), self.next()) * 2.0 - 1.0;
+            if p.length_squared() <= 1.0 {
+                return p * r;
+            }
+        }
+    }
+
+    /// A uniform unit vector.
+    pub fn unit(&mut self) -> DVec3 {
+        loop {
+            let p = DVec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0));
+            let l = p.length_squared();
+            if l > 1e-6 && l <= 1.0 {
+                return p / l.sqrt();
+            }
+        }
+    }
+
+    /// A uniformly random rotation (Shoemake's method).
+    pub fn rotation(&mut self) -> DQuat {
+        let (u1, u2, u3) =
+            (self.next(), self.range(0.0, std::f64::consts::TAU), self.range(0.0, std::f64::consts::TAU));
+        let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+        DQuat::from_xyzw(a * u2.sin(), a * u2.cos(), b * u3.sin(), b * u3.cos()).normalize()
+    }
+}
+
+/// A scene with one grey material, a 4x4 camera and nothing else: tests add objects.
+pub fn empty_scene() -> Scene {
+    Scene {
+        camera: Camera {
+            eye: Vec3::Z,
+            look_at: Vec3::ZERO,
+            up: Vec3::Y,
+            vfov_degrees: 45.0,
+            width: 4,
+            height: 4,
+            jitter: false,
+        },
+        lights: vec![],
+        materials: vec![Material::diffuse("m", Vec3::splat(0.5))],
+        spheres: vec![],
+        planes: vec![],
+        meshes: vec![],
+        shapes: vec![],
+        textures: Vec::new(),
+        settings: RenderSettings::default(),
+    }
+}
+
+/// The pixel-centre camera ray of pixel (x, y), in f64, as generate.wgsl builds it.
+pub fn pixel_ray(scene: &Scene, x: u32, y: u32) -> (DVec3, DVec3) {
+    let c = camera_params(scene, scene.camera.width, scene.camera.height);
+    let v = |a: [f32; 3]| DVec3::new(a[0] as f64, a[1] as f64, a[2] as f64);
+    let sx = 2.0 * (x as f64 + 0.5) / c.width as f64 - 1.0;
+    let sy = 2.0 * (y as f64 + 0.5) / c.height as f64 - 1.0;
+    (v(c.eye), (v(c.forward) + sx * v(c.right) - sy * v(c.up)).normalize())
 }
