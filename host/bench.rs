@@ -341,6 +341,8 @@ fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
         planes: vec![],
         meshes: vec![Mesh::new("uv sphere", positions, indices, 0)],
         shapes: Vec::new(),
+        csgs: Vec::new(),
+        blobs: Vec::new(),
         textures: Vec::new(),
         settings: RenderSettings::default(),
     }

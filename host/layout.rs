@@ -118,6 +118,19 @@ pub const SHAPE_BOX: u32 = 2;
 pub const SHAPE_CYLINDER: u32 = 3;
 pub const SHAPE_CONE: u32 = 4;
 pub const SHAPE_TORUS: u32 = 5;
+/// A CSG object's BVH leaf: `param` holds (as bits) the index in the shape buffer of its
+/// tree's header record, which is followed by the tree's nodes in postfix order
+/// (primitives as ordinary shape records, set operations as CSG_* records).
+pub const SHAPE_CSG: u32 = 7;
+/// A blobby object: `param` holds (as bits) the index of its header record (ball count
+/// in `object`, the threshold in `param`, the field's Lipschitz bound in `to_object0.x`),
+/// which is followed by its balls (`to_object0` = centre and radius, `to_object1.x` =
+/// weight), all after the BVH's records.
+pub const SHAPE_BLOB: u32 = 6;
+/// `Shape::kind` of a CSG tree's op nodes (only after a CSG header, never in the BVH).
+pub const CSG_UNION: u32 = 16;
+pub const CSG_INTERSECTION: u32 = 17;
+pub const CSG_DIFFERENCE: u32 = 18;
 
 /// An analytic shape: a canonical shape in object space and the affine map from world
 /// to object space (M^-1, rows 0..2 of the 4x4 matrix; row 3 is [0, 0, 0, 1]). A world

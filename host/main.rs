@@ -191,7 +191,7 @@ fn render(args: RenderArgs) -> Result<()> {
         indicatif::ProgressStyle::with_template("{spinner} rendering [{bar:30}] {pos}/{len} passes, {elapsed}")
             .expect("valid template"),
     );
-        // The bar appears only on renders longer than BAR_DELAY (see `progress`).
+    // The bar appears only on renders longer than BAR_DELAY (see `progress`).
     bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
     if !args.quiet {
         let _ = BAR.set((bar.clone(), Instant::now()));

@@ -49,6 +49,9 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/texture.wgsl", include_str!("../shaders/lib/texture.wgsl")),
     ("lib/surface_uv.wgsl", include_str!("../shaders/lib/surface_uv.wgsl")),
     ("lib/environment.wgsl", include_str!("../shaders/lib/environment.wgsl")),
+    ("lib/csg.wgsl", include_str!("../shaders/lib/csg.wgsl")),
+    ("lib/csg_torus.wgsl", include_str!("../shaders/lib/csg_torus.wgsl")),
+    ("lib/blob.wgsl", include_str!("../shaders/lib/blob.wgsl")),
 ];
 
 /// The embedded source of a file under `shaders/`.
@@ -75,6 +78,7 @@ pub struct Features {
     pub planes: u32,              // count of infinite planes
     pub shapes: Option<BvhShape>, // the BVH over analytic shapes (layout::Shape)
     pub shape_kinds: u32,         // bit set of the shape kinds present: 1 << layout::SHAPE_*
+    pub csg_stack: u32,           // span lists a CSG evaluation holds at once (0 without CSG)
     pub lights: u32,              // count of lights
     pub shading: ShadingFeatures,
 }
@@ -318,7 +322,15 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 for k in &present {
                     modules.push(lib(k.file));
                 }
-                header.push_str(&shape_dispatch(&present));
+                let csg = f.shape_kinds & (1 << crate::layout::SHAPE_CSG) != 0;
+                if csg {
+                    modules.push(lib("lib/csg.wgsl"));
+                    if present.iter().any(|k| k.kind == crate::layout::SHAPE_TORUS) {
+                        modules.push(lib("lib/csg_torus.wgsl"));
+                    }
+                    header.push_str(&csg_dispatch(&present, f.csg_stack.max(1)));
+                }
+                header.push_str(&shape_dispatch(&present, csg));
                 let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", "shape");
                 modules.push(("lib/bvh.wgsl[shape]".to_string(), template));
                 let _ = writeln!(closest, "    traverse_shape(ray, false, &hit);");
@@ -441,7 +453,7 @@ struct ShapeModule {
     file: &'static str,
 }
 
-const SHAPE_KINDS: [ShapeModule; 6] = {
+const SHAPE_KINDS: [ShapeModule; 7] = {
     use crate::layout::*;
     [
         ShapeModule {
@@ -455,15 +467,23 @@ const SHAPE_KINDS: [ShapeModule; 6] = {
         ShapeModule { kind: SHAPE_CYLINDER, constant: "SHAPE_CYLINDER", prefix: "cylinder", file: "lib/cylinder.wgsl" },
         ShapeModule { kind: SHAPE_CONE, constant: "SHAPE_CONE", prefix: "cone", file: "lib/cone.wgsl" },
         ShapeModule { kind: SHAPE_TORUS, constant: "SHAPE_TORUS", prefix: "torus", file: "lib/torus.wgsl" },
+        ShapeModule { kind: SHAPE_BLOB, constant: "SHAPE_BLOB", prefix: "blob", file: "lib/blob.wgsl" },
     ]
 };
 
 /// `shape_leaf` (the BVH template's leaf test) and `shape_finalize`, switching over the
 /// shape kinds present only. During traversal Hit.u holds the candidate's part (which
 /// face or cap it hit, see each module) as a float.
-fn shape_dispatch(present: &[&ShapeModule]) -> String {
+fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
     let mut intersect = String::new();
     let mut surface = String::new();
+    let mut csg_finalize = "";
+    if csg {
+        intersect.push_str(
+            "            case SHAPE_CSG: {\n                c = csg_intersect(o, d, ray.tmin, (*hit).t, bitcast<u32>(s.param));\n            }\n",
+        );
+        csg_finalize = "    if s.kind == SHAPE_CSG {\n        csg_finalize(s, ray, hit);\n        return;\n    }\n";
+    }
     for k in present {
         let _ = writeln!(
             intersect,
@@ -498,7 +518,7 @@ fn shape_dispatch(present: &[&ShapeModule]) -> String {
 
 fn shape_finalize(ray: Ray, hit: ptr<function, Hit>) {{
     let s = shape_prims[(*hit).prim];
-    let part = u32((*hit).u);
+{csg_finalize}    let part = u32((*hit).u);
     let p = shape_point_to_object(s, ray.origin) + (*hit).t * shape_dir_to_object(s, ray.dir);
     var surface: ShapeSurface;
     switch s.kind {{
@@ -507,6 +527,52 @@ fn shape_finalize(ray: Ray, hit: ptr<function, Hit>) {{
     shape_finish(s, ray, surface, hit);
 }}
 "
+    )
+}
+
+/// The CSG module's constants and its per-kind dispatch (lib/csg.wgsl) over the closed
+/// kinds present (a disk is not closed and a blob is not a CSG primitive: the scene file
+/// allows neither in a tree).
+fn csg_dispatch(present: &[&ShapeModule], stack: u32) -> String {
+    use crate::layout::*;
+    let mut spans = String::new();
+    let mut surface = String::new();
+    for k in present.iter().filter(|k| k.kind != SHAPE_DISK && k.kind != SHAPE_BLOB) {
+        let call = match k.kind {
+            SHAPE_TORUS => "csg_torus_spans(o, d, node.param, level, code)".to_string(),
+            SHAPE_SPHERE => "csg_sphere_spans(o, d, level, code)".to_string(),
+            _ => format!("csg_{}_spans(o, d, level, code)", k.prefix),
+        };
+        let _ = writeln!(spans, "        case {}: {{\n            {call};\n        }}", k.constant);
+        let _ = writeln!(
+            surface,
+            "        case {}: {{\n            surface = {}_surface(p, part, node.param);\n        }}",
+            k.constant, k.prefix
+        );
+    }
+    format!(
+        "const CSG_MAX_SPANS: u32 = {max}u;
+const CSG_STACK: u32 = {stack}u;
+const CSG_LISTS: u32 = {lists}u;
+const CSG_ENTRIES: u32 = {entries}u;
+
+fn csg_prim_spans(node: Shape, o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {{
+    switch node.kind {{
+{spans}        default: {{}}
+    }}
+}}
+
+fn csg_prim_surface(node: Shape, p: vec3<f32>, part: u32) -> ShapeSurface {{
+    var surface = ShapeSurface(vec3<f32>(0.0, 1.0, 0.0), vec2<f32>(0.0));
+    switch node.kind {{
+{surface}        default: {{}}
+    }}
+    return surface;
+}}
+",
+        max = crate::scene::CSG_MAX_SPANS,
+        lists = stack + 1,
+        entries = (stack + 1) * 2 * crate::scene::CSG_MAX_SPANS,
     )
 }
 
@@ -692,7 +758,8 @@ mod tests {
             spheres: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
             planes: 2,
             shapes: Some(BvhShape { root: 0, depth: 4 }),
-            shape_kinds: (1 << SHAPE_KINDS.len()) - 1,
+            shape_kinds: ((1 << SHAPE_KINDS.len()) - 1) | (1 << crate::layout::SHAPE_CSG),
+            csg_stack: 3,
             lights: 3,
             shading: ShadingFeatures {
                 lit: true,
@@ -737,7 +804,7 @@ mod tests {
         let mixes = [
             Features::default(),
             all_features(),
-                        Features { triangles: tri, ..Default::default() },
+            Features { triangles: tri, ..Default::default() },
             Features { triangles: tri, moller_trumbore: true, ..Default::default() },
             Features { spheres: tri, lights: 1, ..Default::default() },
             Features { planes: 1, lights: 2, ..Default::default() },
@@ -759,7 +826,14 @@ mod tests {
             shape_kinds: 1 << k.kind,
             ..Default::default()
         });
-        let mixes: Vec<Features> = mixes.into_iter().chain(shape_mixes).collect();
+        // CSG over spheres alone (no torus module).
+        let csg = Features {
+            shapes: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
+            shape_kinds: (1 << crate::layout::SHAPE_SPHERE) | (1 << crate::layout::SHAPE_CSG),
+            csg_stack: 2,
+            ..Default::default()
+        };
+        let mixes: Vec<Features> = mixes.into_iter().chain(shape_mixes).chain([csg]).collect();
         for f in &mixes {
             for stage in ALL_STAGES {
                 let c = compose(stage, f);
@@ -798,6 +872,20 @@ mod tests {
         let all = compose(Stage::Intersect, &all_features());
         assert!(all.modules.iter().any(|m| m == "lib/triangle.wgsl"));
         assert!(all.modules.iter().any(|m| m == "lib/plane.wgsl"));
+    }
+
+    #[test]
+    fn no_csg_no_csg_code() {
+        let mut f = all_features();
+        let with = compose(Stage::Intersect, &f);
+        assert!(with.modules.iter().any(|m| m == "lib/csg.wgsl") && with.source.contains("fn csg_combine"));
+        assert!(with.modules.iter().any(|m| m == "lib/csg_torus.wgsl"));
+        f.shape_kinds &= !(1 << crate::layout::SHAPE_CSG);
+        f.csg_stack = 0;
+        let without = compose(Stage::Intersect, &f);
+        assert!(!without.modules.iter().any(|m| m.contains("csg")), "{:?}", without.modules);
+        let at = without.source.find("csg_").map(|i| &without.source[i.saturating_sub(80)..i + 40]);
+        assert!(at.is_none() && !without.source.contains("case SHAPE_CSG"), "{at:?}");
     }
 
     #[test]

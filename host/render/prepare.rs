@@ -4,7 +4,7 @@
 use crate::bvh::{self, BvhPreset, FlatBvh};
 use crate::layout;
 use crate::scene::{Background, GlassShadows, LightKind, TextureSpace};
-use crate::scene::{ObjectRef, Scene, Shape, ShapeKind};
+use crate::scene::{Blob, CsgNode, CsgOp, ObjectRef, Scene, Shape, ShapeKind};
 use crate::shaders::{Features, ShadingFeatures};
 use glam::{DAffine3, DVec3, Vec3};
 use std::time::Duration;
@@ -19,6 +19,7 @@ pub struct SceneData {
     /// (1 << layout::SHAPE_*).
     pub shapes: Option<(FlatBvh, Vec<layout::Shape>)>,
     pub shape_kinds: u32,
+    pub csg_stack: u32, // span lists a CSG evaluation holds at once (0: no CSG)
     pub materials: Vec<layout::Material>,
     pub lights: Vec<layout::Light>,
     pub shading: ShadingFeatures,
@@ -101,6 +102,7 @@ impl SceneData {
             planes,
             shapes,
             shape_kinds,
+            csg_stack: scene.csgs.iter().map(|c| c.root.stack_depth()).max().unwrap_or(0),
             materials: scene.materials.iter().map(gpu_material).collect(),
             lights: scene.lights.iter().map(gpu_light).collect(),
             shading: shading_features(scene),
@@ -138,6 +140,7 @@ impl SceneData {
             planes: self.planes.len() as u32,
             shapes: self.shapes.as_ref().map(|(b, _)| b.shape()),
             shape_kinds: self.shape_kinds,
+            csg_stack: self.csg_stack,
             lights: self.lights.len() as u32,
             shading: self.shading.clone(),
         }
@@ -208,15 +211,116 @@ pub fn shape_record(shape: &Shape, object: u32) -> (layout::Shape, ([f32; 3], [f
 }
 
 fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout::Shape>)>, u32) {
-    if scene.shapes.is_empty() {
+    if scene.shapes.is_empty() && scene.csgs.is_empty() && scene.blobs.is_empty() {
         return (None, 0);
     }
-    let (records, boxes): (Vec<_>, Vec<_>) =
+    let (mut records, mut boxes): (Vec<_>, Vec<_>) =
         scene.shapes.iter().enumerate().map(|(i, s)| shape_record(s, scene.object_id(ObjectRef::Shape(i)))).unzip();
-    let kinds = records.iter().fold(0, |k, r| k | (1 << r.kind));
+    // CSG objects: one leaf each; their trees go after the BVH's records (see layout::SHAPE_CSG).
+    let mut trees = Vec::new();
+    for (i, csg) in scene.csgs.iter().enumerate() {
+        let object = scene.object_id(ObjectRef::Csg(i));
+        let header = trees.len();
+        trees.push(layout::Shape::default());
+        let bounds = csg_nodes(&csg.root, &mut trees);
+        trees[header].object = (trees.len() - header - 1) as u32; // node count
+        let leaf = layout::Shape {
+            to_object0: [1.0, 0.0, 0.0, 0.0],
+            to_object1: [0.0, 1.0, 0.0, 0.0],
+            to_object2: [0.0, 0.0, 1.0, 0.0],
+            kind: layout::SHAPE_CSG,
+            object,
+            material: csg.material,
+            param: f32::from_bits(header as u32), // made absolute below
+        };
+        records.push(leaf);
+        boxes.push(bounds);
+    }
+    for (i, blob) in scene.blobs.iter().enumerate() {
+        let (leaf, bounds) = blob_records(blob, scene.object_id(ObjectRef::Blob(i)), &mut trees);
+        records.push(leaf);
+        boxes.push(bounds);
+    }
+    let kinds = records.iter().chain(&trees).filter(|r| r.kind < 16).fold(0, |k, r| k | (1 << r.kind));
     let flat = bvh::build(&boxes, preset);
-    let ordered = flat.primitive_order.iter().map(|&i| records[i as usize]).collect();
+    let mut ordered: Vec<layout::Shape> = flat.primitive_order.iter().map(|&i| records[i as usize]).collect();
+    let base = ordered.len() as u32;
+    for r in &mut ordered {
+        if r.kind == layout::SHAPE_CSG || r.kind == layout::SHAPE_BLOB {
+            r.param = f32::from_bits(r.param.to_bits() + base);
+        }
+    }
+    ordered.extend(trees);
     (Some((flat, ordered)), kinds)
+}
+
+/// A blob's BVH leaf (its header index relative to `out`, made absolute by the caller)
+/// and world bounds; appends its header and balls to `out` (see layout::SHAPE_BLOB).
+fn blob_records(blob: &Blob, object: u32, out: &mut Vec<layout::Shape>) -> (layout::Shape, ([f32; 3], [f32; 3])) {
+    let header = out.len() as u32;
+    out.push(layout::Shape {
+        to_object0: [crate::scene::blob_lipschitz(&blob.balls) as f32, 0.0, 0.0, 0.0],
+        object: blob.balls.len() as u32,
+        param: blob.threshold,
+        ..Default::default()
+    });
+    let (mut wlo, mut whi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    for b in &blob.balls {
+        out.push(layout::Shape {
+            to_object0: [b.center.x, b.center.y, b.center.z, b.radius],
+            to_object1: [b.weight, 0.0, 0.0, 0.0],
+            ..Default::default()
+        });
+        // The ball's sphere of influence as a transformed unit sphere.
+        let m = blob.transform
+            * DAffine3::from_scale_rotation_translation(
+                DVec3::splat(b.radius as f64),
+                glam::DQuat::IDENTITY,
+                b.center.as_dvec3(),
+            );
+        let (_, (lo, hi)) = shape_record(&Shape { kind: ShapeKind::Sphere, transform: m, material: 0 }, 0);
+        wlo = wlo.min(Vec3::from(lo).as_dvec3());
+        whi = whi.max(Vec3::from(hi).as_dvec3());
+    }
+    let inv = blob.transform.inverse();
+    let row = |i: usize| [inv.matrix3.x_axis[i], inv.matrix3.y_axis[i], inv.matrix3.z_axis[i], inv.translation[i]];
+    let leaf = layout::Shape {
+        to_object0: row(0).map(|x| x as f32),
+        to_object1: row(1).map(|x| x as f32),
+        to_object2: row(2).map(|x| x as f32),
+        kind: layout::SHAPE_BLOB,
+        object,
+        material: blob.material,
+        param: f32::from_bits(header),
+    };
+    (leaf, (wlo.as_vec3().to_array(), whi.as_vec3().to_array()))
+}
+
+/// Appends a CSG subtree's records in postfix order; returns its world bounds (a union's:
+/// the union of its children's; an intersection's: their intersection; a difference's:
+/// its left child's).
+fn csg_nodes(node: &CsgNode, out: &mut Vec<layout::Shape>) -> ([f32; 3], [f32; 3]) {
+    match node {
+        CsgNode::Shape { kind, transform } => {
+            let (record, bounds) = shape_record(&Shape { kind: *kind, transform: *transform, material: 0 }, 0);
+            out.push(record);
+            bounds
+        }
+        CsgNode::Op { op, left, right } => {
+            let (a, b) = (csg_nodes(left, out), csg_nodes(right, out));
+            let (lo, hi) = (Vec3::from(a.0), Vec3::from(a.1));
+            let (kind, bounds) = match op {
+                CsgOp::Union => (layout::CSG_UNION, (lo.min(b.0.into()), hi.max(b.1.into()))),
+                CsgOp::Intersection => {
+                    let (l, h) = (lo.max(b.0.into()), hi.min(b.1.into()));
+                    (layout::CSG_INTERSECTION, (l.min(h), h)) // empty: a point (never hit)
+                }
+                CsgOp::Difference => (layout::CSG_DIFFERENCE, (lo, hi)),
+            };
+            out.push(layout::Shape { kind, ..Default::default() });
+            (arr(bounds.0), arr(bounds.1))
+        }
+    }
 }
 
 /// The camera as the generate kernel reads it, for an image of `width` x `height`.

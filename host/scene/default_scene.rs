@@ -52,6 +52,8 @@ pub fn default_scene() -> Scene {
         meshes: vec![Mesh::new("icosphere", positions, indices, 5)],
         textures: Vec::new(),
         shapes: vec![],
+        csgs: vec![],
+        blobs: vec![],
         settings: RenderSettings::default(),
     }
 }

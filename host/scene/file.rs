@@ -218,6 +218,10 @@ struct SceneFile {
     cone: Vec<geometry::ShapeTable>,
     #[serde(default)]
     torus: Vec<geometry::TorusTable>,
+    #[serde(default)]
+    csg: Vec<Spanned<super::csg::CsgTable>>,
+    #[serde(default)]
+    blob: Vec<super::csg::BlobTable>,
 }
 
 /// `[camera]`.
@@ -333,7 +337,9 @@ impl SceneFile {
             torus: &self.torus,
         };
         shapes.extend(geometry::shapes(&tables, source, &|name| by_name.resolve(name, source))?);
-        Ok(Scene { camera, lights, materials, spheres, planes, meshes, shapes, textures, settings })
+        let csgs = super::csg::csgs(&self.csg, source, &|name| by_name.resolve(name, source))?;
+        let blobs = super::csg::blobs(&self.blob, source, &|name| by_name.resolve(name, source))?;
+        Ok(Scene { camera, lights, materials, spheres, planes, meshes, shapes, csgs, blobs, textures, settings })
     }
 }
 
@@ -654,10 +660,10 @@ material = "floor"
     #[test]
     fn unknown_top_level_key() {
         let msg = "unknown field `shadows`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `disk`, `box`, `cylinder`, `cone`, `torus`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`";
         assert_error(&format!("shadows = true\n{CAMERA}"), &format!("1:1: {msg}"));
         let msg = "unknown field `spheres`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `disk`, `box`, `cylinder`, `cone`, `torus`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`";
         assert_error(&format!("{CAMERA}[[spheres]]\nradius = 1\n"), &format!("5:3: {msg}"));
     }
 

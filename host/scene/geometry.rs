@@ -189,7 +189,7 @@ pub(super) fn transform(list: Option<&TransformList>, source: &Source) -> Result
 }
 
 /// Whether every entry of `m` and of its inverse is finite as an f32.
-fn check_transform(m: &DAffine3, span: std::ops::Range<usize>, source: &Source) -> Result<()> {
+pub(super) fn check_transform(m: &DAffine3, span: std::ops::Range<usize>, source: &Source) -> Result<()> {
     if is_singular(&m.matrix3) {
         let msg = format!("transform is singular (determinant {:e} of its linear part)", m.matrix3.determinant());
         return Err(source.error(span, msg));

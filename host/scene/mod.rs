@@ -4,6 +4,7 @@
 //! `bvh` and `render` modules turn into GPU buffers. Parsing and validation of the TOML
 //! file live in [`file`]; the built-in default scene in [`default_scene`].
 
+mod csg;
 pub mod default_scene;
 pub mod file;
 mod geometry;
@@ -216,6 +217,91 @@ impl ShapeKind {
     }
 }
 
+/// The most ray-interval spans the GPU keeps per CSG node (per ray). A tree whose
+/// worst case needs more (see [`CsgNode::max_spans`]) is an error at scene load.
+pub const CSG_MAX_SPANS: u32 = 8;
+
+/// A set operation of a CSG node.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CsgOp {
+    Union,
+    Intersection,
+    /// left minus right
+    Difference,
+}
+
+/// A CSG tree: closed analytic shapes (sphere, box, cylinder, cone, torus; each with its
+/// object-to-world transform, the tree's own transforms already folded in) combined by
+/// set operations.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CsgNode {
+    Shape { kind: ShapeKind, transform: DAffine3 },
+    Op { op: CsgOp, left: Box<CsgNode>, right: Box<CsgNode> },
+}
+
+impl CsgNode {
+    /// The most disjoint spans a line can meet in this node: 1 for a convex primitive,
+    /// 2 for a torus; a union of a and b spans has at most a + b, an intersection
+    /// a + b - 1, a difference a + b (the b + 1 gaps of the right cut the left's a).
+    pub fn max_spans(&self) -> u32 {
+        match self {
+            CsgNode::Shape { kind: ShapeKind::Torus { .. }, .. } => 2,
+            CsgNode::Shape { .. } => 1,
+            CsgNode::Op { op, left, right } => {
+                let (a, b) = (left.max_spans(), right.max_spans());
+                match op {
+                    CsgOp::Union | CsgOp::Difference => a + b,
+                    CsgOp::Intersection => a + b - 1,
+                }
+            }
+        }
+    }
+
+    /// The span lists the GPU's postfix evaluation holds at once (its stack depth).
+    pub fn stack_depth(&self) -> u32 {
+        match self {
+            CsgNode::Shape { .. } => 1,
+            CsgNode::Op { left, right, .. } => left.stack_depth().max(right.stack_depth() + 1),
+        }
+    }
+}
+
+/// A CSG object: one tree, one material.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Csg {
+    pub root: CsgNode,
+    pub material: u32,
+}
+
+/// One ball of a blobby object: the field w (1 - r^2 / R^2)^3 within its radius of
+/// influence R of `center`, 0 beyond.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ball {
+    pub center: Vec3,
+    pub radius: f32, // R, the radius of influence, > 0
+    pub weight: f32, // w, non-zero (negative weights carve)
+}
+
+/// A blobby object (metaballs): the surface where the summed field of its balls equals
+/// `threshold` (> 0; inside: above it), in object space, placed by `transform`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Blob {
+    pub balls: Vec<Ball>,
+    pub threshold: f32,
+    pub transform: DAffine3, // object to world
+    pub material: u32,
+}
+
+/// A bound on the field's rate of change: |grad F| <= L everywhere, L = sum of
+/// |w| * 96 / (25 sqrt 5) / R over the balls. For one ball f(r) = w (1 - x^2)^3 with
+/// x = r / R, |df/dr| = 6 |w| x (1 - x^2)^2 / R, largest at x = 1 / sqrt 5 where it is
+/// |w| 96 / (25 sqrt 5) / R (about 1.717 |w| / R); the gradient of a sum is at most
+/// the sum of the bounds.
+pub fn blob_lipschitz(balls: &[Ball]) -> f64 {
+    let k = 96.0 / (25.0 * 5f64.sqrt());
+    balls.iter().map(|b| (b.weight as f64).abs() * k / b.radius as f64).sum()
+}
+
 /// Render settings a scene may carry; the command line overrides them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
@@ -265,7 +351,7 @@ impl Default for RenderSettings {
     }
 }
 
-/// A whole scene. Object ids are assigned in the order spheres, planes, meshes, shapes:
+/// A whole scene. Object ids are assigned in the order spheres, planes, meshes, shapes, CSG objects, blobs:
 /// sphere i has id i, plane j has id spheres.len() + j, mesh k has id spheres.len() +
 /// planes.len() + k, shape l has id spheres.len() + planes.len() + meshes.len() + l (see
 /// [`Scene::object_id`]). The scene file fills `shapes` with transformed spheres, then
@@ -280,6 +366,8 @@ pub struct Scene {
     pub meshes: Vec<Mesh>,
     pub textures: Vec<Texture>, // images that materials and the background refer to
     pub shapes: Vec<Shape>,
+    pub csgs: Vec<Csg>,   // CSG objects, ids after the shapes
+    pub blobs: Vec<Blob>, // blobby objects, ids after the CSG objects
     pub settings: RenderSettings,
 }
 
@@ -290,11 +378,18 @@ pub enum ObjectRef {
     Plane(usize),
     Mesh(usize),
     Shape(usize),
+    Csg(usize),
+    Blob(usize),
 }
 
 impl Scene {
     pub fn object_count(&self) -> usize {
-        self.spheres.len() + self.planes.len() + self.meshes.len() + self.shapes.len()
+        self.spheres.len()
+            + self.planes.len()
+            + self.meshes.len()
+            + self.shapes.len()
+            + self.csgs.len()
+            + self.blobs.len()
     }
 
     /// The id of an object, as reported in hits.
@@ -304,6 +399,10 @@ impl Scene {
             ObjectRef::Plane(i) => self.spheres.len() + i,
             ObjectRef::Mesh(i) => self.spheres.len() + self.planes.len() + i,
             ObjectRef::Shape(i) => self.spheres.len() + self.planes.len() + self.meshes.len() + i,
+            ObjectRef::Csg(i) => self.spheres.len() + self.planes.len() + self.meshes.len() + self.shapes.len() + i,
+            ObjectRef::Blob(i) => {
+                self.spheres.len() + self.planes.len() + self.meshes.len() + self.shapes.len() + self.csgs.len() + i
+            }
         }) as u32
     }
 
@@ -322,7 +421,15 @@ impl Scene {
             return Some(ObjectRef::Mesh(i));
         }
         i -= self.meshes.len();
-        (i < self.shapes.len()).then_some(ObjectRef::Shape(i))
+        if i < self.shapes.len() {
+            return Some(ObjectRef::Shape(i));
+        }
+        i -= self.shapes.len();
+        if i < self.csgs.len() {
+            return Some(ObjectRef::Csg(i));
+        }
+        i -= self.csgs.len();
+        (i < self.blobs.len()).then_some(ObjectRef::Blob(i))
     }
 
     pub fn triangle_count(&self) -> usize {

@@ -132,6 +132,8 @@ pub fn empty_scene() -> Scene {
         planes: vec![],
         meshes: vec![],
         shapes: vec![],
+        csgs: vec![],
+        blobs: vec![],
         textures: Vec::new(),
         settings: RenderSettings::default(),
     }

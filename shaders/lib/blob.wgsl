@@ -1,0 +1,116 @@
+// Blobby objects (metaballs, layout::SHAPE_BLOB) in object space: the surface
+// F(p) = T of the summed field F(p) = sum_i w_i (1 - |p - c_i|^2 / R_i^2)^3 (each term 0
+// beyond its radius of influence R_i), inside where F > T. The header record after the
+// BVH's records holds the ball count, T and L, a Lipschitz bound of F: |grad F| <= L =
+// sum_i |w_i| 96 / (25 sqrt 5) / R_i (scene::blob_lipschitz derives it), so along the
+// ray o + t d, |dF/dt| <= L |d|.
+// The root finder searches only where some ball's sphere of influence meets the ray
+// (outside them all F = 0 < T): from the first entry to the last exit within (tmin,
+// tmax). From t, no root of F - T lies closer than |F(t) - T| / (L |d|), so that step
+// cannot pass over the surface, however thin; steps are at least BLOB_MIN_STEP of the
+// interval (only a sliver in which F exceeds T by less than L |d| times that step could
+// be stepped over) and at most BLOB_MAX_STEPS are taken (a ray still searching then
+// counts as a miss). A sign change is refined by bisection. One part (0); the normal
+// is -grad F, analytic; (u, v) the normal's longitude and colatitude.
+
+const BLOB_MIN_STEP: f32 = 1e-5;
+const BLOB_MAX_STEPS: u32 = 4096u;
+
+fn blob_field(header: u32, p: vec3<f32>) -> f32 {
+    let n = shape_prims[header].object;
+    var f = 0.0;
+    for (var i = 1u; i <= n; i += 1u) {
+        let b = shape_prims[header + i];
+        let q = p - b.to_object0.xyz;
+        let x = 1.0 - dot(q, q) / (b.to_object0.w * b.to_object0.w);
+        if x > 0.0 {
+            f += b.to_object1.x * x * x * x;
+        }
+    }
+    return f;
+}
+
+fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+    let header = bitcast<u32>(param);
+    let h = shape_prims[header];
+    let threshold = h.param;
+    let rate = h.to_object0.x * length(d);
+    // The ray's stretch through the union of the spheres of influence.
+    var lo = tmax;
+    var hi = tmin;
+    let a = dot(d, d);
+    for (var i = 1u; i <= h.object; i += 1u) {
+        let b = shape_prims[header + i];
+        let oc = o - b.to_object0.xyz;
+        let bb = dot(oc, d);
+        let l = oc - (bb / a) * d;
+        let disc = a * (b.to_object0.w * b.to_object0.w - dot(l, l));
+        if disc >= 0.0 {
+            let root = sqrt(disc);
+            let t0 = (-bb - root) / a;
+            let t1 = (-bb + root) / a;
+            if t1 > tmin && t0 < tmax {
+                lo = min(lo, max(t0, tmin));
+                hi = max(hi, min(t1, tmax));
+            }
+        }
+    }
+    if !(lo < hi) || !(rate > 0.0) {
+        return shape_miss();
+    }
+    let min_step = BLOB_MIN_STEP * (hi - lo);
+    var t = lo;
+    var g = blob_field(header, o + t * d) - threshold;
+    let start_inside = g > 0.0;
+    for (var k = 0u; k < BLOB_MAX_STEPS; k += 1u) {
+        if t >= hi {
+            return shape_miss();
+        }
+        let next = min(t + max(abs(g) / rate, min_step), hi);
+        let gn = blob_field(header, o + next * d) - threshold;
+        if (gn > 0.0) != start_inside {
+            // Bisect [t, next] down to f32's resolution.
+            var l = t;
+            var r = next;
+            for (var j = 0u; j < 40u; j += 1u) {
+                let m = 0.5 * (l + r);
+                if m <= l || m >= r {
+                    break;
+                }
+                if (blob_field(header, o + m * d) - threshold > 0.0) == start_inside {
+                    l = m;
+                } else {
+                    r = m;
+                }
+            }
+            if r > tmin && r < tmax {
+                return ShapeHit(r, 0u);
+            }
+            return shape_miss();
+        }
+        t = next;
+        g = gn;
+    }
+    return shape_miss();
+}
+
+fn blob_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
+    let header = bitcast<u32>(param);
+    let n = shape_prims[header].object;
+    var grad = vec3<f32>(0.0);
+    for (var i = 1u; i <= n; i += 1u) {
+        let b = shape_prims[header + i];
+        let q = p - b.to_object0.xyz;
+        let inv_r2 = 1.0 / (b.to_object0.w * b.to_object0.w);
+        let x = 1.0 - dot(q, q) * inv_r2;
+        if x > 0.0 {
+            grad += (-6.0 * b.to_object1.x * x * x * inv_r2) * q;
+        }
+    }
+    var normal = -grad;
+    if !(dot(normal, normal) > 0.0) {
+        normal = vec3<f32>(0.0, 1.0, 0.0);
+    }
+    let u = normalize(normal);
+    return ShapeSurface(normal, vec2<f32>(shape_azimuth(u.x, u.z), acos(clamp(u.y, -1.0, 1.0)) / PI));
+}
