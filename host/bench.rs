@@ -37,6 +37,9 @@ enum BenchCommand {
     Whitted(WhittedArgs),
     /// Closest-hit throughput per shape kind (one shape of radius about 1 at the origin).
     Shapes(ShapesArgs),
+    /// 1,000 instances of one UV sphere (a two-level BVH): scene bytes, bytes per
+    /// instance, BVH build time and closest-hit throughput.
+    Instances(InstancesArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -47,6 +50,30 @@ struct ShapesArgs {
     /// Timed repetitions of each (shape, ray set).
     #[arg(long, default_value_t = 5)]
     reps: usize,
+    #[command(flatten)]
+    gpu: DeviceArgs,
+}
+
+#[derive(clap::Args, Debug)]
+struct InstancesArgs {
+    /// Triangles of the instanced UV sphere (about).
+    #[arg(long, default_value_t = 100_000)]
+    tris: usize,
+    /// Instances, on a cubic grid filling the benchmark bounds [-1, 1]^3.
+    #[arg(long, default_value_t = 1000)]
+    instances: usize,
+    /// Rays per set, rounded to a square image.
+    #[arg(long, default_value_t = 1_000_000)]
+    rays: usize,
+    /// Ray sets to trace, comma-separated.
+    #[arg(long, value_name = "SET,...", value_enum, value_delimiter = ',', default_values_t = [RaySet::Coherent, RaySet::Incoherent])]
+    sets: Vec<RaySet>,
+    /// Timed repetitions per set (after one untimed warm-up dispatch).
+    #[arg(long, default_value_t = 5)]
+    reps: usize,
+    /// Seed of the incoherent rays and of the instances' rotations.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     #[command(flatten)]
     gpu: DeviceArgs,
 }
@@ -176,6 +203,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Memory(a) => memory(a),
         BenchCommand::ColdStart(a) => cold_start(a),
         BenchCommand::Whitted(a) => whitted(a),
+        BenchCommand::Instances(a) => instances(a),
         BenchCommand::Shapes(a) => shapes(a),
     }
 }
@@ -343,6 +371,8 @@ fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
         shapes: Vec::new(),
         csgs: Vec::new(),
         blobs: Vec::new(),
+        instance_meshes: Vec::new(),
+        instances: Vec::new(),
         textures: Vec::new(),
         settings: RenderSettings::default(),
     }
@@ -747,6 +777,105 @@ fn build(args: &BuildArgs) -> Result<()> {
             flat.depth.to_string(),
             format!("{:.2}", boxes.len() as f64 / median(&times) / 1e6),
         ]],
+    );
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// bench instances
+
+/// `count` instances of the UV sphere on an n x n x n grid filling [-1, 1]^3 (n the
+/// cube root, rounded up), each turned at random and scaled to 0.8 of its cell.
+fn instance_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>, count: usize, seed: u64) -> Scene {
+    use glam::{DAffine3, DQuat, DVec3};
+    let mut scene = mesh_scene(positions, indices);
+    scene.instance_meshes = std::mem::take(&mut scene.meshes);
+    let n = (1..).find(|n| n * n * n >= count).expect("a grid size");
+    let cell = 2.0 / n as f64;
+    let mut rng = SplitMix64(seed);
+    for i in 0..count {
+        let at = DVec3::new((i % n) as f64, (i / n % n) as f64, (i / (n * n)) as f64) * cell - 1.0 + cell / 2.0;
+        let rotation =
+            DQuat::from_axis_angle(rng.on_sphere().as_dvec3(), rng.next_f32() as f64 * std::f64::consts::TAU);
+        let scale = DVec3::splat(0.4 * cell / SPHERE_RADIUS as f64);
+        let transform = DAffine3::from_scale_rotation_translation(scale, rotation, at);
+        scene.instances.push(crate::scene::Instance { mesh: 0, transform, material: 0 });
+    }
+    scene
+}
+
+fn instances(args: &InstancesArgs) -> Result<()> {
+    ensure!(args.reps >= 1, "--reps must be at least 1");
+    ensure!(args.tris >= 8, "--tris must be at least 8");
+    ensure!(args.instances >= 1, "--instances must be at least 1");
+    let side = (args.rays as f64).sqrt().round() as usize;
+    ensure!(side >= 1, "--rays must be at least 1");
+    let ctx = args.gpu.context()?;
+    println!("device: {}", device_line(&ctx));
+    let (positions, indices) = uv_sphere(args.tris);
+    let one = Tracer::new(&ctx, &mesh_scene(positions.clone(), indices.clone()), args.gpu.bvh)?;
+    let one_mesh = one.scene_bytes();
+    drop(one);
+    let scene = instance_scene(positions, indices, args.instances, args.seed);
+    let start = Instant::now();
+    let tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
+    let setup = start.elapsed().as_secs_f64();
+    let bytes = tracer.scene_bytes();
+    let per_instance = (bytes as f64 - one_mesh as f64) / args.instances as f64;
+    let mib = |b: u64| b as f64 / 1048576.0;
+    println!();
+    println!(
+        "{} instances of a {}-triangle UV sphere, BVH {}",
+        args.instances,
+        scene.triangle_count(),
+        preset_name(args.gpu.bvh)
+    );
+    println!(
+        "  scene bytes:        {bytes} ({:.2} MiB); one plain mesh: {one_mesh} ({:.2} MiB)",
+        mib(bytes),
+        mib(one_mesh)
+    );
+    println!("  bytes per instance: {per_instance:.1} (scene bytes minus one plain mesh's, per instance)");
+    let baked = one_mesh as f64 * args.instances as f64;
+    println!(
+        "  baked into world space it would take about {:.0} MiB ({:.0}x)",
+        baked / 1048576.0,
+        baked / bytes as f64
+    );
+    println!("  BVH build (every BLAS and the TLAS): {} ms", ms(tracer.bvh_build.as_secs_f64()));
+    println!("  tracer setup (build, upload, compile): {} ms", ms(setup));
+    let mut rows = Vec::new();
+    for &set in &args.sets {
+        let rays = make_rays(set, side, args.seed);
+        eprintln!("tracing {} rays ({})", rays.len(), set.name());
+        let result = measure(&tracer, &rays, args.reps)?;
+        let (device, wall) = (&result.device, &result.wall);
+        rows.push(vec![
+            set.name().to_string(),
+            rays.len().to_string(),
+            format!("{:.3}", result.hit_count() as f64 / rays.len() as f64),
+            format!("{:.2}", result.mrays(median(device))),
+            format!("{:.2}", result.mrays(max(device))),
+            format!("{:.2}", result.mrays(min(device))),
+            format!("{:.2}", result.mrays(median(wall))),
+            ms(result.first_dispatch),
+        ]);
+    }
+    println!();
+    println!("Closest-hit throughput, {} timed reps per set", args.reps);
+    println!();
+    print_table(
+        &[
+            "rays",
+            "count",
+            "hit fraction",
+            "device Mrays/s median",
+            "device min",
+            "device max",
+            "wall Mrays/s median",
+            "first dispatch ms",
+        ],
+        &rows,
     );
     Ok(())
 }

@@ -150,6 +150,24 @@ pub struct Shape {
 }
 const _: () = assert!(size_of::<Shape>() == 64);
 
+/// An instance of a shared mesh (two-level BVH): the world-to-object map M^-1 (rows
+/// 0..2, as in `Shape`), and the child word of the root of its mesh's bottom-level BVH,
+/// already rebased into the concatenated node and triangle buffers (`blas_nodes`,
+/// `blas_prims`). A world ray is traversed there as (M^-1 o, M^-1 d), the direction not
+/// normalised, so t is the same in both spaces. repr(C), Pod, 64 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct Instance {
+    pub to_object0: [f32; 4], // row 0 of M^-1: xyz the linear part, w the translation
+    pub to_object1: [f32; 4], // row 1
+    pub to_object2: [f32; 4], // row 2
+    pub root: u32,            // child word of the mesh's BLAS root, rebased
+    pub object: u32,          // object id
+    pub material: u32,        // material index
+    pub det_sign: f32,        // sign of det M (-1: mirrored; barycentrics as for a baked mesh)
+}
+const _: () = assert!(size_of::<Instance>() == 64);
+
 /// Material flag: shading sends shadow rays (diffuse, Phong or checker terms present).
 pub const MAT_LIT: u32 = 1;
 /// Material flag: a smooth dielectric (ior, absorption).
@@ -303,6 +321,7 @@ pub fn shared_structs() -> Vec<StructLayout> {
         layout!(Light { position, kind, intensity, cos_inner, direction, cos_outer }),
         layout!(PathState { weight, pixel }),
         layout!(Shape { to_object0, to_object1, to_object2, kind, object, material, param }),
+        layout!(Instance { to_object0, to_object1, to_object2, root, object, material, det_sign }),
         layout!(CameraParams { eye, width, forward, height, right, jitter, up, pad0 }),
         layout!(PassParams { count, sample, seed, offset, depth, max_depth, min_weight, tile_first }),
     ]
@@ -336,6 +355,6 @@ mod tests {
             }
             checked += 1;
         }
-        assert_eq!(checked, 14);
+        assert_eq!(checked, 15);
     }
 }

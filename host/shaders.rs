@@ -52,6 +52,7 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/csg.wgsl", include_str!("../shaders/lib/csg.wgsl")),
     ("lib/csg_torus.wgsl", include_str!("../shaders/lib/csg_torus.wgsl")),
     ("lib/blob.wgsl", include_str!("../shaders/lib/blob.wgsl")),
+    ("lib/instance.wgsl", include_str!("../shaders/lib/instance.wgsl")),
 ];
 
 /// The embedded source of a file under `shaders/`.
@@ -69,17 +70,26 @@ pub struct BvhShape {
     pub depth: u32, // greatest depth of a leaf below the root: the stack size needed
 }
 
+/// The two-level BVH of instanced meshes: the top level over the instances and the
+/// deepest of the meshes' bottom-level BVHs (each traversal keeps its own stack).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct InstanceShape {
+    pub tlas: BvhShape,
+    pub blas_depth: u32,
+}
+
 /// What a scene needs from the shaders: the kinds it has and its constant sizes.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Features {
     pub triangles: Option<BvhShape>,
     pub moller_trumbore: bool, // triangles by Moller-Trumbore instead of the watertight test
     pub spheres: Option<BvhShape>,
-    pub planes: u32,              // count of infinite planes
-    pub shapes: Option<BvhShape>, // the BVH over analytic shapes (layout::Shape)
-    pub shape_kinds: u32,         // bit set of the shape kinds present: 1 << layout::SHAPE_*
-    pub csg_stack: u32,           // span lists a CSG evaluation holds at once (0 without CSG)
-    pub lights: u32,              // count of lights
+    pub planes: u32,                      // count of infinite planes
+    pub shapes: Option<BvhShape>,         // the BVH over analytic shapes (layout::Shape)
+    pub shape_kinds: u32,                 // bit set of the shape kinds present: 1 << layout::SHAPE_*
+    pub csg_stack: u32,                   // span lists a CSG evaluation holds at once (0 without CSG)
+    pub instances: Option<InstanceShape>, // instanced meshes (layout::Instance), a two-level BVH
+    pub lights: u32,                      // count of lights
     pub shading: ShadingFeatures,
 }
 
@@ -187,6 +197,12 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
                 v.push(b("shape_nodes", "BvhNode", false));
                 v.push(b("shape_prims", "Shape", false));
             }
+            if f.instances.is_some() {
+                v.push(b("inst_nodes", "BvhNode", false));
+                v.push(b("inst_prims", "Instance", false));
+                v.push(b("blas_nodes", "BvhNode", false));
+                v.push(b("blas_prims", "Triangle", false));
+            }
         }
         Stage::Shade => {
             v.push(b("rays", "Ray", false));
@@ -252,7 +268,17 @@ fn float(x: f32) -> String {
 pub fn compose(stage: Stage, f: &Features) -> Composition {
     let bindings = bindings(stage, f);
     let mut header = String::new();
-    let stack = [f.triangles, f.spheres, f.shapes].iter().flatten().map(|s| s.depth).max().unwrap_or(0).max(1);
+    // Each traversal has its own stack; nested ones (an instance's BLAS inside the TLAS)
+    // each get STACK_SIZE entries, so the deepest single tree decides.
+    let instance_depths = f.instances.iter().flat_map(|i| [i.tlas.depth, i.blas_depth]);
+    let stack = [f.triangles, f.spheres, f.shapes]
+        .iter()
+        .flatten()
+        .map(|s| s.depth)
+        .chain(instance_depths)
+        .max()
+        .unwrap_or(0)
+        .max(1);
     let _ = writeln!(header, "// Generated for this scene by host/shaders.rs.");
     let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;");
     let _ = writeln!(header, "const PI: f32 = 3.14159265358979;");
@@ -266,6 +292,10 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     let _ = writeln!(header, "const AMBIENT: vec3<f32> = {};", vec3(sh.ambient));
     let _ = writeln!(header, "const KIND_SPHERE: u32 = 0u;\nconst KIND_TRI: u32 = 1u;\nconst KIND_PLANE: u32 = 2u;");
     let _ = writeln!(header, "const KIND_SHAPE: u32 = 3u;");
+    if let Some(i) = f.instances {
+        let _ = writeln!(header, "const KIND_INST: u32 = 4u;");
+        let _ = writeln!(header, "const inst_ROOT: u32 = {}u;", i.tlas.root);
+    }
     if let Some(s) = f.shapes {
         let _ = writeln!(header, "const shape_ROOT: u32 = {}u;", s.root);
     }
@@ -339,6 +369,25 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                     finalize,
                     "        case KIND_SHAPE: {{\n            shape_finalize(ray, &hit);\n        }}"
                 );
+            }
+            if f.instances.is_some() {
+                // The scene's triangle test, reading the object-space triangles.
+                let test = if f.moller_trumbore { "lib/triangle_mt.wgsl" } else { "lib/triangle_watertight.wgsl" };
+                let blas_test = source(test)
+                    .expect("embedded")
+                    .replace("tri_leaf", "blas_leaf")
+                    .replace("tri_prims", "blas_prims")
+                    .replace("KIND_TRI", "KIND_INST");
+                modules.push((format!("{test}[blas]"), blas_test));
+                for kind in ["blas", "inst"] {
+                    let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", kind);
+                    modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
+                }
+                modules.push(lib("lib/instance.wgsl"));
+                let _ = writeln!(closest, "    traverse_inst(ray, false, &hit);");
+                let _ = writeln!(any, "    if traverse_inst(ray, true, &hit) {{\n        return true;\n    }}");
+                let _ =
+                    writeln!(finalize, "        case KIND_INST: {{\n            inst_finalize(ray, &hit);\n        }}");
             }
             if f.planes > 0 {
                 modules.push(lib("lib/plane.wgsl"));
@@ -760,6 +809,7 @@ mod tests {
             shapes: Some(BvhShape { root: 0, depth: 4 }),
             shape_kinds: ((1 << SHAPE_KINDS.len()) - 1) | (1 << crate::layout::SHAPE_CSG),
             csg_stack: 3,
+            instances: Some(InstanceShape { tlas: BvhShape { root: 0, depth: 10 }, blas_depth: 14 }),
             lights: 3,
             shading: ShadingFeatures {
                 lit: true,
@@ -806,6 +856,19 @@ mod tests {
             all_features(),
             Features { triangles: tri, ..Default::default() },
             Features { triangles: tri, moller_trumbore: true, ..Default::default() },
+            Features {
+                instances: Some(InstanceShape { tlas: BvhShape { root: 0, depth: 5 }, blas_depth: 7 }),
+                ..Default::default()
+            },
+            Features {
+                instances: Some(InstanceShape {
+                    tlas: BvhShape { root: crate::layout::LEAF_BIT, depth: 0 },
+                    blas_depth: 0,
+                }),
+                moller_trumbore: true,
+                lights: 1,
+                ..Default::default()
+            },
             Features { spheres: tri, lights: 1, ..Default::default() },
             Features { planes: 1, lights: 2, ..Default::default() },
             Features {
@@ -872,6 +935,43 @@ mod tests {
         let all = compose(Stage::Intersect, &all_features());
         assert!(all.modules.iter().any(|m| m == "lib/triangle.wgsl"));
         assert!(all.modules.iter().any(|m| m == "lib/plane.wgsl"));
+    }
+
+    #[test]
+    fn instances_bring_their_code_and_buffers_only_when_present() {
+        // A scene with plain meshes and no instances: no two-level BVH at all.
+        let mut f = all_features();
+        f.instances = None;
+        for stage in ALL_STAGES {
+            let c = compose(stage, &f);
+            assert!(!c.modules.iter().any(|m| m.contains("instance") || m.contains("[blas]") || m.contains("[inst]")));
+            assert!(!c.source.contains("KIND_INST") && !c.source.contains("blas_") && !c.source.contains("inst_"));
+            assert!(c.bindings.iter().all(|b| !b.name.starts_with("inst_") && !b.name.starts_with("blas_")));
+        }
+        // With instances: the TLAS and BLAS traversals, the BLAS triangle test, four buffers.
+        let with = compose(Stage::Intersect, &all_features());
+        for m in ["lib/instance.wgsl", "lib/bvh.wgsl[inst]", "lib/bvh.wgsl[blas]", "lib/triangle_watertight.wgsl[blas]"]
+        {
+            assert!(with.modules.iter().any(|n| n == m), "{m} missing from {:?}", with.modules);
+        }
+        let names: Vec<_> =
+            with.bindings.iter().map(|b| b.name).filter(|n| n.starts_with("inst_") || n.starts_with("blas_")).collect();
+        assert_eq!(names, ["inst_nodes", "inst_prims", "blas_nodes", "blas_prims"]);
+        assert!(with.source.contains("const STACK_SIZE: u32 = 14u;"), "the deeper BLAS sets the stack");
+        // Instances alone, Moller-Trumbore: no world-space triangle code or buffers.
+        let alone = Features {
+            instances: Some(InstanceShape { tlas: BvhShape { root: 0, depth: 3 }, blas_depth: 5 }),
+            moller_trumbore: true,
+            ..Default::default()
+        };
+        let c = compose(Stage::Intersect, &alone);
+        assert!(c.modules.iter().any(|m| m == "lib/triangle_mt.wgsl[blas]"), "{:?}", c.modules);
+        assert!(!c.modules.iter().any(|m| m == "lib/triangle.wgsl" || m == "lib/bvh.wgsl[tri]"));
+        assert!(c.bindings.iter().all(|b| !b.name.starts_with("tri_")));
+        // Other stages are untouched by instancing.
+        for stage in [Stage::Generate, Stage::Shade, Stage::Accumulate, Stage::Compact] {
+            assert_eq!(compose(stage, &alone).bindings, compose(stage, &Features::default()).bindings);
+        }
     }
 
     #[test]

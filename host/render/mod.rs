@@ -23,6 +23,10 @@ pub struct GpuScene {
     pub plane_prims: Option<Buffer<layout::Plane>>,
     pub shape_nodes: Option<Buffer<BvhNode>>,
     pub shape_prims: Option<Buffer<layout::Shape>>,
+    pub inst_nodes: Option<Buffer<BvhNode>>, // the TLAS over the instances
+    pub inst_prims: Option<Buffer<layout::Instance>>,
+    pub blas_nodes: Option<Buffer<BvhNode>>, // every instanced mesh's BLAS, concatenated
+    pub blas_prims: Option<Buffer<layout::Triangle>>, // their object-space triangles
     pub materials: Buffer<layout::Material>,
     pub lights: Option<Buffer<layout::Light>>,
     pub texels: Option<Buffer<[f32; 4]>>,
@@ -43,6 +47,22 @@ impl GpuScene {
             sphere_prims: data.spheres.as_ref().map(|(_, s)| Buffer::from_slice(ctx, s, "sphere_prims")).transpose()?,
             shape_nodes: data.shapes.as_ref().map(|(b, _)| nodes(b, "shape_nodes")).transpose()?,
             shape_prims: data.shapes.as_ref().map(|(_, s)| Buffer::from_slice(ctx, s, "shape_prims")).transpose()?,
+            inst_nodes: data.instances.as_ref().map(|i| nodes(&i.tlas, "inst_nodes")).transpose()?,
+            inst_prims: data
+                .instances
+                .as_ref()
+                .map(|i| Buffer::from_slice(ctx, &i.records, "inst_prims"))
+                .transpose()?,
+            blas_nodes: data
+                .instances
+                .as_ref()
+                .map(|i| Buffer::from_slice(ctx, &i.blas_nodes, "blas_nodes"))
+                .transpose()?,
+            blas_prims: data
+                .instances
+                .as_ref()
+                .map(|i| Buffer::from_slice(ctx, &i.blas_prims, "blas_prims"))
+                .transpose()?,
             plane_prims: (!data.planes.is_empty())
                 .then(|| Buffer::from_slice(ctx, &data.planes, "plane_prims"))
                 .transpose()?,
@@ -74,6 +94,10 @@ impl GpuScene {
             "plane_prims" => opt(&self.plane_prims),
             "shape_nodes" => opt(&self.shape_nodes),
             "shape_prims" => opt(&self.shape_prims),
+            "inst_nodes" => opt(&self.inst_nodes),
+            "inst_prims" => opt(&self.inst_prims),
+            "blas_nodes" => opt(&self.blas_nodes),
+            "blas_prims" => opt(&self.blas_prims),
             "materials" => Some(&self.materials),
             "lights" => opt(&self.lights),
             "texels" => opt(&self.texels),
@@ -94,6 +118,10 @@ impl GpuScene {
             "plane_prims",
             "shape_nodes",
             "shape_prims",
+            "inst_nodes",
+            "inst_prims",
+            "blas_nodes",
+            "blas_prims",
             "materials",
             "lights",
             "texels",

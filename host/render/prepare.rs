@@ -5,7 +5,7 @@ use crate::bvh::{self, BvhPreset, FlatBvh};
 use crate::layout;
 use crate::scene::{Background, GlassShadows, LightKind, TextureSpace};
 use crate::scene::{Blob, CsgNode, CsgOp, ObjectRef, Scene, Shape, ShapeKind};
-use crate::shaders::{Features, ShadingFeatures};
+use crate::shaders::{Features, InstanceShape, ShadingFeatures};
 use glam::{DAffine3, DVec3, Vec3};
 use std::time::Duration;
 
@@ -20,6 +20,8 @@ pub struct SceneData {
     pub shapes: Option<(FlatBvh, Vec<layout::Shape>)>,
     pub shape_kinds: u32,
     pub csg_stack: u32, // span lists a CSG evaluation holds at once (0: no CSG)
+    /// Instanced meshes: a two-level BVH (None without instances).
+    pub instances: Option<InstanceData>,
     pub materials: Vec<layout::Material>,
     pub lights: Vec<layout::Light>,
     pub shading: ShadingFeatures,
@@ -28,6 +30,128 @@ pub struct SceneData {
     pub texture_infos: Vec<layout::TextureInfo>,
     pub tri_uvs: Vec<layout::TriangleUv>, // (u, v) of the triangles of meshes that have them
     pub object_uv_base: Vec<u32>,         // per object id: its first entry in tri_uvs, or NO_TEXTURE
+}
+
+/// Instanced meshes as the intersect kernel traverses them: a top-level BVH (TLAS) over
+/// the instances' world-space bounds, and each distinct mesh once, in object space, with
+/// its own bottom-level BVH (BLAS). All BLAS nodes share one buffer and all their
+/// triangles another; each BLAS's child words are rebased by its offsets there, so an
+/// instance needs only its root word.
+#[derive(Clone, Debug, Default)]
+pub struct InstanceData {
+    pub tlas: FlatBvh,
+    pub records: Vec<layout::Instance>, // in TLAS leaf order
+    pub blas_nodes: Vec<layout::BvhNode>,
+    pub blas_prims: Vec<layout::Triangle>, // object space; `object` and `material` unused
+    pub blas_roots: Vec<u32>,              // per instance mesh: its rebased root word
+    pub blas_depth: u32,                   // the deepest BLAS
+    pub build_time: Duration,              // every BLAS and the TLAS
+}
+
+/// A child word of a BVH moved `nodes` nodes and `prims` primitives along.
+fn rebase(word: u32, nodes: u32, prims: u32) -> u32 {
+    if word & layout::LEAF_BIT == 0 {
+        return word + nodes;
+    }
+    let first = (word & (layout::MAX_LEAF_FIRST - 1)) + prims;
+    assert!(first < layout::MAX_LEAF_FIRST, "instanced triangles exceed the GPU leaf encoding");
+    (word & !(layout::MAX_LEAF_FIRST - 1)) | first
+}
+
+/// The rows of the world-to-object map M^-1 (computed in f64) for the GPU.
+fn to_object_rows(m: &DAffine3) -> [[f32; 4]; 3] {
+    let inv = m.inverse();
+    let row = |r: usize| {
+        [inv.matrix3.x_axis[r], inv.matrix3.y_axis[r], inv.matrix3.z_axis[r], inv.translation[r]].map(|x| x as f32)
+    };
+    [row(0), row(1), row(2)]
+}
+
+/// The world-space box of the object-space box (lo, hi) moved by M (its eight corners,
+/// in f64), padded outwards by 1e-4 of its size so that neither rounding to f32 nor the
+/// rounding of the ray's move into object space can cut into the geometry.
+fn world_bounds(m: &DAffine3, lo: DVec3, hi: DVec3) -> ([f32; 3], [f32; 3]) {
+    let (mut wlo, mut whi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    for c in 0..8 {
+        let corner = DVec3::select(glam::BVec3::new(c & 1 != 0, c & 2 != 0, c & 4 != 0), hi, lo);
+        let p = m.transform_point3(corner);
+        wlo = wlo.min(p);
+        whi = whi.max(p);
+    }
+    let pad = (whi - wlo).max_element() * 1e-4 + whi.abs().max(wlo.abs()).max_element() * 1e-6;
+    (((wlo - pad).as_vec3()).to_array(), ((whi + pad).as_vec3()).to_array())
+}
+
+fn instance_data(scene: &Scene, preset: BvhPreset) -> Option<InstanceData> {
+    // Instances of a mesh without triangles (possible in scenes built in code; the scene
+    // file rejects empty meshes) can never be hit: leave them out.
+    let visible = |inst: &&crate::scene::Instance| !scene.instance_meshes[inst.mesh as usize].indices.is_empty();
+    if !scene.instances.iter().any(|i| visible(&i)) {
+        return None;
+    }
+    let start = std::time::Instant::now();
+    let mut data = InstanceData::default();
+    let mut mesh_bounds = Vec::with_capacity(scene.instance_meshes.len());
+    for mesh in &scene.instance_meshes {
+        let tris: Vec<layout::Triangle> = mesh
+            .indices
+            .iter()
+            .enumerate()
+            .map(|(prim, idx)| {
+                let [v0, v1, v2] = idx.map(|i| arr(mesh.positions[i as usize]));
+                layout::Triangle { v0, prim: prim as u32, v1, v2, ..Default::default() }
+            })
+            .collect();
+        let boxes: Vec<_> = tris
+            .iter()
+            .map(|t| {
+                let (a, b, c) = (Vec3::from(t.v0), Vec3::from(t.v1), Vec3::from(t.v2));
+                (arr(a.min(b).min(c)), arr(a.max(b).max(c)))
+            })
+            .collect();
+        let (lo, hi) = boxes.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), (a, b)| {
+            (lo.min(Vec3::from(*a)), hi.max(Vec3::from(*b)))
+        });
+        mesh_bounds.push((lo.as_dvec3(), hi.as_dvec3()));
+        if boxes.is_empty() {
+            data.blas_roots.push(0); // never referenced: its instances are left out
+            continue;
+        }
+        let flat = bvh::build(&boxes, preset);
+        let (nodes, prims) = (data.blas_nodes.len() as u32, data.blas_prims.len() as u32);
+        data.blas_nodes.extend(flat.nodes.iter().map(|n| layout::BvhNode {
+            left: rebase(n.left, nodes, prims),
+            right: rebase(n.right, nodes, prims),
+            ..*n
+        }));
+        data.blas_prims.extend(flat.primitive_order.iter().map(|&i| tris[i as usize]));
+        data.blas_roots.push(rebase(flat.root, nodes, prims));
+        data.blas_depth = data.blas_depth.max(flat.depth);
+    }
+    let (records, boxes): (Vec<_>, Vec<_>) = scene
+        .instances
+        .iter()
+        .enumerate()
+        .filter(|(_, inst)| visible(inst))
+        .map(|(n, inst)| {
+            let [to_object0, to_object1, to_object2] = to_object_rows(&inst.transform);
+            let record = layout::Instance {
+                to_object0,
+                to_object1,
+                to_object2,
+                root: data.blas_roots[inst.mesh as usize],
+                object: scene.object_id(ObjectRef::Instance(n)),
+                material: inst.material,
+                det_sign: if inst.transform.matrix3.determinant() < 0.0 { -1.0 } else { 1.0 },
+            };
+            let (lo, hi) = mesh_bounds[inst.mesh as usize];
+            (record, world_bounds(&inst.transform, lo, hi))
+        })
+        .unzip();
+    data.tlas = bvh::build(&boxes, preset);
+    data.records = data.tlas.primitive_order.iter().map(|&i| records[i as usize]).collect();
+    data.build_time = start.elapsed();
+    Some(data)
 }
 
 fn arr(v: Vec3) -> [f32; 3] {
@@ -97,6 +221,7 @@ impl SceneData {
             .collect();
         let (shapes, shape_kinds) = shape_data(scene, preset);
         SceneData {
+            instances: instance_data(scene, preset),
             triangles,
             spheres,
             planes,
@@ -141,6 +266,10 @@ impl SceneData {
             shapes: self.shapes.as_ref().map(|(b, _)| b.shape()),
             shape_kinds: self.shape_kinds,
             csg_stack: self.csg_stack,
+            instances: self
+                .instances
+                .as_ref()
+                .map(|i| InstanceShape { tlas: i.tlas.shape(), blas_depth: i.blas_depth }),
             lights: self.lights.len() as u32,
             shading: self.shading.clone(),
         }
@@ -154,6 +283,7 @@ impl SceneData {
             .chain(self.spheres.iter().map(|(b, _)| b.build_time))
             .sum::<Duration>()
             + self.shapes.iter().map(|(b, _)| b.build_time).sum::<Duration>()
+            + self.instances.as_ref().map_or(Duration::ZERO, |i| i.build_time)
     }
 }
 

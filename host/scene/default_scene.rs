@@ -54,6 +54,8 @@ pub fn default_scene() -> Scene {
         shapes: vec![],
         csgs: vec![],
         blobs: vec![],
+        instance_meshes: vec![],
+        instances: vec![],
         settings: RenderSettings::default(),
     }
 }

@@ -9,7 +9,7 @@
 
 use super::geometry;
 use super::shading::{light, materials, render_settings, LightTable, MaterialTable, RenderTable, TextureSet};
-use super::{Camera, Mesh, Plane, RenderSettings, Scene, Sphere};
+use super::{Camera, Instance, Mesh, Plane, RenderSettings, Scene, Sphere};
 use crate::error::{Error, Result};
 use glam::Vec3;
 use serde::de::{self, Deserializer, IgnoredAny, SeqAccess, Visitor};
@@ -209,6 +209,8 @@ struct SceneFile {
     #[serde(default)]
     mesh: Vec<MeshTable>,
     #[serde(default)]
+    instance: Vec<MeshTable>, // `[[instance]]`: the same keys, the mesh kept in object space
+    #[serde(default)]
     disk: Vec<geometry::ShapeTable>,
     #[serde(default, rename = "box")]
     boxes: Vec<geometry::BoxTable>,
@@ -339,7 +341,48 @@ impl SceneFile {
         shapes.extend(geometry::shapes(&tables, source, &|name| by_name.resolve(name, source))?);
         let csgs = super::csg::csgs(&self.csg, source, &|name| by_name.resolve(name, source))?;
         let blobs = super::csg::blobs(&self.blob, source, &|name| by_name.resolve(name, source))?;
-        Ok(Scene { camera, lights, materials, spheres, planes, meshes, shapes, csgs, blobs, textures, settings })
+        // Instances: each distinct OBJ file is read once and kept in object space.
+        let (mut instance_meshes, mut instances) = (Vec::<Mesh>::new(), Vec::new());
+        for table in &self.instance {
+            let material = by_name.resolve(&table.material, source)?;
+            let path = source.base_dir().join(table.file.get_ref());
+            let key = std::fs::canonicalize(&path).unwrap_or(path);
+            let mesh = match instance_meshes.iter().position(|m| m.source.as_deref() == Some(key.as_path())) {
+                Some(k) => k,
+                None => {
+                    let mut loaded = obj_mesh(table, material, source)?;
+                    loaded.source = Some(key);
+                    instance_meshes.push(loaded);
+                    instance_meshes.len() - 1
+                }
+            };
+            let transform = geometry::transform(table.transform.as_ref(), source)?;
+            let (lo, hi) = instance_meshes[mesh]
+                .positions
+                .iter()
+                .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+            let corners = (0..8).map(|c| Vec3::select(glam::BVec3::new(c & 1 != 0, c & 2 != 0, c & 4 != 0), hi, lo));
+            if corners.into_iter().any(|c| geometry::point_in_range(&transform, c).is_none()) {
+                let at = table.transform.as_ref().map_or(table.file.span(), |t| t.span());
+                return Err(source.error(at, "the transformed mesh is outside the range of 32-bit floats"));
+            }
+            instances.push(Instance { mesh: mesh as u32, transform, material });
+        }
+        Ok(Scene {
+            camera,
+            lights,
+            materials,
+            spheres,
+            planes,
+            meshes,
+            shapes,
+            csgs,
+            blobs,
+            textures,
+            instance_meshes,
+            instances,
+            settings,
+        })
     }
 }
 
@@ -660,10 +703,10 @@ material = "floor"
     #[test]
     fn unknown_top_level_key() {
         let msg = "unknown field `shadows`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`";
         assert_error(&format!("shadows = true\n{CAMERA}"), &format!("1:1: {msg}"));
         let msg = "unknown field `spheres`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`";
         assert_error(&format!("{CAMERA}[[spheres]]\nradius = 1\n"), &format!("5:3: {msg}"));
     }
 
@@ -852,6 +895,45 @@ material = "floor"
             }
             (other, _) => panic!("expected a scene error, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn instances_load_each_file_once() {
+        let dir = scratch_dir("instances");
+        std::fs::write(dir.join("tri.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+        std::fs::write(dir.join("quad.obj"), "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n").unwrap();
+        let src = with_material(
+            "[[instance]]\nfile = \"tri.obj\"\nmaterial = \"a\"\n\
+             [[instance]]\nfile = \"./tri.obj\"\nmaterial = \"a\"\ntransform = [{ scale = [-2, 1, 1] }]\n\
+             [[instance]]\nfile = \"quad.obj\"\nmaterial = \"a\"\n\
+             [[mesh]]\nfile = \"tri.obj\"\nmaterial = \"a\"\n",
+        );
+        let scene = parse_scene(&src, &dir.join("scene.toml")).unwrap();
+        assert_eq!(scene.instance_meshes.len(), 2, "tri.obj is read once for its two instances");
+        assert_eq!(scene.instance_meshes[1].indices.len(), 2);
+        assert_eq!(scene.instances.iter().map(|i| i.mesh).collect::<Vec<_>>(), [0, 0, 1]);
+        assert_eq!(scene.instances[1].transform.matrix3.determinant(), -2.0);
+        assert_eq!(scene.meshes.len(), 1, "a [[mesh]] stays a plain mesh");
+        assert_eq!(scene.object_count(), 4);
+        assert_eq!(scene.object_id(crate::scene::ObjectRef::Instance(0)), 1, "instances follow every other object");
+        assert_eq!(scene.object(3), Some(crate::scene::ObjectRef::Instance(2)));
+        assert_eq!(scene.triangle_count(), 1 + 1 + 2);
+        // Errors are located like the rest of the file's.
+        let singular = with_material("[[instance]]\nfile = \"tri.obj\"\nmaterial = \"a\"\ntransform = [{ matrix = [[1, 1, 0, 0], [1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]] }]\n");
+        match parse_scene(&singular, &dir.join("scene.toml")) {
+            Err(Error::Scene { line: 11, col: 25, msg, .. }) => assert!(msg.contains("singular"), "{msg}"),
+            other => panic!("{other:?}"),
+        }
+        let missing = with_material("[[instance]]\nfile = \"nothing.obj\"\nmaterial = \"a\"\n");
+        match parse_scene(&missing, &dir.join("scene.toml")) {
+            Err(Error::Scene { line: 9, col: 8, msg, .. }) => {
+                assert!(msg.starts_with("cannot read mesh file"), "{msg}")
+            }
+            other => panic!("{other:?}"),
+        }
+        let unknown = with_material("[[instance]]\nfile = \"tri.obj\"\nmaterial = \"b\"\n");
+        assert!(matches!(parse_scene(&unknown, &dir.join("scene.toml")), Err(Error::Scene { line: 10, col: 12, .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -157,6 +157,17 @@ pub struct Texture {
     pub texels: Vec<[f32; 4]>,
 }
 
+/// A placement of a shared mesh (`Scene::instance_meshes`): the mesh stays in its own
+/// object space, stored once however many instances use it, and `transform` (object to
+/// world, M) places this copy. The renderer traces it through a two-level BVH: a top
+/// level over the instances' world bounds, and one bottom level per distinct mesh.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Instance {
+    pub mesh: u32,           // index into Scene::instance_meshes
+    pub transform: DAffine3, // object to world; invertible (the scene file checks)
+    pub material: u32,
+}
+
 /// Radiance of rays that escape the scene.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Background {
@@ -351,7 +362,8 @@ impl Default for RenderSettings {
     }
 }
 
-/// A whole scene. Object ids are assigned in the order spheres, planes, meshes, shapes, CSG objects, blobs:
+/// A whole scene. Object ids are assigned in the order spheres, planes, meshes, shapes, CSG objects, blobs,
+/// instances (after the blobs):
 /// sphere i has id i, plane j has id spheres.len() + j, mesh k has id spheres.len() +
 /// planes.len() + k, shape l has id spheres.len() + planes.len() + meshes.len() + l (see
 /// [`Scene::object_id`]). The scene file fills `shapes` with transformed spheres, then
@@ -368,6 +380,10 @@ pub struct Scene {
     pub shapes: Vec<Shape>,
     pub csgs: Vec<Csg>,   // CSG objects, ids after the shapes
     pub blobs: Vec<Blob>, // blobby objects, ids after the CSG objects
+    /// Meshes in object space that instances refer to (their `material` is unused: each
+    /// instance has its own). Empty in a scene without instances.
+    pub instance_meshes: Vec<Mesh>,
+    pub instances: Vec<Instance>,
     pub settings: RenderSettings,
 }
 
@@ -380,6 +396,7 @@ pub enum ObjectRef {
     Shape(usize),
     Csg(usize),
     Blob(usize),
+    Instance(usize),
 }
 
 impl Scene {
@@ -390,6 +407,7 @@ impl Scene {
             + self.shapes.len()
             + self.csgs.len()
             + self.blobs.len()
+            + self.instances.len()
     }
 
     /// The id of an object, as reported in hits.
@@ -402,6 +420,15 @@ impl Scene {
             ObjectRef::Csg(i) => self.spheres.len() + self.planes.len() + self.meshes.len() + self.shapes.len() + i,
             ObjectRef::Blob(i) => {
                 self.spheres.len() + self.planes.len() + self.meshes.len() + self.shapes.len() + self.csgs.len() + i
+            }
+            ObjectRef::Instance(i) => {
+                self.spheres.len()
+                    + self.planes.len()
+                    + self.meshes.len()
+                    + self.shapes.len()
+                    + self.csgs.len()
+                    + self.blobs.len()
+                    + i
             }
         }) as u32
     }
@@ -429,10 +456,15 @@ impl Scene {
             return Some(ObjectRef::Csg(i));
         }
         i -= self.csgs.len();
-        (i < self.blobs.len()).then_some(ObjectRef::Blob(i))
+        if i < self.blobs.len() {
+            return Some(ObjectRef::Blob(i));
+        }
+        i -= self.blobs.len();
+        (i < self.instances.len()).then_some(ObjectRef::Instance(i))
     }
 
+    /// Triangles stored: the plain meshes' and each instanced mesh's once.
     pub fn triangle_count(&self) -> usize {
-        self.meshes.iter().map(|m| m.indices.len()).sum()
+        self.meshes.iter().chain(&self.instance_meshes).map(|m| m.indices.len()).sum()
     }
 }

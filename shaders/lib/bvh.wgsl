@@ -6,7 +6,7 @@
 // The stack holds far children; STACK_SIZE is the deepest BVH's depth, so it cannot
 // overflow. Nearest child first. Returns true when any_hit and a hit was found.
 fn traverse_KIND(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
-    let inv_dir = 1.0 / ray.dir;
+        let inv_dir = safe_inverse(ray.dir);
     var stack: array<u32, STACK_SIZE>;
     var sp = 0u;
     var word = KIND_ROOT;

@@ -72,6 +72,18 @@ struct Shape {
     param: f32,
 }
 
+// An instance of a shared mesh (host/layout.rs): rows of the world-to-object map M^-1,
+// the rebased child word of its mesh's BLAS root, ids, and the sign of det M.
+struct Instance {
+    to_object0: vec4<f32>,
+    to_object1: vec4<f32>,
+    to_object2: vec4<f32>,
+    root: u32,
+    object: u32,
+    material: u32,
+    det_sign: f32,
+}
+
 const SHAPE_SPHERE: u32 = 0u;
 const SHAPE_DISK: u32 = 1u;
 const SHAPE_BOX: u32 = 2u;

@@ -25,6 +25,17 @@ const ROBUST_EXIT: f32 = 1.0000003576;
 
 const BOX_MISS: f32 = 3.0e38;
 
+// 1 / d for the slab test, with zero (and denormal) components replaced by +-1e-30 first:
+// an exact 1 / 0 = inf would turn (lo - o) * inf into NaN for a ray starting exactly on a
+// slab's plane (an axis-aligned ray through a vertex at 0), and NaN makes min/max
+// undefined. With a huge finite inverse the slab is [0, huge): the ray counts as touching
+// it, the conservative answer. Rays parallel to a slab and outside it still miss.
+fn safe_inverse(d: vec3<f32>) -> vec3<f32> {
+    let tiny = 1.0e-30;
+    let sign = select(vec3<f32>(-1.0), vec3<f32>(1.0), d >= vec3<f32>(0.0));
+    return 1.0 / select(d, sign * tiny, abs(d) < vec3<f32>(tiny));
+}
+
 // Records a candidate hit at t when it lies in (tmin, closest so far); returns whether it
 // did. During traversal Hit.prim holds the primitive's slot and Hit.object its kind tag.
 fn record_hit(hit: ptr<function, Hit>, t: f32, tmin: f32, slot: u32, kind: u32) -> bool {

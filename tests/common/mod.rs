@@ -135,6 +135,8 @@ pub fn empty_scene() -> Scene {
         csgs: vec![],
         blobs: vec![],
         textures: Vec::new(),
+        instance_meshes: vec![],
+        instances: vec![],
         settings: RenderSettings::default(),
     }
 }

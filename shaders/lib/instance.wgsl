@@ -1,0 +1,64 @@
+// Instances of shared meshes: a two-level BVH. The top level (inst_nodes over
+// inst_prims, layout.wgsl's Instance) bounds each instance in world space; its leaf
+// test moves the ray into the instance's object space with M^-1, the direction NOT
+// normalised so that t is the same in both spaces, and traverses the bottom-level BVH
+// of the instance's mesh (blas_nodes over blas_prims, object-space triangles; every
+// mesh's BLAS is concatenated there, the instance's root word already rebased). The
+// BLAS leaf test is the scene's triangle test, composed as blas_leaf. During traversal
+// a hit has Hit.object = KIND_INST, Hit.prim = the slot in blas_prims and Hit.material =
+// the slot in inst_prims; inst_finalize fills in the rest. The two traversals each keep
+// their own stack of STACK_SIZE entries, at least the deeper of the two trees.
+
+// The BLAS root of the instance being traversed (the BVH template reads KIND_ROOT).
+var<private> blas_ROOT: u32;
+
+fn inst_point_to_object(s: Instance, p: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(
+        dot(s.to_object0.xyz, p) + s.to_object0.w,
+        dot(s.to_object1.xyz, p) + s.to_object1.w,
+        dot(s.to_object2.xyz, p) + s.to_object2.w,
+    );
+}
+
+fn inst_dir_to_object(s: Instance, d: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(dot(s.to_object0.xyz, d), dot(s.to_object1.xyz, d), dot(s.to_object2.xyz, d));
+}
+
+// Tests instances first..first+count; returns true when any_hit and one was hit.
+fn inst_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
+    for (var i = first; i < first + count; i += 1u) {
+        let inst = inst_prims[i];
+        let local = Ray(inst_point_to_object(inst, ray.origin), ray.tmin, inst_dir_to_object(inst, ray.dir), ray.tmax);
+        blas_ROOT = inst.root;
+        let before = (*hit).t;
+        let found = traverse_blas(local, any_hit, hit);
+        if (*hit).t < before {
+            (*hit).material = i; // a triangle of this instance was recorded
+        }
+        if found {
+            return true;
+        }
+    }
+    return false;
+}
+
+fn inst_finalize(ray: Ray, hit: ptr<function, Hit>) {
+    let inst = inst_prims[(*hit).material];
+    let tri = blas_prims[(*hit).prim];
+    // The object-space normal by the inverse transpose, (M^-1)^T n: the rows of M^-1
+    // weighted by n's components. This is the normal of the mesh baked into world space
+    // with M (whose winding is reversed under a mirroring M, det M < 0: the front side
+    // stays the same side of the surface).
+    let n = cross(tri.v1 - tri.v0, tri.v2 - tri.v0);
+    (*hit).normal = normalize(inst.to_object0.xyz * n.x + inst.to_object1.xyz * n.y + inst.to_object2.xyz * n.z);
+    (*hit).point = ray.origin + (*hit).t * ray.dir;
+    if inst.det_sign < 0.0 {
+        // As a mesh baked into world space: a mirrored mesh has v1 and v2 swapped.
+        let u = (*hit).u;
+        (*hit).u = (*hit).v;
+        (*hit).v = u;
+    }
+    (*hit).object = inst.object;
+    (*hit).material = inst.material;
+    (*hit).prim = tri.prim;
+}
