@@ -13,15 +13,11 @@
 var<private> blas_ROOT: u32;
 
 fn inst_point_to_object(s: Instance, p: vec3<f32>) -> vec3<f32> {
-    return vec3<f32>(
-        dot(s.to_object0.xyz, p) + s.to_object0.w,
-        dot(s.to_object1.xyz, p) + s.to_object1.w,
-        dot(s.to_object2.xyz, p) + s.to_object2.w,
-    );
+    return affine_point(Affine(s.to_object0, s.to_object1, s.to_object2), p);
 }
 
 fn inst_dir_to_object(s: Instance, d: vec3<f32>) -> vec3<f32> {
-    return vec3<f32>(dot(s.to_object0.xyz, d), dot(s.to_object1.xyz, d), dot(s.to_object2.xyz, d));
+    return affine_dir(Affine(s.to_object0, s.to_object1, s.to_object2), d);
 }
 
 // Tests instances first..first+count; returns true when any_hit and one was hit.
@@ -50,7 +46,7 @@ fn inst_finalize(ray: Ray, hit: ptr<function, Hit>) {
     // with M (whose winding is reversed under a mirroring M, det M < 0: the front side
     // stays the same side of the surface).
     let n = cross(tri.v1 - tri.v0, tri.v2 - tri.v0);
-    (*hit).normal = normalize(inst.to_object0.xyz * n.x + inst.to_object1.xyz * n.y + inst.to_object2.xyz * n.z);
+        (*hit).normal = affine_normal_back(Affine(inst.to_object0, inst.to_object1, inst.to_object2), n);
     (*hit).point = ray.origin + (*hit).t * ray.dir;
     if inst.det_sign < 0.0 {
         // As a mesh baked into world space: a mirrored mesh has v1 and v2 swapped.

@@ -25,6 +25,28 @@ const ROBUST_EXIT: f32 = 1.0000003576;
 
 const BOX_MISS: f32 = 3.0e38;
 
+// An affine map given by the three rows (xyz: linear part, w: translation) of a 3x4
+// matrix: world to object for shapes and instances, which store M^-1.
+struct Affine {
+    row0: vec4<f32>,
+    row1: vec4<f32>,
+    row2: vec4<f32>,
+}
+
+fn affine_point(m: Affine, p: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(dot(m.row0.xyz, p) + m.row0.w, dot(m.row1.xyz, p) + m.row1.w, dot(m.row2.xyz, p) + m.row2.w);
+}
+
+// Directions are not normalised: t is the same before and after the map.
+fn affine_dir(m: Affine, d: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(dot(m.row0.xyz, d), dot(m.row1.xyz, d), dot(m.row2.xyz, d));
+}
+
+// For m = M^-1: the world normal (M^-1)^T n of an object-space normal n, normalised.
+fn affine_normal_back(m: Affine, n: vec3<f32>) -> vec3<f32> {
+    return normalize(m.row0.xyz * n.x + m.row1.xyz * n.y + m.row2.xyz * n.z);
+}
+
 // 1 / d for the slab test, with zero (and denormal) components replaced by +-1e-30 first:
 // an exact 1 / 0 = inf would turn (lo - o) * inf into NaN for a ray starting exactly on a
 // slab's plane (an axis-aligned ray through a vertex at 0), and NaN makes min/max

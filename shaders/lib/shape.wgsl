@@ -35,20 +35,16 @@ fn shape_nearer(best: ShapeHit, t: f32, part: u32, tmin: f32, tmax: f32) -> Shap
 }
 
 fn shape_point_to_object(s: Shape, p: vec3<f32>) -> vec3<f32> {
-    return vec3<f32>(
-        dot(s.to_object0.xyz, p) + s.to_object0.w,
-        dot(s.to_object1.xyz, p) + s.to_object1.w,
-        dot(s.to_object2.xyz, p) + s.to_object2.w,
-    );
+    return affine_point(Affine(s.to_object0, s.to_object1, s.to_object2), p);
 }
 
 fn shape_dir_to_object(s: Shape, d: vec3<f32>) -> vec3<f32> {
-    return vec3<f32>(dot(s.to_object0.xyz, d), dot(s.to_object1.xyz, d), dot(s.to_object2.xyz, d));
+    return affine_dir(Affine(s.to_object0, s.to_object1, s.to_object2), d);
 }
 
 // (M^-1)^T n: the rows of M^-1 weighted by n's components.
 fn shape_normal_to_world(s: Shape, n: vec3<f32>) -> vec3<f32> {
-    return normalize(s.to_object0.xyz * n.x + s.to_object1.xyz * n.y + s.to_object2.xyz * n.z);
+        return affine_normal_back(Affine(s.to_object0, s.to_object1, s.to_object2), n);
 }
 
 // The azimuth of (x, z) about the y axis, mapped to [0, 1] (as the world sphere's u).
