@@ -11,4 +11,7 @@ export RAYWAVE_NO_CACHE=1
 cargo fmt --check
 cargo test --locked -- --test-threads=2
 echo "== the GPU tests again on Debian 12's lavapipe"
-bash ci/with-mesa-bookworm.sh cargo test --locked --tests -- --test-threads=2
+# One test at a time: in one of about twenty runs, Mesa 22.3.6 crashed (SIGSEGV) in the
+# query tests with two test threads each driving its own Vulkan device at once; it never
+# did run serially, and Mesa 25 never did at all.
+bash ci/with-mesa-bookworm.sh cargo test --locked --tests -- --test-threads=1
