@@ -13,5 +13,5 @@ cargo test --locked -- --test-threads=2
 echo "== the GPU tests again on Debian 12's lavapipe"
 # One test at a time: in one of about twenty runs, Mesa 22.3.6 crashed (SIGSEGV) in the
 # query tests with two test threads each driving its own Vulkan device at once; it never
-# did run serially, and Mesa 25 never did at all.
+# did in a dozen serial runs, and Mesa 25 never did.
 bash ci/with-mesa-bookworm.sh cargo test --locked --tests -- --test-threads=1
