@@ -90,31 +90,20 @@ fn torus_polish(p: vec3<f32>, dn: vec3<f32>, rho: f32, s: f32, a: f32, b: f32) -
     return x;
 }
 
-fn torus_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, rho: f32) -> ShapeHit {
-    let dl = length(d);
-    let dn = d / dl;
-    let ts = -dot(o, dn) / dl; // t of the closest approach to the centre
-    let p = o - dot(o, dn) * dn;
-    let g = dot(p, p);
-    // The bounding sphere touches the torus along its outer equator: enlarged by 5%, the
-    // interval starts strictly outside (q > 0) unless tmin cuts it.
-    let bound = 1.05 * (1.0 + rho);
-    if !(g < bound * bound) {
-        return shape_miss(); // misses the bounding sphere (or a degenerate direction)
-    }
-    let h = sqrt(bound * bound - g);
-    let lo = max(-h, (tmin - ts) * dl);
-    let hi = min(h, (tmax - ts) * dl);
-    if !(lo < hi) {
-        return shape_miss();
-    }
-    // q(p + s dn) = s^4 + c3 s^3 + c2 s^2 + c1 s + c0.
+// The torus's implicit function along the ray p + s dn (p the closest approach to the
+// centre, g = |p|^2, dn unit): q(s) = s^4 + c3 s^3 + c2 s^2 + c1 s + c0, as (c0, c1, c2, c3).
+fn torus_quartic(p: vec3<f32>, dn: vec3<f32>, g: f32, rho: f32) -> vec4<f32> {
     let m = dot(p, dn);
     let e = g + 1.0 - rho * rho;
     let a2 = dn.x * dn.x + dn.z * dn.z;
     let a1 = 2.0 * (p.x * dn.x + p.z * dn.z);
     let a0 = p.x * p.x + p.z * p.z;
-    let quartic = vec4<f32>(e * e - 4.0 * a0, 4.0 * m * e - 4.0 * a1, 4.0 * m * m + 2.0 * e - 4.0 * a2, 4.0 * m);
+    return vec4<f32>(e * e - 4.0 * a0, 4.0 * m * e - 4.0 * a1, 4.0 * m * m + 2.0 * e - 4.0 * a2, 4.0 * m);
+}
+
+// lo <= r1 <= r2 <= r3 <= hi: the points between which the quartic is monotone (its
+// derivative's roots, found in turn between the second derivative's roots k1 <= k2).
+fn torus_monotone_splits(quartic: vec4<f32>, lo: f32, hi: f32) -> array<f32, 5> {
     // q' / 4, a monic cubic; its derivative 3 s^2 + 2 b2 s + b1 has the roots k1 <= k2.
     let cubic = vec4<f32>(0.25 * quartic.y, 0.5 * quartic.z, 0.75 * quartic.w, 0.0);
     var k1 = lo;
@@ -134,7 +123,29 @@ fn torus_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, rho: f32) -
     let r2 = select(r1, c2.x, c2.y > 0.5);
     let c3 = torus_monotone_root(cubic, false, k2, hi);
     let r3 = select(r2, c3.x, c3.y > 0.5);
-    let split = array<f32, 5>(lo, r1, r2, r3, hi);
+    return array<f32, 5>(lo, r1, r2, r3, hi);
+}
+
+fn torus_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, rho: f32) -> ShapeHit {
+    let dl = length(d);
+    let dn = d / dl;
+    let ts = -dot(o, dn) / dl; // t of the closest approach to the centre
+    let p = o - dot(o, dn) * dn;
+    let g = dot(p, p);
+    // The bounding sphere touches the torus along its outer equator: enlarged by 5%, the
+    // interval starts strictly outside (q > 0) unless tmin cuts it.
+    let bound = 1.05 * (1.0 + rho);
+    if !(g < bound * bound) {
+        return shape_miss(); // misses the bounding sphere (or a degenerate direction)
+    }
+    let h = sqrt(bound * bound - g);
+    let lo = max(-h, (tmin - ts) * dl);
+    let hi = min(h, (tmax - ts) * dl);
+    if !(lo < hi) {
+        return shape_miss();
+    }
+    let quartic = torus_quartic(p, dn, g, rho);
+    let split = torus_monotone_splits(quartic, lo, hi);
     for (var i = 0u; i < 4u; i += 1u) {
         let root = torus_monotone_root(quartic, true, split[i], split[i + 1u]);
         if root.y > 0.5 {
