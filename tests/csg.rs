@@ -18,7 +18,7 @@ mod common;
 use glam::{DAffine3, DQuat, DVec3, Vec3};
 use raywave::bvh::BvhPreset;
 use raywave::scene::{Csg, CsgNode, CsgOp, ShapeKind};
-use raywave::{Hit, Ray, Tracer};
+use raywave::{Ray, Tracer};
 
 use common::{empty_scene, Rng};
 
@@ -44,43 +44,6 @@ fn quadratic(a: f64, b: f64, c: f64) -> Option<(f64, f64)> {
     let q = -(b + b.signum() * disc.sqrt());
     let (r0, r1) = (q / a, c / q);
     Some((r0.min(r1), r0.max(r1)))
-}
-
-/// Real roots in [lo, hi] of the polynomial with coefficients `c` (c[i] of s^i), by
-/// isolation through the derivative's roots (monotone pieces) and bisection in f64.
-fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
-    let eval = |s: f64| c.iter().rev().fold(0.0, |acc, &k| acc * s + k);
-    let mut splits = vec![lo];
-    if c.len() > 2 {
-        let derivative: Vec<f64> = c.iter().enumerate().skip(1).map(|(i, &k)| i as f64 * k).collect();
-        splits.extend(poly_roots(&derivative, lo, hi));
-    }
-    splits.push(hi);
-    let mut roots = vec![];
-    for w in splits.windows(2) {
-        let (mut a, mut b) = (w[0], w[1]);
-        let (fa, fb) = (eval(a), eval(b));
-        if fa == 0.0 {
-            roots.push(a);
-            continue;
-        }
-        if (fa < 0.0) == (fb < 0.0) {
-            continue;
-        }
-        for _ in 0..200 {
-            let m = 0.5 * (a + b);
-            if m == a || m == b {
-                break;
-            }
-            if (eval(m) < 0.0) == (fa < 0.0) {
-                a = m;
-            } else {
-                b = m;
-            }
-        }
-        roots.push(0.5 * (a + b));
-    }
-    roots
 }
 
 /// A boundary of a span: t and its surface code (postfix node index * 16 + part * 2 +
@@ -193,7 +156,7 @@ fn prim_spans(kind: ShapeKind, o: DVec3, d: DVec3, code: u32) -> Vec<Boundary> {
                 let a0 = p.x * p.x + p.z * p.z;
                 let r2 = 4.0 * big * big;
                 let c = [e * e - r2 * a0, 4.0 * m * e - r2 * a1, 4.0 * m * m + 2.0 * e - r2 * a2, 4.0 * m, 1.0];
-                let roots: Vec<f64> = poly_roots(&c, -h, h).iter().map(|s| t0 + s / dl).collect();
+                let roots: Vec<f64> = common::poly_roots(&c, -h, h).iter().map(|s| t0 + s / dl).collect();
                 for pair in roots.chunks_exact(2) {
                     push(pair[0], 0, pair[1], 0);
                 }
@@ -345,15 +308,6 @@ fn world_size(root: &CsgNode) -> (DVec3, f64) {
     ((wlo + whi) * 0.5, (whi - wlo).length() * 0.5)
 }
 
-fn to_ray(o: DVec3, d: DVec3) -> Ray {
-    Ray { origin: o.as_vec3().to_array(), tmin: 0.0, dir: d.as_vec3().to_array(), tmax: f32::INFINITY }
-}
-
-fn no_nan(hit: &Hit) -> bool {
-    let h = *hit;
-    [h.t, h.u, h.v].iter().chain(&h.point).chain(&h.normal).all(|x| !x.is_nan())
-}
-
 #[derive(Default, Debug)]
 struct Counts {
     rays: usize,
@@ -374,7 +328,7 @@ fn check_tree(ctx: &raywave::gpu::Context, root: &CsgNode, rays: &[Ray], counts:
     let delta = 1e-4 * size;
     for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
         counts.rays += 1;
-        assert!(no_nan(hit), "NaN in {hit:?} for {ray:?}");
+        assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?}");
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
@@ -425,7 +379,7 @@ fn rays_at(root: &CsgNode, n: usize, rng: &mut Rng) -> Vec<Ray> {
         .map(|_| {
             let o = center + rng.unit() * size * rng.range(3.0, 6.0);
             let target = center + rng.unit() * size * rng.range(0.0, 0.8);
-            to_ray(o, target - o)
+            common::to_ray(o, target - o)
         })
         .collect()
 }
@@ -556,7 +510,7 @@ fn csg_rays_from_inside_and_short_rays() {
     let mut rays = vec![];
     for _ in 0..2000 {
         let o = rng.unit() * rng.range(0.0, 0.25) + DVec3::new(-0.6, 0.0, -0.3);
-        rays.push(to_ray(o, rng.unit()));
+        rays.push(common::to_ray(o, rng.unit()));
     }
     let hits = tracer.trace(&rays).unwrap();
     let mut short = vec![];
@@ -666,7 +620,7 @@ fn blob_reference(blob: &Blob, o: DVec3, d: DVec3) -> Option<(f64, DVec3)> {
             }
         }
         let dl = d.length();
-        let root = poly_roots(&poly, 0.0, (hi - lo) * dl).into_iter().map(|s| lo + s / dl).find(|&t| t > 0.0);
+        let root = common::poly_roots(&poly, 0.0, (hi - lo) * dl).into_iter().map(|s| lo + s / dl).find(|&t| t > 0.0);
         if let Some(t) = root {
             let p = o + t * d;
             let mut grad = DVec3::ZERO;
@@ -730,7 +684,7 @@ fn check_blob(ctx: &raywave::gpu::Context, blob: &Blob, rays: &[Ray], counts: &m
     let delta = 1e-4 * blob_size(blob).1;
     for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
         counts.rays += 1;
-        assert!(no_nan(hit), "NaN in {hit:?} for {ray:?}");
+        assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?}");
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
@@ -772,7 +726,7 @@ fn blob_rays(blob: &Blob, n: usize, rng: &mut Rng) -> Vec<Ray> {
         .map(|_| {
             let o = center + rng.unit() * size * rng.range(3.0, 6.0);
             let target = center + rng.unit() * size * rng.range(0.0, 0.7);
-            to_ray(o, target - o)
+            common::to_ray(o, target - o)
         })
         .collect()
 }
@@ -860,7 +814,7 @@ fn blob_thin_neck() {
         assert!(!marched_hit || chord > 0.0, "setup");
         if !marched_hit {
             widths.push(chord);
-            rays.push(to_ray(o, d));
+            rays.push(common::to_ray(o, d));
         }
     }
     let widest = widths.iter().cloned().fold(0.0, f64::max);

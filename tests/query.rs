@@ -21,10 +21,6 @@ fn random_rays(n: usize, seed: u64) -> Vec<(DVec3, DVec3)> {
         .collect()
 }
 
-fn to_ray(o: DVec3, d: DVec3) -> Ray {
-    Ray { origin: o.as_vec3().to_array(), tmin: 0.0, dir: d.as_vec3().to_array(), tmax: f32::INFINITY }
-}
-
 #[test]
 fn sphere_hits_match_f64_reference() {
     let ctx = common::context();
@@ -34,7 +30,7 @@ fn sphere_hits_match_f64_reference() {
     let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
     let rays = random_rays(20_000, 1);
     // Use the f32-rounded ray in the reference too: we test the intersector, not the rounding of inputs.
-    let gpu_rays: Vec<Ray> = rays.iter().map(|&(o, d)| to_ray(o, d)).collect();
+    let gpu_rays: Vec<Ray> = rays.iter().map(|&(o, d)| common::to_ray(o, d)).collect();
     let hits = tracer.trace(&gpu_rays).unwrap();
     let (mut compared, mut hit_count) = (0, 0);
     for (ray, hit) in gpu_rays.iter().zip(&hits) {
@@ -110,7 +106,7 @@ fn mesh_hits_match_f64_reference() {
     let mesh = &scene.meshes[0];
     let pos: Vec<DVec3> = mesh.positions.iter().map(|p| p.as_dvec3()).collect();
     let rays = random_rays(12_000, 2);
-    let gpu_rays: Vec<Ray> = rays.iter().map(|&(o, d)| to_ray(o, d)).collect();
+    let gpu_rays: Vec<Ray> = rays.iter().map(|&(o, d)| common::to_ray(o, d)).collect();
     let hits = tracer.trace(&gpu_rays).unwrap();
     let (mut compared, mut hit_count) = (0, 0);
     for (ray, hit) in gpu_rays.iter().zip(&hits) {
@@ -145,7 +141,7 @@ fn any_hit_agrees_with_closest_hit() {
     scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
     scene.spheres.push(Sphere { center: Vec3::new(0.5, 0.5, 0.5), radius: 0.6, material: 0 });
     let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
-    let mut rays: Vec<Ray> = random_rays(10_000, 3).iter().map(|&(o, d)| to_ray(o, d)).collect();
+    let mut rays: Vec<Ray> = random_rays(10_000, 3).iter().map(|&(o, d)| common::to_ray(o, d)).collect();
     // Half of them stop short at t = 0.5, a quarter are empty intervals.
     for (i, r) in rays.iter_mut().enumerate() {
         r.tmax = match i % 4 {

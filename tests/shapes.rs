@@ -19,7 +19,7 @@ use raywave::bvh::BvhPreset;
 use raywave::render::SceneData;
 use raywave::scene::{Shape, ShapeKind, Sphere};
 use raywave::shaders::{compose, Stage};
-use raywave::{Hit, Ray, Tracer};
+use raywave::{Ray, Tracer};
 
 use common::Rng;
 
@@ -67,43 +67,6 @@ fn quadratic(a: f64, b: f64, c: f64) -> Vec<f64> {
     let mut roots = vec![c / q];
     if a != 0.0 {
         roots.push(q / a);
-    }
-    roots
-}
-
-/// Real roots in [lo, hi] of the polynomial with coefficients `c` (c[i] of s^i), by
-/// isolation through the derivative's roots (monotone pieces) and bisection in f64.
-fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
-    let eval = |s: f64| c.iter().rev().fold(0.0, |acc, &k| acc * s + k);
-    let mut splits = vec![lo];
-    if c.len() > 2 {
-        let derivative: Vec<f64> = c.iter().enumerate().skip(1).map(|(i, &k)| i as f64 * k).collect();
-        splits.extend(poly_roots(&derivative, lo, hi));
-    }
-    splits.push(hi);
-    let mut roots = vec![];
-    for w in splits.windows(2) {
-        let (mut a, mut b) = (w[0], w[1]);
-        let (fa, fb) = (eval(a), eval(b));
-        if fa == 0.0 {
-            roots.push(a);
-            continue;
-        }
-        if (fa < 0.0) == (fb < 0.0) {
-            continue;
-        }
-        for _ in 0..200 {
-            let m = 0.5 * (a + b);
-            if m == a || m == b {
-                break;
-            }
-            if (eval(m) < 0.0) == (fa < 0.0) {
-                a = m;
-            } else {
-                b = m;
-            }
-        }
-        roots.push(0.5 * (a + b));
     }
     roots
 }
@@ -209,7 +172,7 @@ fn reference(kind: ShapeKind, o: DVec3, d: DVec3) -> Option<RefHit> {
                 let a0 = p.x * p.x + p.z * p.z;
                 let r2 = 4.0 * big * big;
                 let c = [e * e - r2 * a0, 4.0 * m * e - r2 * a1, 4.0 * m * m + 2.0 * e - r2 * a2, 4.0 * m, 1.0];
-                for s in poly_roots(&c, -h, h) {
+                for s in common::poly_roots(&c, -h, h) {
                     let q = p + s * dn;
                     let radial = (q.x * q.x + q.z * q.z).sqrt();
                     let k = 1.0 - big / radial;
@@ -258,15 +221,6 @@ impl WorldRef {
     }
 }
 
-fn to_ray(o: DVec3, d: DVec3) -> Ray {
-    Ray { origin: o.as_vec3().to_array(), tmin: 0.0, dir: d.as_vec3().to_array(), tmax: f32::INFINITY }
-}
-
-fn no_nan(hit: &Hit) -> bool {
-    let h = *hit;
-    [h.t, h.u, h.v].iter().chain(&h.point).chain(&h.normal).all(|x| !x.is_nan())
-}
-
 #[derive(Default, Debug)]
 struct Counts {
     rays: usize,
@@ -287,7 +241,7 @@ fn check_shape(ctx: &raywave::gpu::Context, shape: &Shape, rays: &[Ray], counts:
     let delta = 1e-4 * size;
     for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
         counts.rays += 1;
-        assert!(no_nan(hit), "NaN in {hit:?} for {ray:?} at {shape:?}");
+        assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?} at {shape:?}");
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
@@ -340,7 +294,7 @@ fn rays_at(shape: &Shape, n: usize, rng: &mut Rng) -> Vec<Ray> {
             let o = center + rng.unit() * size * rng.range(3.0, 6.0);
             let target =
                 DVec3::new(1.3 * rng.range(lo[0], hi[0]), 1.3 * rng.range(lo[1], hi[1]), 1.3 * rng.range(lo[2], hi[2]));
-            to_ray(o, shape.transform.transform_point3(target) - o)
+            common::to_ray(o, shape.transform.transform_point3(target) - o)
         })
         .collect()
 }
@@ -461,7 +415,7 @@ fn box_rays_parallel_to_faces_and_starting_on_them() {
                 for &z in &coords {
                     for d in dirs {
                         let o = m.transform_point3(DVec3::new(x, y, z));
-                        rays.push(to_ray(o, m.transform_vector3(d)));
+                        rays.push(common::to_ray(o, m.transform_vector3(d)));
                     }
                 }
             }
@@ -474,7 +428,7 @@ fn box_rays_parallel_to_faces_and_starting_on_them() {
         let reference = WorldRef::new(&shape);
         let mut hit_count = 0;
         for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
-            assert!(no_nan(hit), "NaN in {hit:?} for {ray:?}");
+            assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?}");
             let (o, d) = (Vec3::from(ray.origin).as_dvec3(), Vec3::from(ray.dir).as_dvec3());
             let expected = reference.hit(o, d);
             assert_eq!(hit.is_hit(), expected.is_some(), "{ray:?}: {hit:?} vs {expected:?}");
@@ -520,7 +474,7 @@ fn torus_grazing_rays() {
         } else {
             (point - normal * eps - tangent * 4.0, inward)
         };
-        rays.push(to_ray(o, tangent * rng.range(0.5, 2.0)));
+        rays.push(common::to_ray(o, tangent * rng.range(0.5, 2.0)));
         expect_hit.push(hits);
     }
     let shape = Shape { kind, transform: DAffine3::IDENTITY, material: 0 };
@@ -567,14 +521,14 @@ fn mixed_scene_closest_object_and_occlusion() {
     let mut rays = vec![];
     for _ in 0..20_000 {
         let o = rng.unit() * rng.range(9.0, 12.0);
-        rays.push(to_ray(o, rng.unit() * rng.range(0.0, 5.0) - o));
+        rays.push(common::to_ray(o, rng.unit() * rng.range(0.0, 5.0) - o));
     }
     let hits = tracer.trace(&rays).unwrap();
     // Any-hit up to just before and just after the closest hit.
     let mut short: Vec<Ray> = vec![];
     let mut compared = 0;
     for (ray, hit) in rays.iter().zip(&hits) {
-        assert!(no_nan(hit));
+        assert!(common::no_nan(hit));
         let (o, d) = (Vec3::from(ray.origin).as_dvec3(), Vec3::from(ray.dir).as_dvec3());
         let mut all: Vec<(f64, u32)> =
             refs.iter().enumerate().filter_map(|(k, r)| r.hit(o, d).map(|h| (h.0, k as u32 + 1))).collect();
@@ -641,7 +595,7 @@ fn extreme_aspect_ratios() {
         let occluded = tracer.occluded(&rays).unwrap();
         let reference = WorldRef::new(&shape);
         for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
-            assert!(no_nan(hit), "NaN in {hit:?} for {ray:?} at {shape:?}");
+            assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?} at {shape:?}");
             assert_eq!(hit.is_hit(), blocked);
             if !hit.is_hit() {
                 continue;

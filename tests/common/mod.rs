@@ -6,6 +6,7 @@ use raywave::gpu::{validation_error_count, Context, ContextOptions};
 use raywave::output::Image;
 use raywave::render::camera_params;
 use raywave::scene::{Camera, Material, RenderSettings, Scene};
+use raywave::{Hit, Ray};
 use std::path::{Path, PathBuf};
 
 /// A context on the default device. Validation follows RAYWAVE_VALIDATION (on in CI).
@@ -148,4 +149,52 @@ pub fn pixel_ray(scene: &Scene, x: u32, y: u32) -> (DVec3, DVec3) {
     let sx = 2.0 * (x as f64 + 0.5) / c.width as f64 - 1.0;
     let sy = 2.0 * (y as f64 + 0.5) / c.height as f64 - 1.0;
     (v(c.eye), (v(c.forward) + sx * v(c.right) - sy * v(c.up)).normalize())
+}
+
+/// A ray from o along d (not normalised), over (0, inf).
+pub fn to_ray(o: DVec3, d: DVec3) -> Ray {
+    Ray { origin: o.as_vec3().to_array(), tmin: 0.0, dir: d.as_vec3().to_array(), tmax: f32::INFINITY }
+}
+
+/// Whether no field of a hit is NaN.
+pub fn no_nan(hit: &Hit) -> bool {
+    let h = *hit;
+    [h.t, h.u, h.v].iter().chain(&h.point).chain(&h.normal).all(|x| !x.is_nan())
+}
+
+/// Real roots in [lo, hi] of the polynomial with coefficients `c` (c[i] of s^i), by
+/// isolation through the derivative's roots (monotone pieces) and bisection in f64.
+pub fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
+    let eval = |s: f64| c.iter().rev().fold(0.0, |acc, &k| acc * s + k);
+    let mut splits = vec![lo];
+    if c.len() > 2 {
+        let derivative: Vec<f64> = c.iter().enumerate().skip(1).map(|(i, &k)| i as f64 * k).collect();
+        splits.extend(poly_roots(&derivative, lo, hi));
+    }
+    splits.push(hi);
+    let mut roots = vec![];
+    for w in splits.windows(2) {
+        let (mut a, mut b) = (w[0], w[1]);
+        let (fa, fb) = (eval(a), eval(b));
+        if fa == 0.0 {
+            roots.push(a);
+            continue;
+        }
+        if (fa < 0.0) == (fb < 0.0) {
+            continue;
+        }
+        for _ in 0..200 {
+            let m = 0.5 * (a + b);
+            if m == a || m == b {
+                break;
+            }
+            if (eval(m) < 0.0) == (fa < 0.0) {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        roots.push(0.5 * (a + b));
+    }
+    roots
 }
