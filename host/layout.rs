@@ -200,6 +200,8 @@ const _: () = assert!(size_of::<Material>() == 96);
 
 /// `Material::texture` of an untextured material; `object_uv_base` of a mesh without (u, v).
 pub const NO_TEXTURE: u32 = u32::MAX;
+/// Set in an `object_uv_base` entry whose barycentrics (b1, b2) arrive swapped (a mirroring instance).
+pub const UV_SWAP_BIT: u32 = 1 << 31;
 
 /// Where a texture's texels start in the texel buffer, and its size. repr(C), Pod, 16 bytes.
 #[repr(C)]

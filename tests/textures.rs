@@ -136,3 +136,41 @@ fn golden_textured() {
     common::assert_no_validation_errors();
     common::assert_golden("textured", &image, 0.02);
 }
+
+#[test]
+fn instances_carry_their_meshs_texture_coordinates_mirrored_or_not() {
+    // The textured quad of the test above, placed twice side by side, once mirrored in x and
+    // once not: as instances it must look exactly as the same meshes baked into world space.
+    let dir = temp_dir("inst");
+    let texels: [[u8; 3]; 4] = [[200, 30, 30], [30, 200, 30], [30, 30, 200], [220, 220, 30]];
+    image::RgbImage::from_raw(2, 2, texels.iter().flatten().copied().collect())
+        .unwrap()
+        .save(dir.join("t.png"))
+        .unwrap();
+    std::fs::write(
+        dir.join("quad.obj"),
+        "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n",
+    )
+    .unwrap();
+    let scene = |kind: &str| {
+        format!(
+            "[camera]\neye = [0, 0, 4]\nlook_at = [0, 0, 0]\nfov = 35\nwidth = 48\nheight = 24\njitter = false\n\
+             [[material]]\nname = \"t\"\ntexture = \"t.png\"\n\
+             [[light]]\ntype = \"directional\"\ndirection = [0.2, -0.1, -1]\nintensity = 3\n\
+             [[{kind}]]\nfile = \"quad.obj\"\nmaterial = \"t\"\ntransform = [{{ translate = [-1.1, 0, 0] }}]\n\
+             [[{kind}]]\nfile = \"quad.obj\"\nmaterial = \"t\"\n\
+             transform = [{{ scale = [-1, 1, 1] }}, {{ rotate = {{ axis = [0, 1, 0], degrees = 20 }} }}, {{ translate = [1.1, 0, 0] }}]\n"
+        )
+    };
+    std::fs::write(dir.join("mesh.toml"), scene("mesh")).unwrap();
+    std::fs::write(dir.join("inst.toml"), scene("instance")).unwrap();
+    let (baked, inst) = (render(&dir.join("mesh.toml")), render(&dir.join("inst.toml")));
+    let textured = baked.pixels.iter().filter(|p| p[0] != p[1] || p[1] != p[2]).count();
+    assert!(textured > 400, "the quads cover the image with coloured texels ({textured} pixels)");
+    for (k, (a, b)) in baked.pixels.iter().zip(&inst.pixels).enumerate() {
+        for c in 0..3 {
+            assert!((a[c] - b[c]).abs() < 1e-4, "pixel {k} channel {c}: baked {} instanced {}", a[c], b[c]);
+        }
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -245,6 +245,7 @@ impl SceneData {
             tri_uvs: scene
                 .meshes
                 .iter()
+                .chain(&scene.instance_meshes)
                 .filter(|m| !m.uvs.is_empty())
                 .flat_map(|m| {
                     m.indices.iter().map(|i| {
@@ -540,7 +541,7 @@ fn shading_features(scene: &Scene) -> ShadingFeatures {
         background_bottom: arr(bottom),
         ambient: arr(scene.settings.ambient),
         textures: !scene.textures.is_empty(),
-        uvs: scene.meshes.iter().any(|m| !m.uvs.is_empty()),
+        uvs: scene.meshes.iter().chain(&scene.instance_meshes).any(|m| !m.uvs.is_empty()),
         environment,
         transmit_shadows: scene.settings.glass_shadows == GlassShadows::Transmit
             && !scene.lights.is_empty()
@@ -548,14 +549,31 @@ fn shading_features(scene: &Scene) -> ShadingFeatures {
     }
 }
 
-/// Per object id, where its triangles' (u, v) start in `SceneData::tri_uvs`.
+/// Per object id, where its triangles' (u, v) start in `SceneData::tri_uvs` (meshes, then
+/// the shared meshes of instances, each stored once). An instance that mirrors its mesh
+/// (det M < 0) reports the barycentrics of the mesh baked with v1 and v2 swapped, so its
+/// entry carries `layout::UV_SWAP_BIT` and the lookup swaps them back.
 fn object_uv_base(scene: &Scene) -> Vec<u32> {
     let mut base = vec![layout::NO_TEXTURE; scene.object_count()];
     let mut next = 0u32;
     for (k, mesh) in scene.meshes.iter().enumerate() {
         if !mesh.uvs.is_empty() {
-            base[scene.object_id(crate::scene::ObjectRef::Mesh(k)) as usize] = next;
+            base[scene.object_id(ObjectRef::Mesh(k)) as usize] = next;
             next += mesh.indices.len() as u32;
+        }
+    }
+    let mut mesh_base = vec![layout::NO_TEXTURE; scene.instance_meshes.len()];
+    for (k, mesh) in scene.instance_meshes.iter().enumerate() {
+        if !mesh.uvs.is_empty() {
+            mesh_base[k] = next;
+            next += mesh.indices.len() as u32;
+        }
+    }
+    for (n, inst) in scene.instances.iter().enumerate() {
+        let b = mesh_base[inst.mesh as usize];
+        if b != layout::NO_TEXTURE {
+            let swap = if inst.transform.matrix3.determinant() < 0.0 { layout::UV_SWAP_BIT } else { 0 };
+            base[scene.object_id(ObjectRef::Instance(n)) as usize] = b | swap;
         }
     }
     base

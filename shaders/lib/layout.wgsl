@@ -129,6 +129,8 @@ struct Light {
 }
 
 const NO_TEXTURE: u32 = 0xffffffffu;
+// Set in an object_uv_base entry whose barycentrics (b1, b2) arrive swapped (a mirroring instance).
+const UV_SWAP_BIT: u32 = 0x80000000u;
 
 // Texels from offset on: rows top to bottom, linear RGBA.
 struct TextureInfo {
