@@ -371,6 +371,7 @@ fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
         shapes: Vec::new(),
         csgs: Vec::new(),
         blobs: Vec::new(),
+        implicits: Vec::new(),
         instance_meshes: Vec::new(),
         instances: Vec::new(),
         textures: Vec::new(),

@@ -127,6 +127,10 @@ pub const SHAPE_CSG: u32 = 7;
 /// which is followed by its balls (`to_object0` = centre and radius, `to_object1.x` =
 /// weight), all after the BVH's records.
 pub const SHAPE_BLOB: u32 = 6;
+/// An implicit surface (scene::Implicit): `param` holds (as bits) its index among the
+/// scene's implicit surfaces, whose functions and bounds the shaders are compiled with
+/// (host/shaders/implicit.rs); the record's M^-1 places it.
+pub const SHAPE_IMPLICIT: u32 = 8;
 /// `Shape::kind` of a CSG tree's op nodes (only after a CSG header, never in the BVH).
 pub const CSG_UNION: u32 = 16;
 pub const CSG_INTERSECTION: u32 = 17;

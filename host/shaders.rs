@@ -6,6 +6,10 @@
 //! need, then the kernel's entry file. A scene with no triangles gets no triangle code
 //! and no triangle buffer. Templates (`lib/bvh.wgsl`) are instantiated per kind.
 
+mod implicit;
+
+pub use implicit::ImplicitSurface;
+
 use crate::error::{Error, Result};
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -53,6 +57,9 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/csg_torus.wgsl", include_str!("../shaders/lib/csg_torus.wgsl")),
     ("lib/blob.wgsl", include_str!("../shaders/lib/blob.wgsl")),
     ("lib/instance.wgsl", include_str!("../shaders/lib/instance.wgsl")),
+    ("lib/implicit.wgsl", include_str!("../shaders/lib/implicit.wgsl")),
+    ("lib/implicit_interval.wgsl", include_str!("../shaders/lib/implicit_interval.wgsl")),
+    ("lib/implicit_lipschitz.wgsl", include_str!("../shaders/lib/implicit_lipschitz.wgsl")),
 ];
 
 /// The embedded source of a file under `shaders/`.
@@ -89,6 +96,7 @@ pub struct Features {
     pub shape_kinds: u32,                 // bit set of the shape kinds present: 1 << layout::SHAPE_*
     pub csg_stack: u32,                   // span lists a CSG evaluation holds at once (0 without CSG)
     pub instances: Option<InstanceShape>, // instanced meshes (layout::Instance), a two-level BVH
+    pub implicits: Vec<ImplicitSurface>,  // implicit surfaces (layout::SHAPE_IMPLICIT), by their records' param
     pub lights: u32,                      // count of lights
     pub shading: ShadingFeatures,
 }
@@ -352,6 +360,9 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 for k in &present {
                     modules.push(lib(k.file));
                 }
+                if f.shape_kinds & (1 << crate::layout::SHAPE_IMPLICIT) != 0 {
+                    modules.extend(implicit::modules(&f.implicits));
+                }
                 let csg = f.shape_kinds & (1 << crate::layout::SHAPE_CSG) != 0;
                 if csg {
                     modules.push(lib("lib/csg.wgsl"));
@@ -502,7 +513,7 @@ struct ShapeModule {
     file: &'static str,
 }
 
-const SHAPE_KINDS: [ShapeModule; 7] = {
+const SHAPE_KINDS: [ShapeModule; 8] = {
     use crate::layout::*;
     [
         ShapeModule {
@@ -517,6 +528,7 @@ const SHAPE_KINDS: [ShapeModule; 7] = {
         ShapeModule { kind: SHAPE_CONE, constant: "SHAPE_CONE", prefix: "cone", file: "lib/cone.wgsl" },
         ShapeModule { kind: SHAPE_TORUS, constant: "SHAPE_TORUS", prefix: "torus", file: "lib/torus.wgsl" },
         ShapeModule { kind: SHAPE_BLOB, constant: "SHAPE_BLOB", prefix: "blob", file: "lib/blob.wgsl" },
+        ShapeModule { kind: SHAPE_IMPLICIT, constant: "SHAPE_IMPLICIT", prefix: "implicit", file: "lib/implicit.wgsl" },
     ]
 };
 
@@ -580,13 +592,13 @@ fn shape_finalize(ray: Ray, hit: ptr<function, Hit>) {{
 }
 
 /// The CSG module's constants and its per-kind dispatch (lib/csg.wgsl) over the closed
-/// kinds present (a disk is not closed and a blob is not a CSG primitive: the scene file
-/// allows neither in a tree).
+/// kinds present (a disk is not closed, and blobs and implicit surfaces are not CSG
+/// primitives: the scene file allows none of them in a tree).
 fn csg_dispatch(present: &[&ShapeModule], stack: u32) -> String {
     use crate::layout::*;
     let mut spans = String::new();
     let mut surface = String::new();
-    for k in present.iter().filter(|k| k.kind != SHAPE_DISK && k.kind != SHAPE_BLOB) {
+    for k in present.iter().filter(|k| ![SHAPE_DISK, SHAPE_BLOB, SHAPE_IMPLICIT].contains(&k.kind)) {
         let call = match k.kind {
             SHAPE_TORUS => "csg_torus_spans(o, d, node.param, level, code)".to_string(),
             SHAPE_SPHERE => "csg_sphere_spans(o, d, level, code)".to_string(),
@@ -807,9 +819,10 @@ mod tests {
             spheres: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
             planes: 2,
             shapes: Some(BvhShape { root: 0, depth: 4 }),
-            shape_kinds: ((1 << SHAPE_KINDS.len()) - 1) | (1 << crate::layout::SHAPE_CSG),
+            shape_kinds: SHAPE_KINDS.iter().fold(1 << crate::layout::SHAPE_CSG, |k, m| k | (1 << m.kind)),
             csg_stack: 3,
             instances: Some(InstanceShape { tlas: BvhShape { root: 0, depth: 10 }, blas_depth: 14 }),
+            implicits: sample_implicits(),
             lights: 3,
             shading: ShadingFeatures {
                 lit: true,
@@ -826,6 +839,23 @@ mod tests {
                 transmit_shadows: true,
             },
         }
+    }
+
+    /// Two implicit surfaces using every operation: one searched by intervals, one by
+    /// Lipschitz-bounded steps.
+    fn sample_implicits() -> Vec<ImplicitSurface> {
+        let every = "max(sqrt(x^2 + z^2) - 1, abs(y) - 0.5) / (1 + z^2) - min(x, y^3, -z) + sin(x) * cos(y) \
+                     + x^-3 + abs(x)^2.5 + pi";
+        let expr = |t: &str| crate::scene::implicit::parse(t).unwrap();
+        vec![
+            ImplicitSurface { expr: expr(every), lo: [-1.0; 3], hi: [1.0; 3], lipschitz: None },
+            ImplicitSurface {
+                expr: expr("sqrt(x^2 + y^2 + z^2) - 1"),
+                lo: [-2.0; 3],
+                hi: [2.0; 3],
+                lipschitz: Some(1.0),
+            },
+        ]
     }
 
     #[test]
@@ -887,6 +917,7 @@ mod tests {
         let shape_mixes = SHAPE_KINDS.iter().map(|k| Features {
             shapes: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
             shape_kinds: 1 << k.kind,
+            implicits: if k.kind == crate::layout::SHAPE_IMPLICIT { sample_implicits() } else { vec![] },
             ..Default::default()
         });
         // CSG over spheres alone (no torus module).
@@ -986,6 +1017,34 @@ mod tests {
         assert!(!without.modules.iter().any(|m| m.contains("csg")), "{:?}", without.modules);
         let at = without.source.find("csg_").map(|i| &without.source[i.saturating_sub(80)..i + 40]);
         assert!(at.is_none() && !without.source.contains("case SHAPE_CSG"), "{at:?}");
+    }
+
+    #[test]
+    fn implicit_surfaces_bring_their_code_only_when_present() {
+        let mut f = all_features();
+        let with = compose(Stage::Intersect, &f);
+        for m in
+            ["lib/implicit.wgsl", "lib/implicit_interval.wgsl[implicit_0]", "lib/implicit_lipschitz.wgsl[implicit_1]"]
+        {
+            assert!(with.modules.iter().any(|n| n == m), "{m} missing from {:?}", with.modules);
+        }
+        assert!(with.source.contains("fn implicit_1_value(") && with.source.contains("case SHAPE_IMPLICIT"));
+        f.shape_kinds &= !(1 << crate::layout::SHAPE_IMPLICIT);
+        f.implicits.clear();
+        let without = compose(Stage::Intersect, &f);
+        assert!(!without.modules.iter().any(|m| m.contains("implicit")), "{:?}", without.modules);
+        assert!(!without.source.contains("implicit_") && !without.source.contains("fn iv_"));
+        // Only the scene's own functions: one surface, one root finder.
+        let one = Features {
+            shapes: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
+            shape_kinds: 1 << crate::layout::SHAPE_IMPLICIT,
+            implicits: sample_implicits()[1..].to_vec(),
+            ..Default::default()
+        };
+        let c = compose(Stage::Intersect, &one);
+        assert!(c.source.contains("fn implicit_0_value(") && !c.source.contains("implicit_1"));
+        assert!(!c.modules.iter().any(|m| m.starts_with("lib/implicit_interval.wgsl")), "{:?}", c.modules);
+        compile(&c).unwrap();
     }
 
     #[test]

@@ -5,7 +5,7 @@ use crate::bvh::{self, BvhPreset, FlatBvh};
 use crate::layout;
 use crate::scene::{Background, GlassShadows, LightKind, TextureSpace};
 use crate::scene::{Blob, CsgNode, CsgOp, ObjectRef, Scene, Shape, ShapeKind};
-use crate::shaders::{Features, InstanceShape, ShadingFeatures};
+use crate::shaders::{Features, ImplicitSurface, InstanceShape, ShadingFeatures};
 use glam::{DAffine3, DVec3, Vec3};
 use std::time::Duration;
 
@@ -20,6 +20,9 @@ pub struct SceneData {
     pub shapes: Option<(FlatBvh, Vec<layout::Shape>)>,
     pub shape_kinds: u32,
     pub csg_stack: u32, // span lists a CSG evaluation holds at once (0: no CSG)
+    /// Implicit surfaces as the shaders are compiled for them, in the order of their
+    /// records' `param` (layout::SHAPE_IMPLICIT).
+    pub implicits: Vec<ImplicitSurface>,
     /// Instanced meshes: a two-level BVH (None without instances).
     pub instances: Option<InstanceData>,
     pub materials: Vec<layout::Material>,
@@ -228,6 +231,16 @@ impl SceneData {
             shapes,
             shape_kinds,
             csg_stack: scene.csgs.iter().map(|c| c.root.stack_depth()).max().unwrap_or(0),
+            implicits: scene
+                .implicits
+                .iter()
+                .map(|i| ImplicitSurface {
+                    expr: i.expr.clone(),
+                    lo: i.bounds.0.to_array(),
+                    hi: i.bounds.1.to_array(),
+                    lipschitz: i.lipschitz,
+                })
+                .collect(),
             materials: scene.materials.iter().map(gpu_material).collect(),
             lights: scene.lights.iter().map(gpu_light).collect(),
             shading: shading_features(scene),
@@ -266,6 +279,7 @@ impl SceneData {
             shapes: self.shapes.as_ref().map(|(b, _)| b.shape()),
             shape_kinds: self.shape_kinds,
             csg_stack: self.csg_stack,
+            implicits: self.implicits.clone(),
             instances: self
                 .instances
                 .as_ref()
@@ -341,7 +355,7 @@ pub fn shape_record(shape: &Shape, object: u32) -> (layout::Shape, ([f32; 3], [f
 }
 
 fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout::Shape>)>, u32) {
-    if scene.shapes.is_empty() && scene.csgs.is_empty() && scene.blobs.is_empty() {
+    if scene.shapes.is_empty() && scene.csgs.is_empty() && scene.blobs.is_empty() && scene.implicits.is_empty() {
         return (None, 0);
     }
     let (mut records, mut boxes): (Vec<_>, Vec<_>) =
@@ -370,6 +384,20 @@ fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout:
         let (leaf, bounds) = blob_records(blob, scene.object_id(ObjectRef::Blob(i)), &mut trees);
         records.push(leaf);
         boxes.push(bounds);
+    }
+    // Implicit surfaces: one leaf each, param = the surface's index (its compiled functions).
+    for (i, imp) in scene.implicits.iter().enumerate() {
+        let [to_object0, to_object1, to_object2] = to_object_rows(&imp.transform);
+        records.push(layout::Shape {
+            to_object0,
+            to_object1,
+            to_object2,
+            kind: layout::SHAPE_IMPLICIT,
+            object: scene.object_id(ObjectRef::Implicit(i)),
+            material: imp.material,
+            param: f32::from_bits(i as u32),
+        });
+        boxes.push(world_bounds(&imp.transform, imp.bounds.0.as_dvec3(), imp.bounds.1.as_dvec3()));
     }
     let kinds = records.iter().chain(&trees).filter(|r| r.kind < 16).fold(0, |k, r| k | (1 << r.kind));
     let flat = bvh::build(&boxes, preset);

@@ -54,6 +54,7 @@ pub fn default_scene() -> Scene {
         shapes: vec![],
         csgs: vec![],
         blobs: vec![],
+        implicits: vec![],
         instance_meshes: vec![],
         instances: vec![],
         settings: RenderSettings::default(),

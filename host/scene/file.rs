@@ -224,6 +224,8 @@ struct SceneFile {
     csg: Vec<Spanned<super::csg::CsgTable>>,
     #[serde(default)]
     blob: Vec<super::csg::BlobTable>,
+    #[serde(default)]
+    implicit: Vec<super::implicit::ImplicitTable>,
 }
 
 /// `[camera]`.
@@ -341,6 +343,7 @@ impl SceneFile {
         shapes.extend(geometry::shapes(&tables, source, &|name| by_name.resolve(name, source))?);
         let csgs = super::csg::csgs(&self.csg, source, &|name| by_name.resolve(name, source))?;
         let blobs = super::csg::blobs(&self.blob, source, &|name| by_name.resolve(name, source))?;
+        let implicits = super::implicit::implicits(&self.implicit, source, &|name| by_name.resolve(name, source))?;
         // Instances: each distinct OBJ file is read once and kept in object space.
         let (mut instance_meshes, mut instances) = (Vec::<Mesh>::new(), Vec::new());
         for table in &self.instance {
@@ -381,6 +384,7 @@ impl SceneFile {
             textures,
             instance_meshes,
             instances,
+            implicits,
             settings,
         })
     }
@@ -703,10 +707,10 @@ material = "floor"
     #[test]
     fn unknown_top_level_key() {
         let msg = "unknown field `shadows`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`";
         assert_error(&format!("shadows = true\n{CAMERA}"), &format!("1:1: {msg}"));
         let msg = "unknown field `spheres`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`";
         assert_error(&format!("{CAMERA}[[spheres]]\nradius = 1\n"), &format!("5:3: {msg}"));
     }
 

@@ -8,6 +8,7 @@ mod csg;
 pub mod default_scene;
 pub mod file;
 mod geometry;
+pub mod implicit;
 mod shading;
 
 use glam::{DAffine3, Vec3};
@@ -313,6 +314,20 @@ pub fn blob_lipschitz(balls: &[Ball]) -> f64 {
     balls.iter().map(|b| (b.weight as f64).abs() * k / b.radius as f64).sum()
 }
 
+/// An implicit surface: f(p) = 0 for object-space points p in the box `bounds` (its
+/// faces are not part of the surface), inside where f < 0, placed by `transform`. The
+/// renderer finds the first root along a ray by interval subdivision (or, given
+/// `lipschitz`, by steps of |f| / L); normals are grad f, pointing to f > 0.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Implicit {
+    pub expr: implicit::Expr,
+    pub text: String,           // the expression as written in the scene file
+    pub bounds: (Vec3, Vec3),   // object-space box (lo, hi), lo < hi in every component
+    pub lipschitz: Option<f32>, // a bound L >= |grad f| inside the box, if the user gives one
+    pub transform: DAffine3,    // object to world
+    pub material: u32,
+}
+
 /// Render settings a scene may carry; the command line overrides them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderSettings {
@@ -363,7 +378,7 @@ impl Default for RenderSettings {
 }
 
 /// A whole scene. Object ids are assigned in the order spheres, planes, meshes, shapes, CSG objects, blobs,
-/// instances (after the blobs):
+/// instances (after the blobs), implicit surfaces (after the instances):
 /// sphere i has id i, plane j has id spheres.len() + j, mesh k has id spheres.len() +
 /// planes.len() + k, shape l has id spheres.len() + planes.len() + meshes.len() + l (see
 /// [`Scene::object_id`]). The scene file fills `shapes` with transformed spheres, then
@@ -384,6 +399,7 @@ pub struct Scene {
     /// instance has its own). Empty in a scene without instances.
     pub instance_meshes: Vec<Mesh>,
     pub instances: Vec<Instance>,
+    pub implicits: Vec<Implicit>, // implicit surfaces, ids after the instances
     pub settings: RenderSettings,
 }
 
@@ -397,6 +413,7 @@ pub enum ObjectRef {
     Csg(usize),
     Blob(usize),
     Instance(usize),
+    Implicit(usize),
 }
 
 impl Scene {
@@ -408,6 +425,7 @@ impl Scene {
             + self.csgs.len()
             + self.blobs.len()
             + self.instances.len()
+            + self.implicits.len()
     }
 
     /// The id of an object, as reported in hits.
@@ -430,6 +448,7 @@ impl Scene {
                     + self.blobs.len()
                     + i
             }
+            ObjectRef::Implicit(i) => self.object_count() - self.implicits.len() + i,
         }) as u32
     }
 
@@ -460,7 +479,11 @@ impl Scene {
             return Some(ObjectRef::Blob(i));
         }
         i -= self.blobs.len();
-        (i < self.instances.len()).then_some(ObjectRef::Instance(i))
+        if i < self.instances.len() {
+            return Some(ObjectRef::Instance(i));
+        }
+        i -= self.instances.len();
+        (i < self.implicits.len()).then_some(ObjectRef::Implicit(i))
     }
 
     /// Triangles stored: the plain meshes' and each instanced mesh's once.

@@ -92,6 +92,7 @@ const SHAPE_CONE: u32 = 4u;
 const SHAPE_TORUS: u32 = 5u;
 const SHAPE_BLOB: u32 = 6u;
 const SHAPE_CSG: u32 = 7u;
+const SHAPE_IMPLICIT: u32 = 8u;
 const CSG_UNION: u32 = 16u;
 const CSG_INTERSECTION: u32 = 17u;
 const CSG_DIFFERENCE: u32 = 18u;

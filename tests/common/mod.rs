@@ -135,6 +135,7 @@ pub fn empty_scene() -> Scene {
         shapes: vec![],
         csgs: vec![],
         blobs: vec![],
+        implicits: vec![],
         textures: Vec::new(),
         instance_meshes: vec![],
         instances: vec![],

@@ -1,0 +1,394 @@
+//! WGSL for a scene's implicit surfaces (layout::SHAPE_IMPLICIT): each surface's
+//! expression compiled into three functions (value; intervals of f and of df/dt along a
+//! ray over a box, for the root finder; gradient by dual numbers), its root finder (a template instantiated per surface: interval subdivision,
+//! or Lipschitz-bounded steps when the scene gives a bound), and the dispatch over the
+//! surfaces that `shape_leaf` and `shape_finalize` call. See shaders/lib/implicit.wgsl.
+
+use super::{float, source};
+use crate::scene::implicit::{Binary, Expr, Unary};
+use std::fmt::Write as _;
+
+/// What the shaders need of one implicit surface.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImplicitSurface {
+    pub expr: Expr,
+    pub lo: [f32; 3], // object-space bounds box
+    pub hi: [f32; 3],
+    pub lipschitz: Option<f32>, // Lipschitz-bounded steps instead of interval subdivision
+}
+
+/// Subdivision depth at which a cell is a leaf whatever its width.
+pub const ROOT_MAX_DEPTH: u32 = 24;
+/// Cells an interval search evaluates at most per ray.
+pub const ROOT_MAX_CELLS: u32 = 4096;
+/// A cell no wider than this fraction of its t is a leaf (f32's resolution: 2^-21, 4 ulp).
+pub const ROOT_T_RESOLUTION: f32 = 1.0 / (1 << 21) as f32;
+/// Shortest Lipschitz step, as a fraction of the stretch inside the bounds box.
+pub const ROOT_MIN_STEP: f32 = 1e-5;
+/// Lipschitz steps per ray at most.
+pub const ROOT_MAX_STEPS: u32 = 4096;
+
+/// Straight-line code for one expression, in one of three number types.
+struct Emitter {
+    body: String,
+    next: usize,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    Value, // f32
+    Dual,  // vec4<f32> (value, d/dx, d/dy, d/dz)
+}
+
+fn literal(c: f64) -> String {
+    let s = float(c as f32);
+    if s.starts_with('-') {
+        format!("({s})")
+    } else {
+        s
+    }
+}
+
+impl Emitter {
+    fn tmp(&mut self, expr: String) -> String {
+        let name = format!("v{}", self.next);
+        self.next += 1;
+        let _ = writeln!(self.body, "    let {name} = {expr};");
+        name
+    }
+
+    /// `base`^n (n >= 1) by repeated squaring, componentwise.
+    fn chain(&mut self, base: &str, mut n: u32) -> String {
+        let (mut result, mut square) = (None::<String>, base.to_string());
+        loop {
+            if n & 1 == 1 {
+                result = Some(match result {
+                    None => square.clone(),
+                    Some(r) => self.tmp(format!("{r} * {square}")),
+                });
+            }
+            n >>= 1;
+            if n == 0 {
+                return result.expect("n >= 1");
+            }
+            square = self.tmp(format!("{square} * {square}"));
+        }
+    }
+
+    fn emit(&mut self, e: &Expr, mode: Mode) -> String {
+        use Mode::*;
+        match e {
+            Expr::Const(c) => match mode {
+                Value => literal(*c),
+                Dual => format!("vec4<f32>({}, 0.0, 0.0, 0.0)", literal(*c)),
+            },
+            Expr::Var(i) => {
+                let axis = ["x", "y", "z"][*i];
+                match mode {
+                    Value => format!("p.{axis}"),
+                    Dual => format!("d{axis}"),
+                }
+            }
+            Expr::Unary(op, a) => {
+                let a = self.emit(a, mode);
+                let call = match (op, mode) {
+                    (Unary::Neg, _) => format!("-{a}"),
+                    (Unary::Sqrt, Value) => format!("sqrt(max({a}, 0.0))"),
+                    (Unary::Abs, Value) => format!("abs({a})"),
+                    (Unary::Sin, Value) => format!("sin({a})"),
+                    (Unary::Cos, Value) => format!("cos({a})"),
+                    (Unary::Sqrt, Dual) => format!("dual_sqrt({a})"),
+                    (Unary::Abs, Dual) => format!("dual_abs({a})"),
+                    (Unary::Sin, Dual) => format!("dual_sin({a})"),
+                    (Unary::Cos, Dual) => format!("dual_cos({a})"),
+                };
+                self.tmp(call)
+            }
+            Expr::Binary(op, a, b) => {
+                let (a, b) = (self.emit(a, mode), self.emit(b, mode));
+                let call = match (op, mode) {
+                    (Binary::Add, _) => format!("{a} + {b}"),
+                    (Binary::Sub, _) => format!("{a} - {b}"),
+                    (Binary::Mul, Value) => format!("{a} * {b}"),
+                    (Binary::Div, Value) => format!("{a} / {b}"),
+                    (Binary::Min, Value) => format!("min({a}, {b})"),
+                    (Binary::Max, Value) => format!("max({a}, {b})"),
+                    (Binary::Mul, Dual) => format!("dual_mul({a}, {b})"),
+                    (Binary::Div, Dual) => format!("dual_div({a}, {b})"),
+                    (Binary::Min, Dual) => format!("dual_min({a}, {b})"),
+                    (Binary::Max, Dual) => format!("dual_max({a}, {b})"),
+                };
+                self.tmp(call)
+            }
+            Expr::PowInt(a, n) => {
+                let m = n.unsigned_abs();
+                let a = self.emit(a, mode);
+                let positive = match (m, mode) {
+                    (0, Value) => "1.0".to_string(),
+                    (0, Dual) => "vec4<f32>(1.0, 0.0, 0.0, 0.0)".to_string(),
+                    (1, _) => a,
+                    (_, Value) => self.chain(&a, m),
+                    (_, Dual) => {
+                        let value = format!("{a}.x");
+                        let below = self.chain(&value, m - 1);
+                        self.tmp(format!("dual_powi({a}, {below}, {})", literal(m as f64)))
+                    }
+                };
+                if *n >= 0 {
+                    return positive;
+                }
+                self.tmp(match mode {
+                    Value => format!("1.0 / {positive}"),
+                    Dual => format!("dual_div(vec4<f32>(1.0, 0.0, 0.0, 0.0), {positive})"),
+                })
+            }
+            Expr::PowReal(a, r) => {
+                let a = self.emit(a, mode);
+                let r = literal(*r);
+                self.tmp(match mode {
+                    Value => format!("implicit_pow({a}, {r})"),
+                    Dual => format!("dual_powr({a}, {r})"),
+                })
+            }
+        }
+    }
+
+    /// The interval powers of `v`: a^n from its bounds' powers (repeated squaring rounds
+    /// at most n - 1 times: n ulp, at least 4, covers it).
+    fn iv_pow(&mut self, v: &str, n: u32) -> String {
+        match n {
+            0 => "vec2<f32>(1.0)".to_string(),
+            1 => v.to_string(),
+            2 => self.tmp(format!("iv_sqr({v})")),
+            _ => {
+                let p = self.chain(v, n);
+                let rel = literal((n as f64 * 2f64.powi(-23)).max(2f64.powi(-21)));
+                self.tmp(format!("iv_powi({v}, {p}, {}, {rel})", n % 2 == 1))
+            }
+        }
+    }
+
+    /// Intervals holding f and df/dt over the cell (names or WGSL expressions of
+    /// vec2<f32>): the natural interval extension and its derivative along the ray by
+    /// the chain rule, each step through the outward-rounded iv_* helpers.
+    fn slope(&mut self, e: &Expr) -> (String, String) {
+        let zero = "vec2<f32>(0.0)".to_string();
+        match e {
+            Expr::Const(c) => (format!("vec2<f32>({})", literal(*c)), zero),
+            Expr::Var(i) => {
+                let axis = ["x", "y", "z"][*i];
+                (format!("i{axis}"), format!("vec2<f32>(d.{axis})"))
+            }
+            Expr::Unary(op, a) => {
+                let (v, s) = self.slope(a);
+                match op {
+                    Unary::Neg => (self.tmp(format!("iv_neg({v})")), self.tmp(format!("iv_neg({s})"))),
+                    Unary::Sqrt => {
+                        let r = self.tmp(format!("iv_sqrt({v})"));
+                        (r.clone(), self.tmp(format!("iv_div({s}, iv_mul(vec2<f32>(2.0), {r}))")))
+                    }
+                    Unary::Abs => (self.tmp(format!("iv_abs({v})")), self.tmp(format!("iv_abs_slope({v}, {s})"))),
+                    Unary::Sin => (self.tmp(format!("iv_sin({v})")), self.tmp(format!("iv_mul(iv_cos({v}), {s})"))),
+                    Unary::Cos => {
+                        (self.tmp(format!("iv_cos({v})")), self.tmp(format!("iv_neg(iv_mul(iv_sin({v}), {s}))")))
+                    }
+                }
+            }
+            Expr::Binary(op, a, b) => {
+                let same = a == b;
+                let (a_const, b_const) = (matches!(**a, Expr::Const(_)), matches!(**b, Expr::Const(_)));
+                let ((va, sa), (vb, sb)) = (self.slope(a), self.slope(b));
+                let v = self.tmp(match op {
+                    Binary::Add => format!("iv_add({va}, {vb})"),
+                    Binary::Sub => format!("iv_sub({va}, {vb})"),
+                    Binary::Mul if same => format!("iv_sqr({va})"),
+                    Binary::Mul => format!("iv_mul({va}, {vb})"),
+                    Binary::Div => format!("iv_div({va}, {vb})"),
+                    Binary::Min => format!("iv_min({va}, {vb})"),
+                    Binary::Max => format!("iv_max({va}, {vb})"),
+                });
+                let s = self.tmp(match op {
+                    Binary::Add => format!("iv_add({sa}, {sb})"),
+                    Binary::Sub => format!("iv_sub({sa}, {sb})"),
+                    Binary::Mul if same => format!("iv_mul(vec2<f32>(2.0), iv_mul({va}, {sa}))"),
+                    Binary::Mul if a_const => format!("iv_mul({va}, {sb})"),
+                    Binary::Mul if b_const => format!("iv_mul({sa}, {vb})"),
+                    Binary::Div if b_const => format!("iv_div({sa}, {vb})"),
+                    Binary::Mul => format!("iv_add(iv_mul({sa}, {vb}), iv_mul({va}, {sb}))"),
+                    Binary::Div => format!("iv_div(iv_sub(iv_mul({sa}, {vb}), iv_mul({va}, {sb})), iv_sqr({vb}))"),
+                    Binary::Min => format!("iv_min_slope({va}, {vb}, {sa}, {sb})"),
+                    Binary::Max => format!("iv_max_slope({va}, {vb}, {sa}, {sb})"),
+                });
+                (v, s)
+            }
+            Expr::PowInt(a, n) => {
+                let (v, s) = self.slope(a);
+                let m = n.unsigned_abs();
+                if m == 0 {
+                    return ("vec2<f32>(1.0)".to_string(), zero);
+                }
+                let power = self.iv_pow(&v, m);
+                let below = self.iv_pow(&v, m - 1);
+                let slope = self.tmp(format!("iv_mul(iv_mul(vec2<f32>({}), {below}), {s})", literal(m as f64)));
+                if *n > 0 {
+                    return (power, slope);
+                }
+                // 1 / a^m: (1 / p, -p' / p^2).
+                let value = self.tmp(format!("iv_div(vec2<f32>(1.0), {power})"));
+                (value, self.tmp(format!("iv_neg(iv_div({slope}, iv_sqr({power})))")))
+            }
+            Expr::PowReal(a, r) => {
+                let (v, s) = self.slope(a);
+                let value = self.tmp(format!("iv_powr({v}, {})", literal(*r)));
+                let slope = self.tmp(format!(
+                    "iv_mul(iv_mul(vec2<f32>({}), iv_powr({v}, {})), {s})",
+                    literal(*r),
+                    literal(*r - 1.0)
+                ));
+                (value, slope)
+            }
+        }
+    }
+}
+
+/// `fn PREFIX_slope(lo, hi, d) -> vec4<f32>`'s body: f's interval in xy, df/dt's in zw.
+fn slope_function(e: &Expr) -> String {
+    let mut em = Emitter { body: String::new(), next: 0 };
+    em.body.push_str("    let ix = vec2<f32>(lo.x, hi.x);\n    let iy = vec2<f32>(lo.y, hi.y);\n");
+    em.body.push_str("    let iz = vec2<f32>(lo.z, hi.z);\n");
+    let (v, s) = em.slope(e);
+    let _ = writeln!(em.body, "    return vec4<f32>({v}, {s});");
+    em.body
+}
+
+fn function(e: &Expr, mode: Mode) -> String {
+    let mut em = Emitter { body: String::new(), next: 0 };
+    match mode {
+        Mode::Value => {}
+        Mode::Dual => {
+            em.body
+                .push_str("    let dx = vec4<f32>(p.x, 1.0, 0.0, 0.0);\n    let dy = vec4<f32>(p.y, 0.0, 1.0, 0.0);\n");
+            em.body.push_str("    let dz = vec4<f32>(p.z, 0.0, 0.0, 1.0);\n");
+        }
+    }
+    let result = em.emit(e, mode);
+    let _ = writeln!(em.body, "    return {result};");
+    em.body
+}
+
+/// The modules for a scene's implicit surfaces, in order: (name, WGSL) per surface (its
+/// functions and constants, then its root finder), then the dispatch.
+pub fn modules(surfaces: &[ImplicitSurface]) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let vec3 = |v: [f32; 3]| format!("vec3<f32>({}, {}, {})", float(v[0]), float(v[1]), float(v[2]));
+    let mut intersect = String::new();
+    let mut surface = String::new();
+    for (i, s) in surfaces.iter().enumerate() {
+        let prefix = format!("implicit_{i}");
+        let mut code = String::new();
+        let _ = writeln!(code, "// f = the scene's implicit surface {i}, compiled by host/shaders/implicit.rs.");
+        let _ = writeln!(code, "const {prefix}_LO: vec3<f32> = {};", vec3(s.lo));
+        let _ = writeln!(code, "const {prefix}_HI: vec3<f32> = {};", vec3(s.hi));
+        if let Some(l) = s.lipschitz {
+            let _ = writeln!(code, "const {prefix}_LIPSCHITZ: f32 = {};", float(l));
+        }
+        let _ = write!(code, "fn {prefix}_value(p: vec3<f32>) -> f32 {{\n{}}}\n", function(&s.expr, Mode::Value));
+        let _ = write!(
+            code,
+            "fn {prefix}_slope(lo: vec3<f32>, hi: vec3<f32>, d: vec3<f32>) -> vec4<f32> {{\n{}}}\n",
+            slope_function(&s.expr)
+        );
+        let _ = write!(
+            code,
+            "fn {prefix}_dual(p: vec3<f32>) -> vec4<f32> {{\n{}}}\nfn {prefix}_gradient(p: vec3<f32>) -> vec3<f32> {{\n    return {prefix}_dual(p).yzw;\n}}\n",
+            function(&s.expr, Mode::Dual)
+        );
+        out.push((format!("implicit surface {i} (generated)"), code));
+        let template = if s.lipschitz.is_some() { "lib/implicit_lipschitz.wgsl" } else { "lib/implicit_interval.wgsl" };
+        let search = source(template).expect("embedded").replace("IMPL", &prefix);
+        out.push((format!("{template}[{prefix}]"), search));
+        let _ = writeln!(
+            intersect,
+            "        case {i}u: {{\n            c = {prefix}_intersect(o, d, tmin, tmax);\n        }}"
+        );
+        let _ = writeln!(surface, "        case {i}u: {{\n            g = {prefix}_gradient(p);\n        }}");
+    }
+    let dispatch = format!(
+        "const ROOT_MAX_DEPTH: u32 = {ROOT_MAX_DEPTH}u;
+const ROOT_MAX_CELLS: u32 = {ROOT_MAX_CELLS}u;
+const ROOT_T_RESOLUTION: f32 = {};
+const ROOT_MIN_STEP: f32 = {};
+const ROOT_MAX_STEPS: u32 = {ROOT_MAX_STEPS}u;
+
+fn implicit_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {{
+    var c = shape_miss();
+    switch bitcast<u32>(param) {{
+{intersect}        default: {{}}
+    }}
+    return c;
+}}
+
+fn implicit_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {{
+    var g = vec3<f32>(0.0, 1.0, 0.0);
+    switch bitcast<u32>(param) {{
+{surface}        default: {{}}
+    }}
+    return implicit_gradient_surface(g);
+}}
+",
+        float(ROOT_T_RESOLUTION),
+        float(ROOT_MIN_STEP),
+    );
+    out.push(("implicit dispatch (generated)".to_string(), dispatch));
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::implicit::parse;
+
+    #[test]
+    fn generated_code_reads_as_expected() {
+        let e = parse("x^4 - 2*y + min(z, -1.5)").unwrap();
+        let value = function(&e, Mode::Value);
+        assert!(value.contains("let v0 = p.x * p.x;\n    let v1 = v0 * v0;"), "{value}");
+        assert!(value.contains("min(p.z, (-1.5))"), "{value}");
+        let slope = slope_function(&e);
+        assert!(slope.contains("let v2 = iv_powi(ix, v1, false, "), "{slope}");
+        assert!(slope.contains("iv_mul(vec2<f32>(2.0), iy)"), "{slope}");
+        assert!(slope.contains("let v8 = iv_mul(vec2<f32>(2.0), vec2<f32>(d.y));"), "{slope}");
+        // d/dt x^4 = 4 x^3 dx/dt, with dx/dt = d.x.
+        assert!(slope.contains("iv_mul(iv_mul(vec2<f32>(4.0), v5), vec2<f32>(d.x))"), "{slope}");
+        let dual = function(&parse("x^3").unwrap(), Mode::Dual);
+        assert!(dual.contains("let v0 = dx.x * dx.x;\n    let v1 = dual_powi(dx, v0, 3.0);"), "{dual}");
+        // x * x is a square (never negative), x^-2 a quotient.
+        assert!(slope_function(&parse("x * x").unwrap()).contains("iv_sqr(ix)"));
+        assert!(slope_function(&parse("x^-2").unwrap()).contains("iv_div(vec2<f32>(1.0), v0)"));
+    }
+
+    #[test]
+    fn one_root_finder_per_surface_of_its_kind() {
+        let surface = |text: &str, lipschitz| ImplicitSurface {
+            expr: parse(text).unwrap(),
+            lo: [-1.0; 3],
+            hi: [1.0; 3],
+            lipschitz,
+        };
+        let m = modules(&[surface("x^2 + y^2 + z^2 - 1", None), surface("sqrt(x^2 + y^2 + z^2) - 1", Some(1.0))]);
+        let names: Vec<&str> = m.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "implicit surface 0 (generated)",
+                "lib/implicit_interval.wgsl[implicit_0]",
+                "implicit surface 1 (generated)",
+                "lib/implicit_lipschitz.wgsl[implicit_1]",
+                "implicit dispatch (generated)"
+            ]
+        );
+        assert!(m[1].1.contains("fn implicit_0_intersect(") && !m[1].1.contains("IMPL"));
+        assert!(m[2].1.contains("const implicit_1_LIPSCHITZ: f32 = 1.0;"));
+        assert!(m[4].1.contains("case 1u: {\n            c = implicit_1_intersect(o, d, tmin, tmax);"));
+    }
+}
