@@ -35,7 +35,8 @@ enum BenchCommand {
     ColdStart(ColdStartArgs),
     /// The Whitted scene at several spp and depths: time, rays per second, queue memory.
     Whitted(WhittedArgs),
-    /// Closest-hit throughput per shape kind (one shape of radius about 1 at the origin).
+    /// Closest-hit throughput per shape kind (one shape of radius about 1 at the origin),
+    /// CSG, blobs and implicit surfaces included.
     Shapes(ShapesArgs),
     /// 1,000 instances of one UV sphere (a two-level BVH): scene bytes, bytes per
     /// instance, BVH build time and closest-hit throughput.
@@ -224,18 +225,23 @@ fn shapes(args: &ShapesArgs) -> Result<()> {
         ("cone", Some(ShapeKind::Cone)),
         ("torus", Some(ShapeKind::Torus { major_radius: 0.7, minor_radius: 0.3 })),
     ];
-    let mut rows = Vec::new();
-    for (name, kind) in kinds {
-        let mut scene = mesh_scene(Vec::new(), Vec::new());
-        scene.meshes.clear();
-        match kind {
-            None => scene.spheres.push(Sphere { center: Vec3::ZERO, radius: 1.0, material: 0 }),
-            Some(kind) => {
-                // A slight rotation, so that no shape is axis-aligned with the rays.
-                let transform = glam::DAffine3::from_axis_angle(glam::DVec3::new(1.0, 1.0, 0.0).normalize(), 0.3);
-                scene.shapes.push(Shape { kind, transform, material: 0 });
+    // A slight rotation, so that no shape is axis-aligned with the rays.
+    let turn = glam::DAffine3::from_axis_angle(glam::DVec3::new(1.0, 1.0, 0.0).normalize(), 0.3);
+    let empty = no_objects;
+    let mut scenes: Vec<(String, Scene)> = kinds
+        .into_iter()
+        .map(|(name, kind)| {
+            let mut scene = empty();
+            match kind {
+                None => scene.spheres.push(Sphere { center: Vec3::ZERO, radius: 1.0, material: 0 }),
+                Some(kind) => scene.shapes.push(Shape { kind, transform: turn, material: 0 }),
             }
-        }
+            (name.to_string(), scene)
+        })
+        .collect();
+    scenes.extend(composite_shapes(turn));
+    let mut rows = Vec::new();
+    for (name, scene) in scenes {
         let tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
         for set in [RaySet::Coherent, RaySet::Incoherent] {
             let rays = make_rays(set, side, 1);
@@ -255,6 +261,83 @@ fn shapes(args: &ShapesArgs) -> Result<()> {
         &rows,
     );
     Ok(())
+}
+
+/// The benchmark's lights, camera and material, no objects.
+fn no_objects() -> Scene {
+    let mut scene = mesh_scene(Vec::new(), Vec::new());
+    scene.meshes.clear();
+    scene
+}
+
+/// The composite kinds for `bench shapes`, each about the unit ball in size: a CSG die
+/// (box and sphere intersected, minus a sphere), a five-ball blob, and implicit surfaces
+/// (the tanglecube by interval subdivision, a gyroid cut to a cube, a torus distance
+/// function by Lipschitz steps).
+fn composite_shapes(turn: glam::DAffine3) -> Vec<(String, Scene)> {
+    use crate::scene::{implicit, Ball, Blob, Csg, CsgNode, CsgOp, Implicit, ShapeKind};
+    use glam::{DAffine3, DVec3};
+    let empty = no_objects;
+    let sphere = |r: f64, c: DVec3| CsgNode::Shape {
+        kind: ShapeKind::Sphere,
+        transform: turn * DAffine3::from_scale_rotation_translation(DVec3::splat(r), glam::DQuat::IDENTITY, c),
+    };
+    let op = |op, left, right| CsgNode::Op { op, left: Box::new(left), right: Box::new(right) };
+    let rounded = op(
+        CsgOp::Intersection,
+        CsgNode::Shape { kind: ShapeKind::Box, transform: turn * DAffine3::from_scale(DVec3::splat(0.7)) },
+        sphere(0.95, DVec3::ZERO),
+    );
+    let die = op(CsgOp::Difference, rounded, sphere(0.3, DVec3::new(0.0, 0.0, 0.75)));
+    let mut csg = empty();
+    csg.csgs.push(Csg { root: die, material: 0 });
+    let ball = |x: f32, y: f32, z: f32, radius: f32| Ball { center: Vec3::new(x, y, z), radius, weight: 1.0 };
+    let mut blob = empty();
+    blob.blobs.push(Blob {
+        balls: vec![
+            ball(-0.5, 0.0, 0.0, 0.7),
+            ball(0.4, 0.2, 0.0, 0.6),
+            ball(0.0, -0.4, 0.3, 0.5),
+            ball(0.2, 0.5, -0.2, 0.5),
+            ball(-0.2, 0.1, 0.5, 0.4),
+        ],
+        threshold: 0.3,
+        transform: turn,
+        material: 0,
+    });
+    let surface = |text: &str, bound: f32, scale: f64, lipschitz: Option<f32>| {
+        let mut scene = empty();
+        scene.implicits.push(Implicit {
+            expr: implicit::parse(text).expect("a valid expression"),
+            text: text.to_string(),
+            bounds: (Vec3::splat(-bound), Vec3::splat(bound)),
+            lipschitz,
+            transform: turn * DAffine3::from_scale(DVec3::splat(scale)),
+            material: 0,
+        });
+        scene
+    };
+    vec![
+        ("CSG die".to_string(), csg),
+        ("blob (5 balls)".to_string(), blob),
+        (
+            "implicit: tanglecube (intervals)".to_string(),
+            surface("x^4 + y^4 + z^4 - 5*(x^2 + y^2 + z^2) + 11.8", 3.0, 0.4, None),
+        ),
+        (
+            "implicit: gyroid in a cube (intervals)".to_string(),
+            surface(
+                "max(sin(x)*cos(y) + sin(y)*cos(z) + sin(z)*cos(x), max(abs(x), abs(y), abs(z)) - 3)",
+                3.1,
+                0.25,
+                None,
+            ),
+        ),
+        (
+            "implicit: torus distance (Lipschitz)".to_string(),
+            surface("sqrt((sqrt(x^2 + z^2) - 0.7)^2 + y^2) - 0.3", 1.1, 1.0, Some(1.0)),
+        ),
+    ]
 }
 
 /// Median render time of the Whitted scene per (spp, depth), with rays per second from
