@@ -332,7 +332,7 @@ fn check_tree(ctx: &raywave::gpu::Context, root: &CsgNode, rays: &[Ray], counts:
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
-        let side = d.any_orthonormal_pair();
+        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
         let near_edge = (0..8).any(|k| {
             let angle = k as f64 * std::f64::consts::FRAC_PI_4;
             let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
@@ -688,7 +688,7 @@ fn check_blob(ctx: &raywave::gpu::Context, blob: &Blob, rays: &[Ray], counts: &m
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
-        let side = d.any_orthonormal_pair();
+        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
         let near_edge = (0..8).any(|k| {
             let angle = k as f64 * std::f64::consts::FRAC_PI_4;
             let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
@@ -710,8 +710,11 @@ fn check_blob(ctx: &raywave::gpu::Context, blob: &Blob, rays: &[Ray], counts: &m
             Some((t, normal)) => {
                 assert!(hit.is_hit(), "ray {ray:?} should hit the blob at t = {t}");
                 assert!(((hit.t as f64) - t).abs() <= 1e-4 * t, "t = {} vs {t}, {ray:?}", hit.t);
+                // The f32 hit point o + t d is off by ~eps |o|, which tilts the normal by
+                // up to ~100x that over the blob's size where the field bends fast: allowed for rays from far away.
                 let n = Vec3::from(hit.normal).as_dvec3();
-                assert!((n - normal).length() < 1e-3, "normal {n} vs {normal}, {ray:?}");
+                let tolerance = 1e-3 + 100.0 * f32::EPSILON as f64 * o.length() / blob_size(blob).1;
+                assert!((n - normal).length() < tolerance, "normal {n} vs {normal}, {ray:?}");
                 assert_eq!((hit.object, hit.material), (0, 0));
                 counts.hits += 1;
             }
@@ -772,6 +775,29 @@ fn blob_transformed() {
     }
     eprintln!("blob transformed: {counts:?}");
     assert!(counts.compared > counts.rays / 3 && counts.hits > counts.rays / 20, "{counts:?}");
+    common::assert_no_validation_errors();
+}
+
+/// Rays from 1,000 to 3,000 blob sizes away: there the march's smallest step (a fraction
+/// of the span between the balls' spheres) is below f32's resolution of t, and a march
+/// that does not advance by at least one representable t stalls and misses.
+#[test]
+fn blob_seen_from_far_away() {
+    let ctx = common::context();
+    let mut rng = Rng(14);
+    let blob = test_blob();
+    let (center, size) = blob_size(&blob);
+    let rays: Vec<Ray> = (0..10_000)
+        .map(|_| {
+            let o = center + rng.unit() * size * rng.range(1000.0, 3000.0);
+            let target = center + rng.unit() * size * rng.range(0.0, 0.5);
+            common::to_ray(o, target - o)
+        })
+        .collect();
+    let mut counts = Counts::default();
+    check_blob(&ctx, &blob, &rays, &mut counts);
+    eprintln!("blob from far away: {counts:?}");
+    assert!(counts.hits > counts.rays / 2, "{counts:?}");
     common::assert_no_validation_errors();
 }
 

@@ -204,7 +204,7 @@ fn check(ctx: &raywave::gpu::Context, surface: &Implicit, rays: &[Ray], counts: 
         if expected.is_some_and(|h| h.2.abs() < 0.02) {
             continue;
         }
-        let side = d.any_orthonormal_pair();
+        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
         let near_edge = (0..8).any(|k| {
             let angle = k as f64 * std::f64::consts::FRAC_PI_4;
             let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;

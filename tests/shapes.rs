@@ -246,7 +246,7 @@ fn check_shape(ctx: &raywave::gpu::Context, shape: &Shape, rays: &[Ray], counts:
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
         // Near a silhouette or an edge between parts: some sideways shift changes the answer.
-        let side = d.any_orthonormal_pair();
+        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
         let near_edge = (0..8).any(|k| {
             let angle = k as f64 * std::f64::consts::FRAC_PI_4;
             let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;

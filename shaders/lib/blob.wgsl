@@ -14,6 +14,8 @@
 // is -grad F, analytic; (u, v) the normal's longitude and colatitude.
 
 const BLOB_MIN_STEP: f32 = 1e-5;
+// 2^-22: two units in the last place relative to a value.
+const T_ULP2: f32 = 2.384185791e-7;
 const BLOB_MAX_STEPS: u32 = 4096u;
 
 fn blob_field(header: u32, p: vec3<f32>) -> f32 {
@@ -66,7 +68,9 @@ fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
         if t >= hi {
             return shape_miss();
         }
-        let next = min(t + max(abs(g) / rate, min_step), hi);
+        // At least two units in the last place of t: seen from far away, min_step can be
+        // below f32's resolution of t, and a step that rounds to nothing stalls the march.
+        let next = min(t + max(max(abs(g) / rate, min_step), abs(t) * T_ULP2), hi);
         let gn = blob_field(header, o + next * d) - threshold;
         if (gn > 0.0) != start_inside {
             // Bisect [t, next] down to f32's resolution.
