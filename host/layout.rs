@@ -22,7 +22,7 @@ const _: () = assert!(size_of::<Ray>() == 32);
 /// `Hit::object` of a ray that hit nothing.
 pub const NO_HIT: u32 = u32::MAX;
 
-/// The closest hit of a ray. repr(C), Pod, 48 bytes.
+/// The closest hit of a ray. repr(C), Pod, 64 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Hit {
@@ -34,8 +34,13 @@ pub struct Hit {
     pub u: f32,           // surface parameter: barycentric b1 on triangles
     pub normal: [f32; 3], // unit geometric normal, outward (front side for triangles: CCW)
     pub v: f32,           // surface parameter: barycentric b2 on triangles
+    /// A conservative bound on each component of `point`'s floating-point error: the
+    /// surface passes through the box point +- error (Pharr et al., pbrt 4th ed. 6.8).
+    /// Spawned rays start outside it (`Tracer::spawn`).
+    pub error: [f32; 3],
+    pub pad0: u32,
 }
-const _: () = assert!(size_of::<Hit>() == 48);
+const _: () = assert!(size_of::<Hit>() == 64);
 
 impl Hit {
     pub fn is_hit(&self) -> bool {
@@ -135,8 +140,8 @@ pub const CSG_DIFFERENCE: u32 = 18;
 /// An analytic shape: a canonical shape in object space and the affine map from world
 /// to object space (M^-1, rows 0..2 of the 4x4 matrix; row 3 is [0, 0, 0, 1]). A world
 /// ray (o, d) is intersected as (M^-1 o, M^-1 d) without normalising the direction, so
-/// t is the same in both spaces; normals go back by the inverse transpose, (M^-1)^T n.
-/// repr(C), Pod, 64 bytes.
+/// t is the same in both spaces; normals go back by the inverse transpose, (M^-1)^T n,
+/// and hit points (with their error bounds) by M. repr(C), Pod, 112 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Shape {
@@ -147,14 +152,18 @@ pub struct Shape {
     pub object: u32,          // object id
     pub material: u32,        // material index
     pub param: f32,           // torus: minor / major radius (the major radius is folded into M); else 0
+    pub to_world0: [f32; 4],  // row 0 of M: xyz the linear part, w the translation
+    pub to_world1: [f32; 4],  // row 1
+    pub to_world2: [f32; 4],  // row 2
 }
-const _: () = assert!(size_of::<Shape>() == 64);
+const _: () = assert!(size_of::<Shape>() == 112);
 
 /// An instance of a shared mesh (two-level BVH): the world-to-object map M^-1 (rows
 /// 0..2, as in `Shape`), and the child word of the root of its mesh's bottom-level BVH,
 /// already rebased into the concatenated node and triangle buffers (`blas_nodes`,
 /// `blas_prims`). A world ray is traversed there as (M^-1 o, M^-1 d), the direction not
-/// normalised, so t is the same in both spaces. repr(C), Pod, 64 bytes.
+/// normalised, so t is the same in both spaces; hit points go back by M. repr(C), Pod,
+/// 112 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Instance {
@@ -165,8 +174,11 @@ pub struct Instance {
     pub object: u32,          // object id
     pub material: u32,        // material index
     pub det_sign: f32,        // sign of det M (-1: mirrored; barycentrics as for a baked mesh)
+    pub to_world0: [f32; 4],  // row 0 of M: xyz the linear part, w the translation
+    pub to_world1: [f32; 4],  // row 1
+    pub to_world2: [f32; 4],  // row 2
 }
-const _: () = assert!(size_of::<Instance>() == 64);
+const _: () = assert!(size_of::<Instance>() == 112);
 
 /// Material flag: shading sends shadow rays (diffuse, Phong or checker terms present).
 pub const MAT_LIT: u32 = 1;
@@ -297,7 +309,7 @@ pub fn shared_structs() -> Vec<StructLayout> {
     }
     vec![
         layout!(Ray { origin, tmin, dir, tmax }),
-        layout!(Hit { t, prim, object, material, point, u, normal, v }),
+        layout!(Hit { t, prim, object, material, point, u, normal, v, error, pad0 }),
         layout!(BvhNode { left_min, left, left_max, right, right_min, pad0, right_max, pad1 }),
         layout!(Triangle { v0, prim, v1, object, v2, material }),
         layout!(Sphere { center, radius, object, material, pad0, pad1 }),
@@ -320,8 +332,30 @@ pub fn shared_structs() -> Vec<StructLayout> {
         layout!(TriangleUv { uv0, uv1, uv2 }),
         layout!(Light { position, kind, intensity, cos_inner, direction, cos_outer }),
         layout!(PathState { weight, pixel }),
-        layout!(Shape { to_object0, to_object1, to_object2, kind, object, material, param }),
-        layout!(Instance { to_object0, to_object1, to_object2, root, object, material, det_sign }),
+        layout!(Shape {
+            to_object0,
+            to_object1,
+            to_object2,
+            kind,
+            object,
+            material,
+            param,
+            to_world0,
+            to_world1,
+            to_world2
+        }),
+        layout!(Instance {
+            to_object0,
+            to_object1,
+            to_object2,
+            root,
+            object,
+            material,
+            det_sign,
+            to_world0,
+            to_world1,
+            to_world2
+        }),
         layout!(CameraParams { eye, width, forward, height, right, jitter, up, pad0 }),
         layout!(PassParams { count, sample, seed, offset, depth, max_depth, min_weight, tile_first }),
     ]

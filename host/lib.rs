@@ -18,4 +18,4 @@ pub mod shaders;
 
 pub use error::{Error, Result};
 pub use layout::{Hit, Ray, NO_HIT};
-pub use query::{trace, Tracer};
+pub use query::{trace, SpawnTo, Tracer};

@@ -60,6 +60,10 @@ struct RenderArgs {
     /// (default: the scene's, else 1e-4).
     #[arg(long)]
     min_weight: Option<f32>,
+    /// How rays spawned at hits avoid their surface: error-bounds, epsilon or
+    /// epsilon=VALUE (default: the scene's, else error-bounds).
+    #[arg(long, value_name = "error-bounds|epsilon[=VALUE]")]
+    ray_origin: Option<raywave::scene::RayOrigin>,
     /// Tone mapping of PNG output (EXR keeps linear radiance).
     #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
     tonemap: raywave::output::ToneMap,
@@ -81,6 +85,16 @@ struct QueryArgs {
     /// Any-hit (occlusion) instead of closest hit: writes 0 or 1 per ray, one a line.
     #[arg(long)]
     any: bool,
+    /// Spawn targets, CSV, one per ray (dx,dy,dz or x,y,z,w; see docs/query.md): from
+    /// each ray's hit, the ray the renderer would spawn towards it goes to --spawned.
+    #[arg(long, requires = "spawned", conflicts_with = "any")]
+    spawn: Option<PathBuf>,
+    /// Where the spawned rays go: a ray file (.csv or binary) that --rays reads back.
+    #[arg(long, requires = "spawn")]
+    spawned: Option<PathBuf>,
+    /// How spawned rays avoid their surface (default: the scene's, else error-bounds).
+    #[arg(long, value_name = "error-bounds|epsilon[=VALUE]")]
+    ray_origin: Option<raywave::scene::RayOrigin>,
     /// Device index or part of its name.
     #[arg(long)]
     device: Option<DeviceChoice>,
@@ -109,8 +123,15 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn query(args: QueryArgs) -> Result<()> {
-    let scene = raywave::scene::load_scene(&args.scene)?;
+    let mut scene = raywave::scene::load_scene(&args.scene)?;
+    scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
     let rays = raywave::rayfile::read_rays(&args.rays)?;
+    let targets = args.spawn.as_deref().map(raywave::rayfile::read_spawn_targets).transpose()?;
+    if let Some(t) = &targets {
+        if t.len() != rays.len() {
+            bail!("{} spawn targets for {} rays: give one per ray", t.len(), rays.len());
+        }
+    }
     let ctx = Context::new(&ContextOptions { device: args.device.clone().unwrap_or_default(), validation: None })
         .context("starting Vulkan")?;
     let tracer = raywave::Tracer::new(&ctx, &scene, BvhPreset::default())?;
@@ -118,7 +139,13 @@ fn query(args: QueryArgs) -> Result<()> {
         let occluded = tracer.occluded(&rays)?;
         occluded.iter().map(|&o| if o { "1\n" } else { "0\n" }).collect::<String>().into_bytes()
     } else {
-        raywave::rayfile::encode_hits(&tracer.trace(&rays)?, &args.out)
+        let hits = tracer.trace(&rays)?;
+        if let (Some(targets), Some(path)) = (&targets, &args.spawned) {
+            let spawned = tracer.spawn(&hits, targets)?;
+            let bytes = raywave::rayfile::encode_rays(&spawned, path);
+            raywave::output::write_atomic(path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        }
+        raywave::rayfile::encode_hits(&hits, &args.out)
     };
     raywave::output::write_atomic(&args.out, &bytes).with_context(|| format!("writing {}", args.out.display()))?;
     Ok(())
@@ -165,10 +192,11 @@ fn render(args: RenderArgs) -> Result<()> {
     let start = Instant::now();
     // Check the output path before any work: a bad extension fails at once.
     raywave::output::Format::from_path(&args.output)?;
-    let scene = match &args.scene {
+    let mut scene = match &args.scene {
         Some(path) => raywave::scene::load_scene(path)?,
         None => raywave::scene::default_scene(),
     };
+    scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
     let mut options = RenderOptions::from_scene(&scene);
     options.spp = args.spp.unwrap_or(options.spp);
     options.seed = args.seed.unwrap_or(options.seed);

@@ -1,4 +1,5 @@
-//! Batch ray queries: the render's intersect kernel over a caller's rays.
+//! Batch ray queries: the render's intersect kernel over a caller's rays, and the rays
+//! the shade stage would spawn from the hits (the same WGSL, `lib/spawn_*.wgsl`).
 
 use crate::bvh::BvhPreset;
 use crate::error::Result;
@@ -12,11 +13,23 @@ use std::time::Duration;
 /// Rays per submission: keeps every buffer well under lavapipe's 128 MiB storage range.
 const CHUNK: usize = 1 << 21;
 
-/// A scene on the device with its intersect kernels: closest hit and any hit.
+/// Where a spawned ray goes (`Tracer::spawn`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SpawnTo {
+    /// Along this direction (any length), to infinity: a mirror, glass or directional
+    /// light's shadow ray.
+    Direction([f32; 3]),
+    /// Towards this point, t = 1 there, stopping short of it: a point light's shadow ray.
+    Point([f32; 3]),
+}
+
+/// A scene on the device with its intersect kernels (closest hit and any hit) and its
+/// spawn kernel.
 pub struct Tracer {
     ctx: Context,
     scene: GpuScene,
     intersect: StageKernels,
+    spawn: StageKernels,
     pub compile: CompileStats,
     pub bvh_build: Duration,
 }
@@ -39,7 +52,37 @@ impl Tracer {
         let mut features = gpu.features.clone();
         features.shading.transmit_shadows = false;
         let intersect = StageKernels::new(ctx, Stage::Intersect, &features, &["closest", "occlusion"], &mut compile)?;
-        Ok(Tracer { ctx: ctx.clone(), scene: gpu, intersect, compile, bvh_build: data.bvh_build_time() })
+        let spawn = StageKernels::new(ctx, Stage::Spawn, &features, &["spawn"], &mut compile)?;
+        Ok(Tracer { ctx: ctx.clone(), scene: gpu, intersect, spawn, compile, bvh_build: data.bvh_build_time() })
+    }
+
+    /// The ray the renderer would spawn from each hit towards `to[i]`, by the scene's
+    /// ray-origin strategy (`RenderSettings::ray_origin`), computed on the device by the
+    /// shade stage's own WGSL. A miss gives an empty ray (tmin 1 > tmax 0).
+    pub fn spawn(&self, hits: &[Hit], to: &[SpawnTo]) -> Result<Vec<Ray>> {
+        assert_eq!(hits.len(), to.len(), "one spawn target per hit");
+        let ctx = &self.ctx;
+        let mut out = Vec::with_capacity(hits.len());
+        for (hits, to) in hits.chunks(CHUNK).zip(to.chunks(CHUNK)) {
+            let goals: Vec<[f32; 4]> = to
+                .iter()
+                .map(|t| match *t {
+                    SpawnTo::Direction([x, y, z]) => [x, y, z, 0.0],
+                    SpawnTo::Point([x, y, z]) => [x, y, z, 1.0],
+                })
+                .collect();
+            let hit_buf = Buffer::from_slice(ctx, hits, "spawn hits")?;
+            let goal_buf = Buffer::from_slice(ctx, &goals, "spawn targets")?;
+            let mut spawned = Buffer::<Ray>::new(ctx, hits.len(), "spawned rays")?;
+            let extra: [(&str, &dyn Bind); 3] = [("hits", &hit_buf), ("spawn_to", &goal_buf), ("spawned", &spawned)];
+            let buffers = bind_list(&self.spawn.composition.bindings, &self.scene, &extra);
+            let mut rec = Recording::new(ctx)?;
+            let n = hits.len() as u32;
+            rec.dispatch(&self.spawn.kernels[0], &buffers, &PassParams { count: n, ..Default::default() }, n)?;
+            rec.submit()?;
+            out.extend(spawned.read(ctx)?);
+        }
+        Ok(out)
     }
 
     pub fn context(&self) -> &Context {

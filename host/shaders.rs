@@ -7,6 +7,7 @@
 //! and no triangle buffer. Templates (`lib/bvh.wgsl`) are instantiated per kind.
 
 use crate::error::{Error, Result};
+use crate::scene::RayOrigin;
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -53,6 +54,10 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/csg_torus.wgsl", include_str!("../shaders/lib/csg_torus.wgsl")),
     ("lib/blob.wgsl", include_str!("../shaders/lib/blob.wgsl")),
     ("lib/instance.wgsl", include_str!("../shaders/lib/instance.wgsl")),
+    ("lib/float_error.wgsl", include_str!("../shaders/lib/float_error.wgsl")),
+    ("lib/spawn_error_bounds.wgsl", include_str!("../shaders/lib/spawn_error_bounds.wgsl")),
+    ("lib/spawn_epsilon.wgsl", include_str!("../shaders/lib/spawn_epsilon.wgsl")),
+    ("spawn.wgsl", include_str!("../shaders/spawn.wgsl")),
 ];
 
 /// The embedded source of a file under `shaders/`.
@@ -90,6 +95,7 @@ pub struct Features {
     pub csg_stack: u32,                   // span lists a CSG evaluation holds at once (0 without CSG)
     pub instances: Option<InstanceShape>, // instanced meshes (layout::Instance), a two-level BVH
     pub lights: u32,                      // count of lights
+    pub ray_origin: RayOrigin,            // how spawned rays leave surfaces (lib/spawn_*.wgsl)
     pub shading: ShadingFeatures,
 }
 
@@ -118,6 +124,7 @@ pub enum Stage {
     Shade,
     Accumulate,
     Compact,
+    Spawn, // batch queries only: the rays spawned from hits (host/query.rs)
 }
 
 impl Stage {
@@ -128,6 +135,7 @@ impl Stage {
             Stage::Shade => "shade.wgsl",
             Stage::Accumulate => "accumulate.wgsl",
             Stage::Compact => "compact.wgsl",
+            Stage::Spawn => "spawn.wgsl",
         }
     }
 }
@@ -240,6 +248,11 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
                 }
             }
         }
+        Stage::Spawn => {
+            v.push(b("hits", "Hit", false));
+            v.push(b("spawn_to", "vec4<f32>", false));
+            v.push(b("spawned", "Ray", true));
+        }
         Stage::Compact => {
             v.push(b("child_count", "u32", false));
             v.push(b("child_rays", "Ray", false));
@@ -314,6 +327,22 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     let lib = |name: &str| (name.to_string(), source(name).expect("embedded module").to_string());
     modules.push(lib("lib/layout.wgsl"));
     modules.push(lib("lib/index.wgsl"));
+    // Hit points carry error bounds from the intersect stage on; rays are spawned from
+    // them by the scene's strategy in the shade stage, the glass-shadow stepping and the
+    // query API's spawn stage.
+    let transmit = stage == Stage::Intersect && f.shading.transmit_shadows;
+    if matches!(stage, Stage::Intersect | Stage::Shade | Stage::Spawn) {
+        modules.push(lib("lib/float_error.wgsl"));
+    }
+    if matches!(stage, Stage::Shade | Stage::Spawn) || transmit {
+        match f.ray_origin {
+            RayOrigin::ErrorBounds => modules.push(lib("lib/spawn_error_bounds.wgsl")),
+            RayOrigin::Epsilon(e) => {
+                let _ = writeln!(header, "const RAY_EPSILON: f32 = {};", float(e));
+                modules.push(lib("lib/spawn_epsilon.wgsl"));
+            }
+        }
+    }
     match stage {
         Stage::Generate => modules.push(lib("lib/rng.wgsl")),
         Stage::Intersect => {
@@ -458,7 +487,7 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 modules.push(lib("lib/fresnel.wgsl"));
                 modules.push(lib("lib/glass.wgsl"));
             } else {
-                header.push_str("fn spawn_glass(i: u32, pixel: u32, p: vec3<f32>, n: vec3<f32>, d: vec3<f32>, front: bool, ior: f32, weight: vec3<f32>) {}\n");
+                header.push_str("fn spawn_glass(i: u32, pixel: u32, p: PointError, ng: vec3<f32>, n: vec3<f32>, d: vec3<f32>, front: bool, ior: f32, weight: vec3<f32>) {}\n");
             }
         }
         Stage::Accumulate => {
@@ -470,7 +499,7 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 header.push_str("fn light_sum(i: u32) -> vec3<f32> {\n    return vec3<f32>(0.0);\n}\n");
             }
         }
-        Stage::Compact => {}
+        Stage::Compact | Stage::Spawn => {}
     }
     modules.push(lib(stage.entry_file()));
     if stage == Stage::Intersect && f.shading.transmit_shadows {
@@ -612,7 +641,7 @@ fn csg_prim_spans(node: Shape, o: vec3<f32>, d: vec3<f32>, level: u32, code: u32
 }}
 
 fn csg_prim_surface(node: Shape, p: vec3<f32>, part: u32) -> ShapeSurface {{
-    var surface = ShapeSurface(vec3<f32>(0.0, 1.0, 0.0), vec2<f32>(0.0));
+    var surface = ShapeSurface(vec3<f32>(0.0, 1.0, 0.0), vec2<f32>(0.0), p, vec3<f32>(0.0));
     switch node.kind {{
 {surface}        default: {{}}
     }}
@@ -811,6 +840,7 @@ mod tests {
             csg_stack: 3,
             instances: Some(InstanceShape { tlas: BvhShape { root: 0, depth: 10 }, blas_depth: 14 }),
             lights: 3,
+            ray_origin: RayOrigin::Epsilon(1e-3),
             shading: ShadingFeatures {
                 lit: true,
                 phong: true,
@@ -905,7 +935,8 @@ mod tests {
         }
     }
 
-    const ALL_STAGES: [Stage; 5] = [Stage::Generate, Stage::Intersect, Stage::Shade, Stage::Accumulate, Stage::Compact];
+    const ALL_STAGES: [Stage; 6] =
+        [Stage::Generate, Stage::Intersect, Stage::Shade, Stage::Accumulate, Stage::Compact, Stage::Spawn];
 
     #[test]
     fn no_glass_no_refraction_code() {
@@ -972,6 +1003,24 @@ mod tests {
         for stage in [Stage::Generate, Stage::Shade, Stage::Accumulate, Stage::Compact] {
             assert_eq!(compose(stage, &alone).bindings, compose(stage, &Features::default()).bindings);
         }
+    }
+
+    #[test]
+    fn ray_origin_strategy_picks_its_spawn_module() {
+        let mut f = all_features();
+        for stage in [Stage::Shade, Stage::Spawn, Stage::Intersect] {
+            f.ray_origin = RayOrigin::Epsilon(0.5);
+            let eps = compose(stage, &f);
+            assert!(eps.modules.iter().any(|m| m == "lib/spawn_epsilon.wgsl"), "{stage:?}: {:?}", eps.modules);
+            assert!(eps.source.contains("const RAY_EPSILON: f32 = 0.5;"));
+            f.ray_origin = RayOrigin::ErrorBounds;
+            let eb = compose(stage, &f);
+            assert!(eb.modules.iter().any(|m| m == "lib/spawn_error_bounds.wgsl"), "{stage:?}");
+            assert!(!eb.modules.iter().any(|m| m == "lib/spawn_epsilon.wgsl") && !eb.source.contains("RAY_EPSILON"));
+        }
+        // Without glass shadows the intersect stage spawns nothing.
+        f.shading.transmit_shadows = false;
+        assert!(!compose(Stage::Intersect, &f).modules.iter().any(|m| m.starts_with("lib/spawn_")));
     }
 
     #[test]

@@ -42,35 +42,23 @@ fn shade(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_inde
     if params.depth >= params.max_depth {
         return;
     }
+    let p = PointError(hit.point, hit.error);
     if (m.flags & MAT_GLASS) != 0u {
-        spawn_glass(i, pixel, hit.point, n, d, front, m.ior, weight);
+        spawn_glass(i, pixel, p, hit.normal, n, d, front, m.ior, weight);
     } else if (m.flags & MAT_MIRROR) != 0u {
-        spawn_child(i, pixel, hit.point, n, reflect(d, n), weight * m.mirror);
+        spawn_child(i, pixel, p, hit.normal, reflect(d, n), weight * m.mirror);
     }
 }
 
-// Rays leave a surface from its hit point moved along the normal on the side they leave
-// by this fraction of the point's magnitude, plus an absolute floor (error bounds will
-// replace this; see the robustness issue).
-const ORIGIN_OFFSET_REL: f32 = 1.0e-5;
-const ORIGIN_OFFSET_ABS: f32 = 1.0e-6;
-// Shadow rays towards a point light stop this fraction short of it.
-const SHADOW_TMAX: f32 = 0.99999;
-const MAX_F32: f32 = 3.40282347e38;
-
-fn offset_origin(p: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
-    let a = abs(p);
-    return p + n * (max(max(a.x, a.y), a.z) * ORIGIN_OFFSET_REL + ORIGIN_OFFSET_ABS);
-}
-
-// Queue a child ray leaving p on the side of `side` (a unit normal) in direction dir,
-// unless its weight is below the cut-off.
-fn spawn_child(i: u32, pixel: u32, p: vec3<f32>, side: vec3<f32>, dir: vec3<f32>, weight: vec3<f32>) {
+// Queue a child ray leaving p (with its error bound) in direction dir, unless its weight
+// is below the cut-off. ng: the geometric normal; spawn_ray (lib/spawn_*.wgsl, the scene's
+// ray-origin strategy) moves the origin to the side dir leaves on.
+fn spawn_child(i: u32, pixel: u32, p: PointError, ng: vec3<f32>, dir: vec3<f32>, weight: vec3<f32>) {
     if max(max(weight.x, weight.y), weight.z) < params.min_weight {
         return;
     }
     let k = child_count[i];
-    child_rays[2u * i + k] = Ray(offset_origin(p, side), 0.0, dir, MAX_F32);
+    child_rays[2u * i + k] = spawn_ray(p, ng, dir);
     child_paths[2u * i + k] = PathState(weight, pixel);
     child_count[i] = k + 1u;
 }

@@ -14,9 +14,11 @@ fn transmit(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_i
     }
     var ray = rays[params.offset + i];
     var weight = vec3<f32>(1.0);
-    let d = normalize(ray.dir);
-    let length_d = length(ray.dir);
-    var last_t = ray.tmin;
+    // A shadow ray that ends (towards a point or spot light) ends at origin + dir; one to
+    // a directional light runs to infinity. Past each glass surface a new ray leaves the
+    // hit point by the scene's ray-origin strategy (lib/spawn_*.wgsl), towards the same end.
+    let ends = ray.tmax < f32_infinity();
+    let goal = ray.origin + ray.dir;
     for (var k = 0u; k < MAX_GLASS_CROSSINGS; k += 1u) {
         if ray.tmin >= ray.tmax {
             break;
@@ -30,16 +32,21 @@ fn transmit(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_i
         if (m.flags & MAT_GLASS) == 0u {
             break;
         }
+        let d = normalize(ray.dir);
         let front = dot(hit.normal, d) < 0.0;
         let n = select(-hit.normal, hit.normal, front);
         let f = fresnel_dielectric(min(-dot(n, d), 1.0), select(1.0 / m.ior, m.ior, front));
         weight *= 1.0 - f;
         if !front {
-            weight *= exp(-m.absorption * (hit.t - last_t) * length_d);
+            // Inside the glass since the ray's origin, the last surface crossed.
+            weight *= exp(-m.absorption * hit.t * length(ray.dir));
         }
-        last_t = hit.t;
-        // Step past the surface: the next search starts just beyond this hit.
-        ray.tmin = hit.t * (1.0 + 1.0e-5) + 1.0e-6 / length_d;
+        let p = PointError(hit.point, hit.error);
+        if ends {
+            ray = spawn_ray_to(p, hit.normal, goal);
+        } else {
+            ray = spawn_ray(p, hit.normal, ray.dir);
+        }
     }
     transmittance[i] = vec4<f32>(0.0);
 }

@@ -85,10 +85,53 @@ fn query_traces_a_csv_of_rays() {
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let text = std::fs::read_to_string(&out).unwrap();
     let lines: Vec<&str> = text.lines().collect();
-    assert_eq!(lines[0], "t,object,prim,px,py,pz,nx,ny,nz");
-    assert_eq!(lines[1], "2,1,0,0,0,0,0,1,0", "the plane (object 1, after the sphere)");
+    assert_eq!(lines[0], "t,object,prim,px,py,pz,nx,ny,nz,ex,ey,ez");
+    assert!(lines[1].starts_with("2,1,0,0,0,0,0,1,0,"), "the plane (object 1, after the sphere): {}", lines[1]);
     assert_eq!(lines[2], "miss");
     // The sphere of radius 0.5 at (1.5, 1, 0): its top at y = 1.5 is t = 0.75 along (0, -2, 0).
     assert!(lines[3].starts_with("0.75,0,0,1.5,1.5,0,"), "{}", lines[3]);
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+#[test]
+fn query_spawns_rays_that_read_back_and_leave_the_surface() {
+    let dir = temp_dir("spawn");
+    let scene = common::root().join("scenes/analytic_plane.toml");
+    let rays = dir.join("rays.csv");
+    std::fs::write(&rays, "0,2,0,0,-1,0\n0,2,0,0,1,0\n").unwrap();
+    // Straight back up from the plane; the miss spawns an empty ray.
+    let to = dir.join("to.csv");
+    std::fs::write(&to, "0,1,0\n0,1,0\n").unwrap();
+    let (out, spawned) = (dir.join("hits.csv"), dir.join("spawned.csv"));
+    for origin in ["error-bounds", "epsilon=0.001"] {
+        let r = raywave()
+            .arg("query")
+            .arg(&scene)
+            .arg("--rays")
+            .arg(&rays)
+            .arg("--out")
+            .arg(&out)
+            .arg("--spawn")
+            .arg(&to)
+            .arg("--spawned")
+            .arg(&spawned)
+            .args(["--ray-origin", origin])
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let back = raywave::rayfile::read_rays(&spawned).unwrap();
+        assert_eq!(back.len(), 2);
+        if origin == "error-bounds" {
+            // Just above the plane y = 0, tmin 0, to infinity.
+            assert!(back[0].origin[1] > 0.0 && back[0].origin[1] < 1e-5, "{:?}", back[0]);
+            assert_eq!((back[0].tmin, back[0].tmax), (0.0, f32::INFINITY));
+        } else {
+            assert_eq!((back[0].origin[1], back[0].tmin), (0.0, 0.001), "{:?}", back[0]);
+        }
+        assert!(back[1].tmin > back[1].tmax, "the miss spawns an empty ray: {:?}", back[1]);
+    }
+    let r = raywave().args(["render", "--ray-origin", "bounds", "-o", "/tmp/raywave-x.png"]).output().unwrap();
+    assert_eq!(r.status.code(), Some(2), "clap rejects a bad strategy");
+    assert!(String::from_utf8_lossy(&r.stderr).contains("expected error-bounds, epsilon or epsilon=VALUE"));
     std::fs::remove_dir_all(dir).unwrap();
 }

@@ -25,8 +25,9 @@ pub struct SceneData {
     pub materials: Vec<layout::Material>,
     pub lights: Vec<layout::Light>,
     pub shading: ShadingFeatures,
-    pub moller_trumbore: bool, // the scene asks for Moller-Trumbore triangles
-    pub texels: Vec<[f32; 4]>, // every texture's texels, one after another
+    pub moller_trumbore: bool,               // the scene asks for Moller-Trumbore triangles
+    pub ray_origin: crate::scene::RayOrigin, // the scene's strategy for spawned rays
+    pub texels: Vec<[f32; 4]>,               // every texture's texels, one after another
     pub texture_infos: Vec<layout::TextureInfo>,
     pub tri_uvs: Vec<layout::TriangleUv>, // (u, v) of the triangles of meshes that have them
     pub object_uv_base: Vec<u32>,         // per object id: its first entry in tri_uvs, or NO_TEXTURE
@@ -60,10 +61,13 @@ fn rebase(word: u32, nodes: u32, prims: u32) -> u32 {
 
 /// The rows of the world-to-object map M^-1 (computed in f64) for the GPU.
 fn to_object_rows(m: &DAffine3) -> [[f32; 4]; 3] {
-    let inv = m.inverse();
-    let row = |r: usize| {
-        [inv.matrix3.x_axis[r], inv.matrix3.y_axis[r], inv.matrix3.z_axis[r], inv.translation[r]].map(|x| x as f32)
-    };
+    to_world_rows(&m.inverse())
+}
+
+/// The rows (xyz the linear part, w the translation) of the affine map m, for the GPU.
+fn to_world_rows(m: &DAffine3) -> [[f32; 4]; 3] {
+    let row =
+        |r: usize| [m.matrix3.x_axis[r], m.matrix3.y_axis[r], m.matrix3.z_axis[r], m.translation[r]].map(|x| x as f32);
     [row(0), row(1), row(2)]
 }
 
@@ -135,10 +139,14 @@ fn instance_data(scene: &Scene, preset: BvhPreset) -> Option<InstanceData> {
         .filter(|(_, inst)| visible(inst))
         .map(|(n, inst)| {
             let [to_object0, to_object1, to_object2] = to_object_rows(&inst.transform);
+            let [to_world0, to_world1, to_world2] = to_world_rows(&inst.transform);
             let record = layout::Instance {
                 to_object0,
                 to_object1,
                 to_object2,
+                to_world0,
+                to_world1,
+                to_world2,
                 root: data.blas_roots[inst.mesh as usize],
                 object: scene.object_id(ObjectRef::Instance(n)),
                 material: inst.material,
@@ -232,6 +240,7 @@ impl SceneData {
             lights: scene.lights.iter().map(gpu_light).collect(),
             shading: shading_features(scene),
             moller_trumbore: scene.settings.triangle_test == crate::scene::TriangleTest::MollerTrumbore,
+            ray_origin: scene.settings.ray_origin,
             texels: scene.textures.iter().flat_map(|t| t.texels.iter().copied()).collect(),
             texture_infos: scene
                 .textures
@@ -271,6 +280,7 @@ impl SceneData {
                 .as_ref()
                 .map(|i| InstanceShape { tlas: i.tlas.shape(), blas_depth: i.blas_depth }),
             lights: self.lights.len() as u32,
+            ray_origin: self.ray_origin,
             shading: self.shading.clone(),
         }
     }
@@ -326,16 +336,19 @@ pub fn shape_record(shape: &Shape, object: u32) -> (layout::Shape, ([f32; 3], [f
     }
     let pad = (whi - wlo).max_element() * 1e-5 + wlo.abs().max(whi.abs()) * 1e-6;
     let bounds = ((wlo - pad).as_vec3().to_array(), (whi + pad).as_vec3().to_array());
-    let inv = m.inverse();
-    let row = |i: usize| [inv.matrix3.x_axis[i], inv.matrix3.y_axis[i], inv.matrix3.z_axis[i], inv.translation[i]];
+    let [to_object0, to_object1, to_object2] = to_object_rows(&m);
+    let [to_world0, to_world1, to_world2] = to_world_rows(&m);
     let record = layout::Shape {
-        to_object0: row(0).map(|x| x as f32),
-        to_object1: row(1).map(|x| x as f32),
-        to_object2: row(2).map(|x| x as f32),
+        to_object0,
+        to_object1,
+        to_object2,
         kind,
         object,
         material: shape.material,
         param,
+        to_world0,
+        to_world1,
+        to_world2,
     };
     (record, bounds)
 }
@@ -354,10 +367,14 @@ fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout:
         trees.push(layout::Shape::default());
         let bounds = csg_nodes(&csg.root, &mut trees);
         trees[header].object = (trees.len() - header - 1) as u32; // node count
+        let [x, y, z] = to_world_rows(&DAffine3::IDENTITY);
         let leaf = layout::Shape {
-            to_object0: [1.0, 0.0, 0.0, 0.0],
-            to_object1: [0.0, 1.0, 0.0, 0.0],
-            to_object2: [0.0, 0.0, 1.0, 0.0],
+            to_object0: x,
+            to_object1: y,
+            to_object2: z,
+            to_world0: x,
+            to_world1: y,
+            to_world2: z,
             kind: layout::SHAPE_CSG,
             object,
             material: csg.material,
@@ -412,12 +429,15 @@ fn blob_records(blob: &Blob, object: u32, out: &mut Vec<layout::Shape>) -> (layo
         wlo = wlo.min(Vec3::from(lo).as_dvec3());
         whi = whi.max(Vec3::from(hi).as_dvec3());
     }
-    let inv = blob.transform.inverse();
-    let row = |i: usize| [inv.matrix3.x_axis[i], inv.matrix3.y_axis[i], inv.matrix3.z_axis[i], inv.translation[i]];
+    let [to_object0, to_object1, to_object2] = to_object_rows(&blob.transform);
+    let [to_world0, to_world1, to_world2] = to_world_rows(&blob.transform);
     let leaf = layout::Shape {
-        to_object0: row(0).map(|x| x as f32),
-        to_object1: row(1).map(|x| x as f32),
-        to_object2: row(2).map(|x| x as f32),
+        to_object0,
+        to_object1,
+        to_object2,
+        to_world0,
+        to_world1,
+        to_world2,
         kind: layout::SHAPE_BLOB,
         object,
         material: blob.material,

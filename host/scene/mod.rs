@@ -324,6 +324,53 @@ pub struct RenderSettings {
     pub min_weight: f32,        // secondary rays whose weight falls below this are dropped
     pub glass_shadows: GlassShadows,
     pub triangle_test: TriangleTest,
+    pub ray_origin: RayOrigin, // how spawned rays avoid the surface they leave
+}
+
+/// How rays spawned at a hit point (shadow, mirror and glass rays) avoid re-hitting the
+/// surface they leave. Written as `error-bounds`, `epsilon` or `epsilon=VALUE`
+/// (`Display` and `FromStr` round-trip), in the scene file as `ray_origin = "error-bounds"`,
+/// `"epsilon"` or `{ epsilon = VALUE }`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum RayOrigin {
+    /// Every intersection bounds its hit point's floating-point error (pbrt 4th ed. 6.8);
+    /// rays start outside that bound along the normal, rounded one float further away,
+    /// with tmin 0. Robust at every scale.
+    #[default]
+    ErrorBounds,
+    /// The classic remedy, for comparison: the origin is the hit point itself and hits
+    /// nearer than this distance (world units) are ignored (tmin = epsilon / |dir|);
+    /// shadow rays stop the same distance short of the light.
+    Epsilon(f32),
+}
+
+/// The distance `RayOrigin::Epsilon` ignores when no value is given.
+pub const DEFAULT_RAY_EPSILON: f32 = 1e-4;
+
+impl std::fmt::Display for RayOrigin {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        match self {
+            RayOrigin::ErrorBounds => f.write_str("error-bounds"),
+            RayOrigin::Epsilon(e) => write!(f, "epsilon={e:e}"),
+        }
+    }
+}
+
+impl std::str::FromStr for RayOrigin {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<RayOrigin, String> {
+        let bad = || format!("expected error-bounds, epsilon or epsilon=VALUE (a number > 0), got \"{s}\"");
+        match s.split_once('=') {
+            None if s == "error-bounds" => Ok(RayOrigin::ErrorBounds),
+            None if s == "epsilon" => Ok(RayOrigin::Epsilon(DEFAULT_RAY_EPSILON)),
+            Some(("epsilon", v)) => match v.trim().parse::<f32>() {
+                Ok(e) if e > 0.0 && e.is_finite() => Ok(RayOrigin::Epsilon(e)),
+                _ => Err(bad()),
+            },
+            _ => Err(bad()),
+        }
+    }
 }
 
 /// The ray-triangle intersection test.
@@ -358,6 +405,7 @@ impl Default for RenderSettings {
             min_weight: 1e-4,
             glass_shadows: GlassShadows::Opaque,
             triangle_test: TriangleTest::Watertight,
+            ray_origin: RayOrigin::ErrorBounds,
         }
     }
 }

@@ -4,7 +4,8 @@
 
 use super::file::{check_components, line_col, number, vec3, Intensity, Number, Source, Vector};
 use super::{
-    Background, Checker, Glass, GlassShadows, Light, LightKind, Material, RenderSettings, Texture, TextureSpace,
+    Background, Checker, Glass, GlassShadows, Light, LightKind, Material, RayOrigin, RenderSettings, Texture,
+    TextureSpace,
 };
 use crate::error::Result;
 use glam::Vec3;
@@ -27,7 +28,46 @@ pub(super) struct RenderTable {
     environment: Option<Spanned<String>>,         // equirectangular image (PNG or EXR) for escaping rays
     environment_scale: Option<Number>,
     glass_shadows: Option<Spanned<String>>, // "opaque" (default) or "transmit"
-    triangle_test: Option<Spanned<String>>, // "watertight" (default) or "moller-trumbore"            // multiplies the environment image, default 1
+    triangle_test: Option<Spanned<String>>, // "watertight" (default) or "moller-trumbore"
+    ray_origin: Option<Spanned<RayOriginValue>>, // "error-bounds" (default), "epsilon" or { epsilon = d }
+}
+
+/// `ray_origin = "error-bounds"`, `"epsilon"` or `{ epsilon = d }`.
+#[derive(Debug)]
+pub(super) enum RayOriginValue {
+    Name(String),
+    Epsilon(Number),
+}
+
+struct RayOriginVisitor;
+
+impl<'de> Visitor<'de> for RayOriginVisitor {
+    type Value = RayOriginValue;
+
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("\"error-bounds\", \"epsilon\" or a table { epsilon = d }")
+    }
+
+    fn visit_str<E: de::Error>(self, v: &str) -> Result<RayOriginValue, E> {
+        Ok(RayOriginValue::Name(v.to_string()))
+    }
+
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<RayOriginValue, A::Error> {
+        let mut epsilon = None;
+        while let Some(key) = map.next_key::<String>()? {
+            match key.as_str() {
+                "epsilon" => epsilon = Some(map.next_value::<Number>()?),
+                other => return Err(de::Error::unknown_field(other, &["epsilon"])),
+            }
+        }
+        Ok(RayOriginValue::Epsilon(epsilon.ok_or_else(|| de::Error::missing_field("epsilon"))?))
+    }
+}
+
+impl<'de> Deserialize<'de> for RayOriginValue {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_any(RayOriginVisitor)
+    }
 }
 
 /// `background = [r, g, b]` or `background = { top = [r, g, b], bottom = [r, g, b] }`.
@@ -249,9 +289,26 @@ pub(super) fn render_settings(
             return Err(source.error(span, msg));
         }
     };
+    let ray_origin = match render.ray_origin.as_ref().map(|v| (v.get_ref(), v.span())) {
+        None => defaults.ray_origin,
+        Some((RayOriginValue::Name(name), span)) => match name.as_str() {
+            "error-bounds" => RayOrigin::ErrorBounds,
+            "epsilon" => RayOrigin::Epsilon(super::DEFAULT_RAY_EPSILON),
+            other => {
+                let msg =
+                    format!("ray_origin must be \"error-bounds\", \"epsilon\" or {{ epsilon = d }}, got \"{other}\"");
+                return Err(source.error(span, msg));
+            }
+        },
+        Some((RayOriginValue::Epsilon(e), _)) if number(e) > 0.0 => RayOrigin::Epsilon(number(e)),
+        Some((RayOriginValue::Epsilon(e), _)) => {
+            return Err(source.error(e.span(), format!("epsilon must be > 0, got {}", number(e))));
+        }
+    };
     Ok(RenderSettings {
         glass_shadows,
         triangle_test,
+        ray_origin,
         spp,
         seed: render.seed.unwrap_or(defaults.seed),
         background,
@@ -463,7 +520,7 @@ pub(super) fn light(table: &LightTable, source: &Source) -> Result<Light> {
 
 #[cfg(test)]
 mod tests {
-    use crate::scene::{parse_scene, Background, LightKind, TextureSpace};
+    use crate::scene::{parse_scene, Background, LightKind, RayOrigin, TextureSpace};
     use glam::Vec3;
     use std::path::Path;
 
@@ -546,5 +603,27 @@ mod tests {
         assert_eq!(error(&format!("{CAMERA}[render]\nmax_depth = 65\n")), "s.toml:6:13: max_depth must be at most 64");
         assert!(error(&format!("{CAMERA}[render]\nbackground = {{ top = [0, 0, 1] }}\n"))
             .contains("missing field `bottom`"));
+    }
+
+    #[test]
+    fn ray_origin_strategies() {
+        let origin = |v: &str| parse_scene(&format!("{CAMERA}[render]\nray_origin = {v}\n"), Path::new("s.toml"));
+        assert_eq!(parse_scene(CAMERA, Path::new("s.toml")).unwrap().settings.ray_origin, RayOrigin::ErrorBounds);
+        assert_eq!(origin("\"error-bounds\"").unwrap().settings.ray_origin, RayOrigin::ErrorBounds);
+        assert_eq!(origin("\"epsilon\"").unwrap().settings.ray_origin, RayOrigin::Epsilon(1e-4));
+        assert_eq!(origin("{ epsilon = 0.01 }").unwrap().settings.ray_origin, RayOrigin::Epsilon(0.01));
+        let e = |v: &str| error(&format!("{CAMERA}[render]\nray_origin = {v}\n"));
+        assert_eq!(
+            e("\"offset\""),
+            "s.toml:6:14: ray_origin must be \"error-bounds\", \"epsilon\" or { epsilon = d }, got \"offset\""
+        );
+        assert_eq!(e("{ epsilon = 0 }"), "s.toml:6:26: epsilon must be > 0, got 0");
+        assert!(e("{ eps = 1 }").contains("unknown field `eps`"), "{}", e("{ eps = 1 }"));
+        // The command line's spelling round-trips.
+        for o in [RayOrigin::ErrorBounds, RayOrigin::Epsilon(1e-4), RayOrigin::Epsilon(2.5e-7)] {
+            assert_eq!(o.to_string().parse::<RayOrigin>(), Ok(o));
+        }
+        assert_eq!("epsilon".parse::<RayOrigin>(), Ok(RayOrigin::Epsilon(1e-4)));
+        assert!("epsilon=-1".parse::<RayOrigin>().is_err() && "bounds".parse::<RayOrigin>().is_err());
     }
 }

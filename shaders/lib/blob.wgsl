@@ -94,23 +94,43 @@ fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
     return shape_miss();
 }
 
+// No closed-form projection exists: the bound is the field's. At p the field misses the
+// threshold by |F(p) - T| plus its own rounding (per ball: q = p - c rounds by gamma(1)
+// (|p| + |c|) per component, x = 1 - |q|^2 / R^2 then by gamma(4) (1 + |q|^2 / R^2) and
+// the rounding of q through |q|^2, w x^3 by 3 |w| x^2 that and gamma(3) of itself; the sum
+// by gamma(count + 1)), and the surface lies within that residual over |grad F| of p along
+// the gradient, to first order: twice that distance bounds every component.
 fn blob_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
     let header = bitcast<u32>(param);
-    let n = shape_prims[header].object;
+    let h = shape_prims[header];
+    let n = h.object;
     var grad = vec3<f32>(0.0);
+    var field = 0.0;
+    var sum_abs = 0.0;
+    var rounding = 0.0;
     for (var i = 1u; i <= n; i += 1u) {
         let b = shape_prims[header + i];
         let q = p - b.to_object0.xyz;
         let inv_r2 = 1.0 / (b.to_object0.w * b.to_object0.w);
         let x = 1.0 - dot(q, q) * inv_r2;
         if x > 0.0 {
-            grad += (-6.0 * b.to_object1.x * x * x * inv_r2) * q;
+            let w = b.to_object1.x;
+            field += w * x * x * x;
+            sum_abs += abs(w) * x * x * x;
+            let dq = gamma(1.0) * (abs(p) + abs(b.to_object0.xyz));
+            let dx = gamma(4.0) * (1.0 + dot(q, q) * inv_r2) + 2.0 * dot(abs(q), dq) * inv_r2;
+            rounding += abs(w) * (3.0 * x * x * dx + gamma(3.0) * x * x * x);
+            grad += (-6.0 * w * x * x * inv_r2) * q;
         }
     }
+    rounding += gamma(f32(n) + 1.0) * (sum_abs + h.param);
     var normal = -grad;
-    if !(dot(normal, normal) > 0.0) {
+    var err = vec3<f32>(0.0);
+    if dot(normal, normal) > 0.0 {
+        err = vec3<f32>(2.0 * (abs(field - h.param) + rounding) / length(grad));
+    } else {
         normal = vec3<f32>(0.0, 1.0, 0.0);
     }
     let u = normalize(normal);
-    return ShapeSurface(normal, vec2<f32>(shape_azimuth(u.x, u.z), acos(clamp(u.y, -1.0, 1.0)) / PI));
+    return ShapeSurface(normal, vec2<f32>(shape_azimuth(u.x, u.z), acos(clamp(u.y, -1.0, 1.0)) / PI), p, err);
 }

@@ -50,10 +50,14 @@ fn box_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -
     return shape_nearer(shape_miss(), far, far_part, tmin, tmax);
 }
 
+// The point is put on its face's plane exactly (the face's coordinate = +-1): no error in
+// object space.
 fn box_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
     let axis = min(part / 2u, 2u);
     var n = vec3<f32>(0.0);
     n[axis] = select(1.0, -1.0, (part & 1u) == 1u);
+    var q = p;
+    q[axis] = n[axis];
     let uv = select(select(p.xy, p.xz, axis == 1u), p.yz, axis == 0u);
-    return ShapeSurface(n, clamp(uv * 0.5 + 0.5, vec2<f32>(0.0), vec2<f32>(1.0)));
+    return ShapeSurface(n, clamp(uv * 0.5 + 0.5, vec2<f32>(0.0), vec2<f32>(1.0)), q, vec3<f32>(0.0));
 }

@@ -36,15 +36,29 @@ fn cone_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
     return best;
 }
 
+// The body's point is re-projected radially onto the radius (1 - y) / 2 of its height:
+// within gamma(5) of its x and z (the radius, the length, the ratio and the product each
+// round; y needs no change). On the axis (the apex) the point is left where it is, within
+// that radius of the surface. The cap's point is put on its plane exactly.
 fn cone_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
     let u = shape_azimuth(p.x, p.z);
     if part == 0u {
+        let radius = 0.5 * (1.0 - p.y);
+        let radial = length(p.xz);
+        var q = p;
+        var err = vec3<f32>(abs(radius), 0.0, abs(radius));
+        if radial > 0.0 {
+            let k = radius / radial;
+            q = vec3<f32>(p.x * k, p.y, p.z * k);
+            err = gamma(5.0) * abs(vec3<f32>(q.x, 0.0, q.z));
+        }
         // The gradient of f, halved: (x, (1 - y) / 4, z).
-        var n = vec3<f32>(p.x, 0.25 * (1.0 - p.y), p.z);
+        var n = vec3<f32>(q.x, 0.25 * (1.0 - q.y), q.z);
         if !(dot(n, n) > 0.0) {
             n = vec3<f32>(0.0, 1.0, 0.0);
         }
-        return ShapeSurface(n, vec2<f32>(u, clamp(p.y * 0.5 + 0.5, 0.0, 1.0)));
+        return ShapeSurface(n, vec2<f32>(u, clamp(p.y * 0.5 + 0.5, 0.0, 1.0)), q, err);
     }
-    return ShapeSurface(vec3<f32>(0.0, -1.0, 0.0), vec2<f32>(u, min(length(p.xz), 1.0)));
+    let uv = vec2<f32>(u, min(length(p.xz), 1.0));
+    return ShapeSurface(vec3<f32>(0.0, -1.0, 0.0), uv, vec3<f32>(p.x, -1.0, p.z), vec3<f32>(0.0));
 }

@@ -37,11 +37,16 @@ fn cylinder_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f
     return best;
 }
 
+// The body's point is re-projected radially onto x^2 + z^2 = 1, within gamma(3) of its x
+// and z (pbrt-v4 6.8.5; y needs no change); a cap's point is put on its plane exactly.
 fn cylinder_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
     let u = shape_azimuth(p.x, p.z);
     if part == 0u {
-        return ShapeSurface(vec3<f32>(p.x, 0.0, p.z), vec2<f32>(u, clamp(p.y * 0.5 + 0.5, 0.0, 1.0)));
+        let radial = length(p.xz);
+        let q = vec3<f32>(p.x / radial, p.y, p.z / radial);
+        let uv = vec2<f32>(u, clamp(p.y * 0.5 + 0.5, 0.0, 1.0));
+        return ShapeSurface(vec3<f32>(q.x, 0.0, q.z), uv, q, gamma(3.0) * abs(vec3<f32>(q.x, 0.0, q.z)));
     }
     let n = vec3<f32>(0.0, select(-1.0, 1.0, part == 1u), 0.0);
-    return ShapeSurface(n, vec2<f32>(u, min(length(p.xz), 1.0)));
+    return ShapeSurface(n, vec2<f32>(u, min(length(p.xz), 1.0)), vec3<f32>(p.x, n.y, p.z), vec3<f32>(0.0));
 }

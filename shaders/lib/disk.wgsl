@@ -12,6 +12,8 @@ fn disk_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
     return shape_miss();
 }
 
+// The point is put on the plane exactly (y = 0): no error in object space.
 fn disk_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
-    return ShapeSurface(vec3<f32>(0.0, 1.0, 0.0), vec2<f32>(shape_azimuth(p.x, p.z), min(length(p.xz), 1.0)));
+    let uv = vec2<f32>(shape_azimuth(p.x, p.z), min(length(p.xz), 1.0));
+    return ShapeSurface(vec3<f32>(0.0, 1.0, 0.0), uv, vec3<f32>(p.x, 0.0, p.z), vec3<f32>(0.0));
 }

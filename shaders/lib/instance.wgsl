@@ -46,8 +46,13 @@ fn inst_finalize(ray: Ray, hit: ptr<function, Hit>) {
     // with M (whose winding is reversed under a mirroring M, det M < 0: the front side
     // stays the same side of the surface).
     let n = cross(tri.v1 - tri.v0, tri.v2 - tri.v0);
-        (*hit).normal = affine_normal_back(Affine(inst.to_object0, inst.to_object1, inst.to_object2), n);
-    (*hit).point = ray.origin + (*hit).t * ray.dir;
+    let to_object = Affine(inst.to_object0, inst.to_object1, inst.to_object2);
+    (*hit).normal = affine_normal_back(to_object, n);
+    // The object-space point from the barycentrics, then to world space with its error.
+    let q = barycentric_point(tri.v0, tri.v1, tri.v2, (*hit).u, (*hit).v);
+    let p = point_error_to_world(Affine(inst.to_world0, inst.to_world1, inst.to_world2), to_object, q);
+    (*hit).point = p.p;
+    (*hit).error = p.err;
     if inst.det_sign < 0.0 {
         // As a mesh baked into world space: a mirrored mesh has v1 and v2 swapped.
         let u = (*hit).u;

@@ -18,6 +18,8 @@ struct Hit {
     u: f32,
     normal: vec3<f32>, // unit geometric normal, outward
     v: f32,
+    error: vec3<f32>, // per-component bound on the point's floating-point error (pbrt 6.8)
+    pad0: u32,
 }
 
 // Child words: inner child = node index; leaf = LEAF_BIT | (count - 1) << LEAF_COUNT_SHIFT | first.
@@ -61,7 +63,8 @@ struct Plane {
 }
 
 // An analytic shape (host/layout.rs): rows of the world-to-object map M^-1 (xyz linear,
-// w translation), the kind (SHAPE_*), ids, and param (torus: minor / major radius).
+// w translation), the kind (SHAPE_*), ids, param (torus: minor / major radius), and the
+// rows of the object-to-world map M (hit points and their error bounds go back by it).
 struct Shape {
     to_object0: vec4<f32>,
     to_object1: vec4<f32>,
@@ -70,10 +73,14 @@ struct Shape {
     object: u32,
     material: u32,
     param: f32,
+    to_world0: vec4<f32>,
+    to_world1: vec4<f32>,
+    to_world2: vec4<f32>,
 }
 
 // An instance of a shared mesh (host/layout.rs): rows of the world-to-object map M^-1,
-// the rebased child word of its mesh's BLAS root, ids, and the sign of det M.
+// the rebased child word of its mesh's BLAS root, ids, the sign of det M, and the rows
+// of the object-to-world map M.
 struct Instance {
     to_object0: vec4<f32>,
     to_object1: vec4<f32>,
@@ -82,6 +89,9 @@ struct Instance {
     object: u32,
     material: u32,
     det_sign: f32,
+    to_world0: vec4<f32>,
+    to_world1: vec4<f32>,
+    to_world2: vec4<f32>,
 }
 
 const SHAPE_SPHERE: u32 = 0u;

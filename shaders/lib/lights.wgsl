@@ -9,17 +9,16 @@ fn emit_no_shadow_rays(i: u32) {
     }
 }
 
-// Irradiance E at p facing the light (before the cosine), the shadow ray's direction
-// (for point and spot lights unnormalised, so t = 1 is the light) and its tmax.
+// Irradiance E at p facing the light (before the cosine) and the direction towards it
+// (for point and spot lights unnormalised: p + dir is the light).
 struct LightSample {
     irradiance: vec3<f32>,
     dir: vec3<f32>,
-    tmax: f32,
 }
 
 fn sample_light(light: Light, p: vec3<f32>) -> LightSample {
     if light.kind == LIGHT_DIRECTIONAL {
-        return LightSample(light.intensity, -light.direction, MAX_F32);
+        return LightSample(light.intensity, -light.direction);
     }
     let to_light = light.position - p;
     var e = light.intensity / dot(to_light, to_light);
@@ -27,26 +26,30 @@ fn sample_light(light: Light, p: vec3<f32>) -> LightSample {
         let cos_axis = dot(-normalize(to_light), light.direction);
         e *= smoothstep(light.cos_outer, light.cos_inner, cos_axis);
     }
-    return LightSample(e, to_light, SHADOW_TMAX);
+    return LightSample(e, to_light);
 }
 
-// n: the unit normal on the viewer's side; d: the unit incoming direction.
+// n: the unit normal on the viewer's side; d: the unit incoming direction. Shadow rays
+// leave by the scene's ray-origin strategy (lib/spawn_*.wgsl): towards a point or spot
+// light, stopping short of it; towards a directional light, to infinity.
 fn shade_lights(i: u32, hit: Hit, m: Material, n: vec3<f32>, d: vec3<f32>, weight: vec3<f32>) {
-        let albedo = textured(m, hit, surface_albedo(m, hit));
-    let origin = offset_origin(hit.point, n);
+    let albedo = textured(m, hit, surface_albedo(m, hit));
+    let p = PointError(hit.point, hit.error);
     for (var l = 0u; l < LIGHT_COUNT; l += 1u) {
         let slot = i * LIGHT_COUNT + l;
         let s = sample_light(lights[l], hit.point);
         let wi = normalize(s.dir);
         let cos_theta = dot(n, wi);
         if cos_theta <= 0.0 || all(s.irradiance == vec3<f32>(0.0)) {
-            shadow_rays[slot] = Ray(origin, 1.0, wi, 0.0); // empty interval: nothing to test
+            shadow_rays[slot] = Ray(hit.point, 1.0, wi, 0.0); // empty interval: nothing to test
             shadow_contrib[slot] = vec4<f32>(0.0);
             continue;
         }
-        // From the offset origin, t = 1 is still the light for point and spot lights.
-        let dir = select(s.dir + (hit.point - origin), s.dir, lights[l].kind == LIGHT_DIRECTIONAL);
-        shadow_rays[slot] = Ray(origin, 0.0, dir, s.tmax);
+        if lights[l].kind == LIGHT_DIRECTIONAL {
+            shadow_rays[slot] = spawn_ray(p, hit.normal, s.dir);
+        } else {
+            shadow_rays[slot] = spawn_ray_to(p, hit.normal, lights[l].position);
+        }
         let brdf = albedo * (1.0 / PI) * cos_theta + phong_specular(m, n, d, wi);
         shadow_contrib[slot] = vec4<f32>(weight * brdf * s.irradiance, 0.0);
     }

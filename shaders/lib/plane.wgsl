@@ -12,10 +12,22 @@ fn plane_all(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     return false;
 }
 
+// The hit point is projected onto the plane: p' = p - (dot(n, p) - offset) n. Its distance
+// from the plane is at most the rounding of the residual (gamma(4) of dot(|n|, |p|) +
+// |offset|), of the move (gamma(2) of |p'| and of |r|), and of |n|^2 = 1 (gamma(3) |r|).
+// The bound adds the rounding of the next test's own residual near q (gamma(4) of
+// dot(|n|, |q|) + |offset|), so that a ray spawned outside it computes the right sign
+// there; as every component's bound it reaches at least as far along n.
 fn plane_finalize(ray: Ray, hit: ptr<function, Hit>) {
     let p = plane_prims[(*hit).prim];
     (*hit).normal = p.normal;
-    (*hit).point = ray.origin + (*hit).t * ray.dir;
+    let raw = ray.origin + (*hit).t * ray.dir;
+    let r = dot(p.normal, raw) - p.offset;
+    let q = raw - r * p.normal;
+    let scale = dot(abs(p.normal), abs(q)) + abs(p.offset);
+    let bound = gamma(6.0) * (scale + dot(abs(p.normal), abs(raw)) + 2.0 * abs(r)) + gamma(4.0) * scale;
+    (*hit).point = q;
+    (*hit).error = vec3<f32>(bound);
     (*hit).object = p.object;
     (*hit).material = p.material;
     (*hit).prim = 0u;

@@ -69,3 +69,35 @@ fn record_hit(hit: ptr<function, Hit>, t: f32, tmin: f32, slot: u32, kind: u32) 
     }
     return false;
 }
+
+// sum_j |m_ij| a_j: the linear part's absolute values applied to a (non-negative) vector.
+fn affine_abs_dir(m: Affine, a: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(dot(abs(m.row0.xyz), a), dot(abs(m.row1.xyz), a), dot(abs(m.row2.xyz), a));
+}
+
+// sum_j |m_ij| a_j + |t_i|, for a = |p|: bounds the magnitudes in the terms of m p.
+fn affine_abs_point(m: Affine, a: vec3<f32>) -> vec3<f32> {
+    return affine_abs_dir(m, a) + abs(vec3<f32>(m.row0.w, m.row1.w, m.row2.w));
+}
+
+// An object-space point with error, moved to world space by to_world = M: the point
+// M q and its error (pbrt-v4 6.8.6): (1 + gamma(3)) |M| err_q from q's own error, and
+// gamma(3) (|M| |q| + |t|) from rounding the product. A ray spawned near p is moved back
+// into object space by to_object = M^-1 (for this shape's or instance's next test),
+// which rounds by up to gamma(3) (|M^-1| |p| + |t'|) there, gamma(4) because M and M^-1
+// are each rounded to f32 from one f64 map: |M| times that joins the world error, so
+// the spawned origin is outside the surface in object space too.
+fn point_error_to_world(to_world: Affine, to_object: Affine, q: PointError) -> PointError {
+    let p = affine_point(to_world, q.p);
+    var err = (1.0 + gamma(3.0)) * affine_abs_dir(to_world, q.err) + gamma(3.0) * affine_abs_point(to_world, abs(q.p));
+    err += affine_abs_dir(to_world, gamma(4.0) * affine_abs_point(to_object, abs(p) + err));
+    return PointError(p, err);
+}
+
+// The point of barycentrics (1 - b1 - b2, b1, b2) and its error, gamma(7) sum |b_i p_i|
+// (pbrt-v4 6.8.5): on the triangle's plane up to that, whatever the barycentrics' own error.
+fn barycentric_point(v0: vec3<f32>, v1: vec3<f32>, v2: vec3<f32>, b1: f32, b2: f32) -> PointError {
+    let b0 = 1.0 - b1 - b2;
+    let p = v0 * b0 + v1 * b1 + v2 * b2;
+    return PointError(p, gamma(7.0) * (abs(v0 * b0) + abs(v1 * b1) + abs(v2 * b2)));
+}

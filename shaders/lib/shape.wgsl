@@ -3,7 +3,10 @@
 // a hit's t is the same in both spaces; normals return by the inverse transpose. The
 // kind modules (unit_sphere, disk, box, cylinder, cone, torus.wgsl) each provide
 //   KIND_intersect(o, d, tmin, tmax, param) -> ShapeHit: the closest hit in (tmin, tmax)
-//   KIND_surface(p, part, param) -> ShapeSurface: normal and (u, v) at object point p
+//   KIND_surface(p, part, param) -> ShapeSurface: at the object point p = o + t d of a
+//     hit, the point re-projected onto the surface with a bound on its error (pbrt-v4
+//     6.8.5: exact for planar faces and caps, gamma(n) of the coordinates where a
+//     curved surface is re-projected), the normal and (u, v)
 // and the host composes shape_leaf / shape_finalize over the kinds present.
 
 // A candidate hit in object space: t, and which part of the shape (a face, a cap);
@@ -13,10 +16,13 @@ struct ShapeHit {
     part: u32,
 }
 
-// Object-space surface data at a hit: the outward normal (any length) and (u, v).
+// Object-space surface data at a hit: the outward normal (any length), (u, v), and the
+// hit point on the surface with its error bound.
 struct ShapeSurface {
     normal: vec3<f32>,
     uv: vec2<f32>,
+    point: vec3<f32>,
+    error: vec3<f32>,
 }
 
 const SHAPE_NO_PART: u32 = 0xffffffffu;
@@ -52,9 +58,14 @@ fn shape_azimuth(x: f32, z: f32) -> f32 {
     return atan2(z, x) * (1.0 / TAU) + 0.5;
 }
 
+// The world-space hit from the object-space surface data: the point and its error by M
+// (lib/ray.wgsl's point_error_to_world), the normal by (M^-1)^T.
 fn shape_finish(s: Shape, ray: Ray, surface: ShapeSurface, hit: ptr<function, Hit>) {
     (*hit).normal = shape_normal_to_world(s, surface.normal);
-    (*hit).point = ray.origin + (*hit).t * ray.dir;
+    let to_object = Affine(s.to_object0, s.to_object1, s.to_object2);
+    let p = point_error_to_world(Affine(s.to_world0, s.to_world1, s.to_world2), to_object, PointError(surface.point, surface.error));
+    (*hit).point = p.p;
+    (*hit).error = p.err;
     (*hit).u = surface.uv.x;
     (*hit).v = surface.uv.y;
     (*hit).object = s.object;

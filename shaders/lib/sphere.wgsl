@@ -33,12 +33,18 @@ fn sphere_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<functio
     return false;
 }
 
+// The hit point is re-projected onto the sphere (pbrt-v4 6.8.5): q = p - c scaled to
+// length r is within gamma(5) |q| of the sphere about c, and c + q adds a rounding of
+// gamma(1) |c + q| (gamma(6) and gamma(2) with the subtraction's rounding folded in).
 fn sphere_finalize(ray: Ray, hit: ptr<function, Hit>) {
     let s = sphere_prims[(*hit).prim];
-    let p = ray.origin + (*hit).t * ray.dir;
-    let n = (p - s.center) / s.radius;
+    let raw = ray.origin + (*hit).t * ray.dir - s.center;
+    let q = raw * (s.radius / length(raw));
+    let p = s.center + q;
+    let n = q / s.radius;
     (*hit).normal = normalize(n);
     (*hit).point = p;
+    (*hit).error = gamma(6.0) * abs(q) + gamma(2.0) * abs(p);
     (*hit).object = s.object;
     (*hit).material = s.material;
     (*hit).prim = 0u;

@@ -159,14 +159,27 @@ fn torus_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, rho: f32) -
     return shape_miss();
 }
 
+// The point is re-projected onto the torus: c = the nearest point of the core circle (p's
+// xz direction, within gamma(3) of itself of the circle), then c + rho (p - c) / |p - c|.
+// Its error: c's, carried through the direction to p (scaled by rho / |p - c|), the
+// direction's own rounding and the sum's, bounded together by gamma(6) of |c|, |q| and
+// (1 + rho) max(1, rho / |p - c|). Off the axis only (a ring torus has no hit there);
+// a point on the axis is left where it is, within 1 + rho of the surface.
 fn torus_surface(p: vec3<f32>, part: u32, rho: f32) -> ShapeSurface {
     // From the nearest point of the core circle to p.
     let radial = length(p.xz);
     var n = vec3<f32>(0.0, select(-1.0, 1.0, p.y >= 0.0), 0.0);
+    var q = p;
+    var err = vec3<f32>(1.0 + rho);
     if radial > 0.0 {
-        let k = 1.0 - 1.0 / radial;
-        n = vec3<f32>(p.x * k, p.y, p.z * k);
+        let c = vec3<f32>(p.x / radial, 0.0, p.z / radial);
+        n = p - c;
+        let tube = length(n);
+        if tube > 0.0 {
+            q = c + n * (rho / tube);
+            err = gamma(6.0) * (abs(c) + abs(q) + vec3<f32>((1.0 + rho) * max(1.0, rho / tube)));
+        }
     }
     let v = atan2(p.y, radial - 1.0) * (1.0 / TAU) + 0.5;
-    return ShapeSurface(n, vec2<f32>(shape_azimuth(p.x, p.z), v));
+    return ShapeSurface(n, vec2<f32>(shape_azimuth(p.x, p.z), v), q, err);
 }

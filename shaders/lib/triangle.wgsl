@@ -6,7 +6,9 @@
 fn tri_finalize(ray: Ray, hit: ptr<function, Hit>) {
     let tri = tri_prims[(*hit).prim];
     (*hit).normal = normalize(cross(tri.v1 - tri.v0, tri.v2 - tri.v0));
-    (*hit).point = tri.v0 * (1.0 - (*hit).u - (*hit).v) + tri.v1 * (*hit).u + tri.v2 * (*hit).v;
+    let p = barycentric_point(tri.v0, tri.v1, tri.v2, (*hit).u, (*hit).v);
+    (*hit).point = p.p;
+    (*hit).error = p.err;
     (*hit).object = tri.object;
     (*hit).material = tri.material;
     (*hit).prim = tri.prim;

@@ -18,7 +18,9 @@ fn unit_sphere_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param
     return shape_nearer(shape_nearer(shape_miss(), t0, 0u, tmin, tmax), t1, 0u, tmin, tmax);
 }
 
+// Re-projected onto the sphere, p / |p| is within gamma(5) of itself of it (pbrt-v4 6.8.5).
 fn unit_sphere_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
-    let n = normalize(p);
-    return ShapeSurface(n, vec2<f32>(shape_azimuth(n.x, n.z), acos(clamp(n.y, -1.0, 1.0)) / PI));
+    let n = p * (1.0 / length(p));
+    let uv = vec2<f32>(shape_azimuth(n.x, n.z), acos(clamp(n.y, -1.0, 1.0)) / PI);
+    return ShapeSurface(n, uv, n, gamma(5.0) * abs(n));
 }
