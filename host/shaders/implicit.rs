@@ -311,7 +311,10 @@ pub fn modules(surfaces: &[ImplicitSurface]) -> Vec<(String, String)> {
             intersect,
             "        case {i}u: {{\n            c = {prefix}_intersect(o, d, tmin, tmax);\n        }}"
         );
-        let _ = writeln!(surface, "        case {i}u: {{\n            g = {prefix}_gradient(p);\n        }}");
+        let _ = writeln!(
+            surface,
+            "        case {i}u: {{\n            g = {prefix}_gradient(p);\n            f = {prefix}_slope(p, p, vec3<f32>(0.0)).xy;\n        }}"
+        );
     }
     let dispatch = format!(
         "const ROOT_MAX_DEPTH: u32 = {ROOT_MAX_DEPTH}u;
@@ -330,10 +333,11 @@ fn implicit_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f
 
 fn implicit_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {{
     var g = vec3<f32>(0.0, 1.0, 0.0);
+    var f = vec2<f32>(0.0);
     switch bitcast<u32>(param) {{
 {surface}        default: {{}}
     }}
-    return implicit_gradient_surface(g);
+    return implicit_gradient_surface(p, g, f);
 }}
 ",
         float(ROOT_T_RESOLUTION),

@@ -264,9 +264,20 @@ fn implicit_clip(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, lo: vec3<f32>
     return vec2<f32>(near, far);
 }
 
-// The surface record at a hit from grad f: the normal points to f > 0 (outwards); (u, v)
-// are the normal's longitude and colatitude, as for blobs.
-fn implicit_gradient_surface(g: vec3<f32>) -> ShapeSurface {
+// The surface record at the object point p of a hit from grad f at p and f([p, p]), the
+// outward-rounded interval of f at p (it holds the exact f(p) whatever the rounding of
+// its evaluation): the normal points to f > 0 (outwards); (u, v) are the normal's
+// longitude and colatitude, as for blobs. The surface lies within |f(p)| / |grad f| of p
+// to first order; twice that, taken on every axis, is p's error bound (as for blobs),
+// at least gamma(3) |p| and, where the gradient vanishes or overflows, 1e-3 of |p| + 1.
+fn implicit_gradient_surface(p: vec3<f32>, g: vec3<f32>, f: vec2<f32>) -> ShapeSurface {
+    let residual = max(abs(f.x), abs(f.y));
+    let slope = length(g);
+    var dist = 1.0e-3 * (max(max(abs(p.x), abs(p.y)), abs(p.z)) + 1.0);
+    if slope > 0.0 && slope < 3.0e38 && residual < 3.0e38 {
+        dist = min(2.0 * residual / slope, dist);
+    }
+    let err = max(vec3<f32>(dist), gamma(3.0) * abs(p));
     // Scaled by its largest component first, so that neither a huge nor a tiny gradient
     // overflows or underflows in normalize; a zero or non-finite one gives +y.
     let m = max(max(abs(g.x), abs(g.y)), abs(g.z));
@@ -275,5 +286,5 @@ fn implicit_gradient_surface(g: vec3<f32>) -> ShapeSurface {
         normal = g / m;
     }
     let u = normalize(normal);
-    return ShapeSurface(normal, vec2<f32>(shape_azimuth(u.x, u.z), acos(clamp(u.y, -1.0, 1.0)) / PI));
+    return ShapeSurface(normal, vec2<f32>(shape_azimuth(u.x, u.z), acos(clamp(u.y, -1.0, 1.0)) / PI), p, err);
 }
