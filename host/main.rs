@@ -64,6 +64,9 @@ struct RenderArgs {
     /// epsilon=VALUE (default: the scene's, else error-bounds).
     #[arg(long, value_name = "error-bounds|epsilon[=VALUE]")]
     ray_origin: Option<raywave::scene::RayOrigin>,
+    /// Arithmetic of the ray-primitive tests: f32 or f64 (default: the scene's, else f32).
+    #[arg(long, value_name = "f32|f64")]
+    precision: Option<raywave::scene::Precision>,
     /// Tone mapping of PNG output (EXR keeps linear radiance).
     #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
     tonemap: raywave::output::ToneMap,
@@ -95,6 +98,9 @@ struct QueryArgs {
     /// How spawned rays avoid their surface (default: the scene's, else error-bounds).
     #[arg(long, value_name = "error-bounds|epsilon[=VALUE]")]
     ray_origin: Option<raywave::scene::RayOrigin>,
+    /// Arithmetic of the ray-primitive tests: f32 or f64 (default: the scene's, else f32).
+    #[arg(long, value_name = "f32|f64")]
+    precision: Option<raywave::scene::Precision>,
     /// Device index or part of its name.
     #[arg(long)]
     device: Option<DeviceChoice>,
@@ -125,6 +131,7 @@ fn run(cli: Cli) -> Result<()> {
 fn query(args: QueryArgs) -> Result<()> {
     let mut scene = raywave::scene::load_scene(&args.scene)?;
     scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
+    scene.settings.precision = args.precision.unwrap_or(scene.settings.precision);
     let rays = raywave::rayfile::read_rays(&args.rays)?;
     let targets = args.spawn.as_deref().map(raywave::rayfile::read_spawn_targets).transpose()?;
     if let Some(t) = &targets {
@@ -197,6 +204,7 @@ fn render(args: RenderArgs) -> Result<()> {
         None => raywave::scene::default_scene(),
     };
     scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
+    scene.settings.precision = args.precision.unwrap_or(scene.settings.precision);
     let mut options = RenderOptions::from_scene(&scene);
     options.spp = args.spp.unwrap_or(options.spp);
     options.seed = args.seed.unwrap_or(options.seed);

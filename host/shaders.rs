@@ -104,6 +104,7 @@ pub struct Features {
     pub implicits: Vec<ImplicitSurface>,  // implicit surfaces (layout::SHAPE_IMPLICIT), by their records' param
     pub lights: u32,                      // count of lights
     pub ray_origin: RayOrigin,            // how spawned rays leave surfaces (lib/spawn_*.wgsl)
+    pub f64: bool,                        // triangle, sphere and plane tests in f64 (`real` = f64)
     pub shading: ShadingFeatures,
 }
 
@@ -300,7 +301,13 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
         .max()
         .unwrap_or(0)
         .max(1);
+    if f.f64 {
+        // A directive: it must come before every declaration.
+        let _ = writeln!(header, "enable wgpu_f64;");
+    }
     let _ = writeln!(header, "// Generated for this scene by host/shaders.rs.");
+    // The arithmetic of the ray-primitive tests (triangle, sphere and plane leaves).
+    let _ = writeln!(header, "alias real = {};", if f.f64 { "f64" } else { "f32" });
     let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;");
     let _ = writeln!(header, "const PI: f32 = 3.14159265358979;");
     let _ = writeln!(header, "const STACK_SIZE: u32 = {stack}u;");
@@ -854,6 +861,7 @@ mod tests {
             implicits: sample_implicits(),
             lights: 3,
             ray_origin: RayOrigin::Epsilon(1e-3),
+            f64: true,
             shading: ShadingFeatures {
                 lit: true,
                 phong: true,
@@ -916,6 +924,14 @@ mod tests {
             all_features(),
             Features { triangles: tri, ..Default::default() },
             Features { triangles: tri, moller_trumbore: true, ..Default::default() },
+            Features {
+                triangles: tri,
+                moller_trumbore: true,
+                spheres: tri,
+                planes: 1,
+                f64: true,
+                ..Default::default()
+            },
             Features {
                 instances: Some(InstanceShape { tlas: BvhShape { root: 0, depth: 5 }, blas_depth: 7 }),
                 ..Default::default()

@@ -37,6 +37,17 @@ pub struct GpuScene {
 
 impl GpuScene {
     pub fn upload(ctx: &Context, data: &SceneData) -> Result<GpuScene> {
+        if data.precision == crate::scene::Precision::F64 {
+            if !ctx.info().shader_float64 {
+                let msg = format!("precision f64 needs shaderFloat64, which device \"{}\" lacks", ctx.info().name);
+                return Err(crate::error::Error::Unsupported(msg));
+            }
+            if data.shapes.is_some() {
+                let msg = "precision f64 covers triangles, meshes, instances, spheres and planes; this scene also \
+                           has analytic shapes, CSG, blobs or implicit surfaces, whose tests are f32 only";
+                return Err(crate::error::Error::Unsupported(msg.to_string()));
+            }
+        }
         // A BVH whose root is a leaf has no nodes; kernels never read the buffer then.
         let nodes = |b: &crate::bvh::FlatBvh, name| Buffer::from_slice(ctx, &b.nodes, name);
         Ok(GpuScene {

@@ -30,6 +30,7 @@ pub struct SceneData {
     pub shading: ShadingFeatures,
     pub moller_trumbore: bool,               // the scene asks for Moller-Trumbore triangles
     pub ray_origin: crate::scene::RayOrigin, // the scene's strategy for spawned rays
+    pub precision: crate::scene::Precision,  // arithmetic of the ray-primitive tests
     pub texels: Vec<[f32; 4]>,               // every texture's texels, one after another
     pub texture_infos: Vec<layout::TextureInfo>,
     pub tri_uvs: Vec<layout::TriangleUv>, // (u, v) of the triangles of meshes that have them
@@ -254,6 +255,7 @@ impl SceneData {
             shading: shading_features(scene),
             moller_trumbore: scene.settings.triangle_test == crate::scene::TriangleTest::MollerTrumbore,
             ray_origin: scene.settings.ray_origin,
+            precision: scene.settings.precision,
             texels: scene.textures.iter().flat_map(|t| t.texels.iter().copied()).collect(),
             texture_infos: scene
                 .textures
@@ -296,6 +298,7 @@ impl SceneData {
                 .map(|i| InstanceShape { tlas: i.tlas.shape(), blas_depth: i.blas_depth }),
             lights: self.lights.len() as u32,
             ray_origin: self.ray_origin,
+            f64: self.precision == crate::scene::Precision::F64,
             shading: self.shading.clone(),
         }
     }

@@ -340,6 +340,38 @@ pub struct RenderSettings {
     pub glass_shadows: GlassShadows,
     pub triangle_test: TriangleTest,
     pub ray_origin: RayOrigin, // how spawned rays avoid the surface they leave
+    pub precision: Precision,  // arithmetic of the ray-primitive tests
+}
+
+/// The floating-point precision of the ray-primitive tests (triangles, spheres, planes):
+/// `f32`, or `f64` on devices with shaderFloat64 (a device without it is an error, never
+/// a silent fallback). Hits, rays and the BVH stay f32 in both. Written `f32` / `f64`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Precision {
+    #[default]
+    F32,
+    F64,
+}
+
+impl std::fmt::Display for Precision {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(match self {
+            Precision::F32 => "f32",
+            Precision::F64 => "f64",
+        })
+    }
+}
+
+impl std::str::FromStr for Precision {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Precision, String> {
+        match s {
+            "f32" => Ok(Precision::F32),
+            "f64" => Ok(Precision::F64),
+            _ => Err(format!("expected f32 or f64, got \"{s}\"")),
+        }
+    }
 }
 
 /// How rays spawned at a hit point (shadow, mirror and glass rays) avoid re-hitting the
@@ -421,6 +453,7 @@ impl Default for RenderSettings {
             glass_shadows: GlassShadows::Opaque,
             triangle_test: TriangleTest::Watertight,
             ray_origin: RayOrigin::ErrorBounds,
+            precision: Precision::F32,
         }
     }
 }

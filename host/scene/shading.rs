@@ -30,6 +30,7 @@ pub(super) struct RenderTable {
     glass_shadows: Option<Spanned<String>>, // "opaque" (default) or "transmit"
     triangle_test: Option<Spanned<String>>, // "watertight" (default) or "moller-trumbore"
     ray_origin: Option<Spanned<RayOriginValue>>, // "error-bounds" (default), "epsilon" or { epsilon = d }
+    precision: Option<Spanned<String>>,     // "f32" (default) or "f64"
 }
 
 /// `ray_origin = "error-bounds"`, `"epsilon"` or `{ epsilon = d }`.
@@ -305,7 +306,12 @@ pub(super) fn render_settings(
             return Err(source.error(e.span(), format!("epsilon must be > 0, got {}", number(e))));
         }
     };
+    let precision = match render.precision.as_ref() {
+        None => defaults.precision,
+        Some(p) => p.get_ref().parse().map_err(|e| source.error(p.span(), format!("precision: {e}")))?,
+    };
     Ok(RenderSettings {
+        precision,
         glass_shadows,
         triangle_test,
         ray_origin,

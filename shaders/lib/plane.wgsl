@@ -1,10 +1,12 @@
 // Infinite planes dot(n, p) = offset, tested one by one (they have no bounding box).
-// A ray parallel to a plane gives t = +-inf or NaN, which no comparison accepts.
+// A ray parallel to a plane gives t = +-inf or NaN, which no comparison accepts. The
+// arithmetic is `real`: f32, or f64 in the f64 precision mode.
 
 fn plane_all(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     for (var i = 0u; i < PLANE_COUNT; i += 1u) {
         let p = plane_prims[i];
-        let t = (p.offset - dot(p.normal, ray.origin)) / dot(p.normal, ray.dir);
+        let n = vec3<real>(p.normal);
+        let t = f32((real(p.offset) - dot(n, vec3<real>(ray.origin))) / dot(n, vec3<real>(ray.dir)));
         if record_hit(hit, t, ray.tmin, i, KIND_PLANE) && any_hit {
             return true;
         }

@@ -1,20 +1,23 @@
 // Spheres: |o + t d - c|^2 = r^2, a quadratic in t. The discriminant is computed as
 // a (r^2 - |l|^2), l the centre-to-closest-approach vector, which keeps its precision
 // for small spheres far away (Haines et al., Ray Tracing Gems ch. 7; pbrt-v4 6.8).
+// The arithmetic is `real`: f32, or f64 in the f64 precision mode.
 
 fn sphere_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
+    let dir = vec3<real>(ray.dir);
+    let a = dot(dir, dir);
     for (var i = first; i < first + count; i += 1u) {
         let s = sphere_prims[i];
-        let oc = ray.origin - s.center;
-        let a = dot(ray.dir, ray.dir);
-        let b = dot(oc, ray.dir); // half the linear coefficient
-        let c = dot(oc, oc) - s.radius * s.radius;
-        let l = oc - (b / a) * ray.dir;
-        let disc = a * (s.radius * s.radius - dot(l, l));
+        let oc = vec3<real>(ray.origin) - vec3<real>(s.center);
+        let r = real(s.radius);
+        let b = dot(oc, dir); // half the linear coefficient
+        let c = dot(oc, oc) - r * r;
+        let l = oc - (b / a) * dir;
+        let disc = a * (r * r - dot(l, l));
         if disc < 0.0 {
             continue;
         }
-        let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
+        let q = -(b + select(real(-1.0), real(1.0), b >= 0.0) * sqrt(disc));
         var t0 = q / a;
         var t1 = select(c / q, t0, q == 0.0);
         if t0 > t1 {
@@ -22,9 +25,9 @@ fn sphere_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<functio
             t0 = t1;
             t1 = tmp;
         }
-        var t = t0;
+        var t = f32(t0);
         if t <= ray.tmin {
-            t = t1;
+            t = f32(t1);
         }
         if record_hit(hit, t, ray.tmin, i, KIND_SPHERE) && any_hit {
             return true;
