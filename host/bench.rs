@@ -16,6 +16,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
+mod precision;
+
 /// Arguments of `raywave bench`.
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
@@ -38,6 +40,9 @@ enum BenchCommand {
     /// Closest-hit throughput per shape kind (one shape of radius about 1 at the origin),
     /// CSG, blobs and implicit surfaces included.
     Shapes(ShapesArgs),
+    /// f32 against f64 ray-primitive tests on the same rays: time, disagreements, and the
+    /// distribution of hit-point differences.
+    Precision(precision::PrecisionArgs),
     /// 1,000 instances of one UV sphere (a two-level BVH): scene bytes, bytes per
     /// instance, BVH build time and closest-hit throughput.
     Instances(InstancesArgs),
@@ -206,6 +211,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Whitted(a) => whitted(a),
         BenchCommand::Instances(a) => instances(a),
         BenchCommand::Shapes(a) => shapes(a),
+        BenchCommand::Precision(a) => precision::precision(a),
     }
 }
 

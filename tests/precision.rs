@@ -9,7 +9,7 @@ use glam::{DVec3, Vec3};
 use raywave::bvh::BvhPreset;
 use raywave::layout::Ray;
 use raywave::query::Tracer;
-use raywave::scene::{Mesh, Plane, Precision, Scene, ShapeKind, Sphere};
+use raywave::scene::{Mesh, Plane, Precision, Scene, ShapeKind, Sphere, TriangleTest};
 
 /// Units in the last place of an f32 at x.
 fn ulp(x: f64) -> f64 {
@@ -74,7 +74,6 @@ fn f64_planes_and_triangles_round_t_once() {
     scene.planes.push(Plane { point: Vec3::new(0.0, -2.0, 0.0), normal, material: 0 });
     let (a, b, c) = (Vec3::new(-50.0, 3.0, -40.0), Vec3::new(60.0, 5.0, -45.0), Vec3::new(0.0, 40.0, -60.0));
     scene.meshes.push(Mesh::new("tri", vec![a, b, c], vec![[0, 1, 2]], 0));
-    scene.settings.triangle_test = raywave::scene::TriangleTest::MollerTrumbore;
     let (a, b, c) = (a.as_dvec3(), b.as_dvec3(), c.as_dvec3());
     let n = normal.as_dvec3();
     let offset = n.dot(DVec3::new(0.0, -2.0, 0.0));
@@ -101,9 +100,12 @@ fn f64_planes_and_triangles_round_t_once() {
             (x, y) => x.or(y),
         }
     };
-    let [f32_err, f64_err] = t_errors(&scene, &rays, reference);
-    eprintln!("plane and triangle: largest t error {f32_err:.1} ulp in f32, {f64_err:.2} ulp in f64");
-    assert!(f64_err <= 1.0, "f64 t within one ulp of the exact root ({f64_err})");
+    for test in [TriangleTest::Watertight, TriangleTest::MollerTrumbore] {
+        scene.settings.triangle_test = test;
+        let [f32_err, f64_err] = t_errors(&scene, &rays, reference);
+        eprintln!("plane and triangle ({test:?}): largest t error {f32_err:.1} ulp in f32, {f64_err:.2} ulp in f64");
+        assert!(f64_err <= 1.0, "{test:?}: f64 t within one ulp of the exact root ({f64_err})");
+    }
 }
 
 #[test]

@@ -6,11 +6,14 @@
 // of an exactly-zero edge function in double precision is not done: an edge ray may then
 // report either triangle, never neither.)
 
-// Tests triangles first..first+count; returns true when any_hit and one was hit.
+// Tests triangles first..first+count; returns true when any_hit and one was hit. The
+// arithmetic is `real`: f32, or f64 in the f64 precision mode.
 fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     // The ray's frame: kz the direction's largest axis, kx, ky the others (swapped when
     // dir[kz] < 0 to keep the winding), and the shear that maps dir to (0, 0, 1 / dir[kz]).
-    let a = abs(ray.dir);
+    let dir = vec3<real>(ray.dir);
+    let origin = vec3<real>(ray.origin);
+    let a = abs(dir);
     var kz = 2u;
     if a.x > a.y && a.x > a.z {
         kz = 0u;
@@ -19,19 +22,19 @@ fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, 
     }
     var kx = (kz + 1u) % 3u;
     var ky = (kx + 1u) % 3u;
-    if ray.dir[kz] < 0.0 {
+    if dir[kz] < 0.0 {
         let k = kx;
         kx = ky;
         ky = k;
     }
-    let sz = 1.0 / ray.dir[kz];
-    let sx = ray.dir[kx] * sz;
-    let sy = ray.dir[ky] * sz;
+    let sz = 1.0 / dir[kz];
+    let sx = dir[kx] * sz;
+    let sy = dir[ky] * sz;
     for (var i = first; i < first + count; i += 1u) {
         let tri = tri_prims[i];
-        let pa = tri.v0 - ray.origin;
-        let pb = tri.v1 - ray.origin;
-        let pc = tri.v2 - ray.origin;
+        let pa = vec3<real>(tri.v0) - origin;
+        let pb = vec3<real>(tri.v1) - origin;
+        let pc = vec3<real>(tri.v2) - origin;
         let ax = pa[kx] - sx * pa[kz];
         let ay = pa[ky] - sy * pa[kz];
         let bx = pb[kx] - sx * pb[kz];
@@ -50,10 +53,10 @@ fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, 
         }
         let t_scaled = (u * pa[kz] + v * pb[kz] + w * pc[kz]) * sz;
         let inv_det = 1.0 / det;
-        let t = t_scaled * inv_det;
+        let t = f32(t_scaled * inv_det);
         if record_hit(hit, t, ray.tmin, i, KIND_TRI) {
-            (*hit).u = v * inv_det;
-            (*hit).v = w * inv_det;
+            (*hit).u = f32(v * inv_det);
+            (*hit).v = f32(w * inv_det);
             if any_hit {
                 return true;
             }
