@@ -405,6 +405,7 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 let blas_test = source(test)
                     .expect("embedded")
                     .replace("tri_leaf", "blas_leaf")
+                    .replace("tri_delta_t", "blas_delta_t")
                     .replace("tri_prims", "blas_prims")
                     .replace("KIND_TRI", "KIND_INST");
                 modules.push((format!("{test}[blas]"), blas_test));
@@ -565,7 +566,7 @@ fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
     for k in present {
         let _ = writeln!(
             intersect,
-            "            case {}: {{\n                c = {}_intersect(o, d, ray.tmin, (*hit).t, s.param);\n            }}",
+            "            case {}: {{\n                c = {}_intersect(o, d, max(ray.tmin, shape_t_floor(o, d)), (*hit).t, s.param);\n            }}",
             k.constant, k.prefix
         );
         let _ = writeln!(

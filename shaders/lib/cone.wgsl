@@ -17,14 +17,22 @@ fn cone_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
     let c = p.x * p.x + p.z * p.z - 0.25 * h * h;
     let disc = b * b - a * c;
     if disc >= 0.0 {
-        let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
+        let root = sqrt(disc);
+        let q = -(b + select(-1.0, 1.0, b >= 0.0) * root);
         let s0 = q / a;
         let s1 = select(c / q, s0, q == 0.0);
+        // The roots' rounding, which grows as they close up (near the apex, or grazing):
+        // q's, from disc's gamma(3) (b^2 + |a c|) through the square root, makes each root
+        // uncertain by |s| times q's relative error, on top of ts's. A root nearer than
+        // that may lie behind the origin (a ray spawned off the body), and is not taken
+        // (the role of pbrt-v4's interval roots, 6.8.4).
+        let dq = gamma(3.0) * (b * b + abs(a * c)) / (2.0 * max(root, 1e-30)) + gamma(4.0) * (abs(b) + root);
+        let rel = dq / max(abs(q), 1e-30) + gamma(4.0);
         if abs(p.y + s0 * d.y) <= 1.0 {
-            best = shape_nearer(best, ts + s0, 0u, tmin, tmax);
+            best = shape_nearer(best, ts + s0, 0u, max(tmin, abs(s0) * rel + gamma(2.0) * abs(ts)), tmax);
         }
         if abs(p.y + s1 * d.y) <= 1.0 {
-            best = shape_nearer(best, ts + s1, 0u, tmin, tmax);
+            best = shape_nearer(best, ts + s1, 0u, max(tmin, abs(s1) * rel + gamma(2.0) * abs(ts)), tmax);
         }
     }
     let t = (-1.0 - o.y) / d.y;

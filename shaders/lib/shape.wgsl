@@ -40,6 +40,19 @@ fn shape_nearer(best: ShapeHit, t: f32, part: u32, tmin: f32, tmax: f32) -> Shap
     return best;
 }
 
+// The nearest t a kind's test may return (as its tmin when the ray's is smaller): the
+// roots' own rounding, gamma(16) of the object-space coordinates in play (|o| and the
+// shapes' extent 2), as a distance along d. A ray spawned just off the surface (lib/
+// spawn_error_bounds.wgsl) is outside it by a few ulps of its world position, which for
+// a shape about as far from the world origin as its own size is as little as the roots'
+// rounding; closer hits than this may lie behind the origin (the role of pbrt-v4's
+// conservative t tests, 6.8.4), and are not taken. CSG trees, whose nodes each have their
+// own object space, are left alone.
+fn shape_t_floor(o: vec3<f32>, d: vec3<f32>) -> f32 {
+    let a = abs(o);
+    return gamma(16.0) * (max(max(a.x, a.y), a.z) + 2.0) / length(d);
+}
+
 fn shape_point_to_object(s: Shape, p: vec3<f32>) -> vec3<f32> {
     return affine_point(Affine(s.to_object0, s.to_object1, s.to_object2), p);
 }

@@ -6,6 +6,25 @@
 // of an exactly-zero edge function in double precision is not done: an edge ray may then
 // report either triangle, never neither.)
 
+// A bound on the rounding error of t (pbrt-v4 6.8.4, "Conservative ray-triangle t"):
+// from the sheared vertices (x, y; z unscaled and scaled by sz), the edge functions and
+// 1 / det. A hit at t below it may lie behind the origin, as for a ray spawned just off
+// this very triangle, so it is not taken. Unlike pbrt-v4's code, the shear's error is
+// |s_x| max |z| with z unscaled (pbrt adds the scaled z), which keeps the bound's units
+// right for directions of any length (an instance's object-space direction is M^-1 d).
+fn tri_delta_t(ax: f32, ay: f32, bx: f32, by: f32, cx: f32, cy: f32, z: vec3<f32>, shear: vec3<f32>, e: vec3<f32>, inv_det: f32) -> f32 {
+    let max_z = max(max(abs(z.x), abs(z.y)), abs(z.z));
+    let max_zt = max_z * abs(shear.z);
+    let delta_z = gamma(3.0) * max_zt;
+    let max_xt = max(max(abs(ax), abs(bx)), abs(cx));
+    let max_yt = max(max(abs(ay), abs(by)), abs(cy));
+    let delta_x = gamma(5.0) * (max_xt + abs(shear.x) * max_z);
+    let delta_y = gamma(5.0) * (max_yt + abs(shear.y) * max_z);
+    let delta_e = 2.0 * (gamma(2.0) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
+    let max_e = max(max(abs(e.x), abs(e.y)), abs(e.z));
+    return 3.0 * (gamma(3.0) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * abs(inv_det);
+}
+
 // Tests triangles first..first+count; returns true when any_hit and one was hit.
 fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     // The ray's frame: kz the direction's largest axis, kx, ky the others (swapped when
@@ -51,6 +70,10 @@ fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, 
         let t_scaled = (u * pa[kz] + v * pb[kz] + w * pc[kz]) * sz;
         let inv_det = 1.0 / det;
         let t = t_scaled * inv_det;
+        let z = vec3<f32>(pa[kz], pb[kz], pc[kz]);
+        if t <= tri_delta_t(ax, ay, bx, by, cx, cy, z, vec3<f32>(sx, sy, sz), vec3<f32>(u, v, w), inv_det) {
+            continue; // not conservatively beyond the origin: at most rounding away from it
+        }
         if record_hit(hit, t, ray.tmin, i, KIND_TRI) {
             (*hit).u = v * inv_det;
             (*hit).v = w * inv_det;
