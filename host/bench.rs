@@ -100,6 +100,10 @@ struct WhittedArgs {
     /// Also report the queue memory of a 1920x1080 render at the deepest depth.
     #[arg(long, default_value_t = true)]
     hd_memory: bool,
+    /// Ray-origin strategies to compare, comma-separated (error-bounds, epsilon[=VALUE]);
+    /// each setting renders with each in turn.
+    #[arg(long, value_delimiter = ',', default_values_t = [crate::scene::RayOrigin::ErrorBounds])]
+    ray_origin: Vec<crate::scene::RayOrigin>,
     #[command(flatten)]
     gpu: DeviceArgs,
 }
@@ -262,39 +266,51 @@ fn shapes(args: &ShapesArgs) -> Result<()> {
 fn whitted(args: &WhittedArgs) -> Result<()> {
     let ctx = args.gpu.context()?;
     let scene = crate::scene::load_scene(&args.scene)?;
-    let mut renderer = crate::render::Renderer::new(&ctx, &scene, args.gpu.bvh)?;
+    let mut renderers = Vec::new();
+    for &origin in &args.ray_origin {
+        let mut scene = scene.clone();
+        scene.settings.ray_origin = origin;
+        renderers.push((origin, crate::render::Renderer::new(&ctx, &scene, args.gpu.bvh)?));
+    }
     println!("{} at {}x{} on {}", args.scene.display(), args.width, args.height, ctx.info().name);
-    println!("| spp | depth | median s | min s | rays | secondary | Mrays/s | queues MiB |");
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("| spp | depth | ray origin | median s | min s | rays | secondary | Mrays/s | queues MiB |");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for &spp in &args.spp {
         for &depth in &args.depths {
             let mut options = crate::render::RenderOptions::from_scene(&scene);
             (options.width, options.height, options.spp, options.max_depth) = (args.width, args.height, spp, depth);
-            renderer.render(&options)?; // warm-up: the driver compiles at the first dispatch
-            let mut times = Vec::new();
-            let mut last = None;
-            for _ in 0..args.reps.max(1) {
-                let (_, stats) = renderer.render(&options)?;
-                times.push(stats.trace.as_secs_f64());
-                last = Some(stats);
+            for (_, renderer) in &mut renderers {
+                renderer.render(&options)?; // warm-up: the driver compiles at the first dispatch
             }
-            let stats = last.expect("at least one rep");
-            let med = median(&times);
-            println!(
-                "| {spp} | {depth} | {med:.3} | {:.3} | {} | {} | {:.2} | {:.1} |",
-                times.iter().cloned().fold(f64::INFINITY, f64::min),
-                stats.rays,
-                stats.secondary_rays,
-                stats.rays as f64 / med / 1e6,
-                stats.working_bytes as f64 / 1048576.0
-            );
+            // Strategies alternate within each repetition, so load changes hit them alike.
+            let mut times = vec![Vec::new(); renderers.len()];
+            let mut last = vec![None; renderers.len()];
+            for _ in 0..args.reps.max(1) {
+                for (k, (_, renderer)) in renderers.iter_mut().enumerate() {
+                    let (_, stats) = renderer.render(&options)?;
+                    times[k].push(stats.trace.as_secs_f64());
+                    last[k] = Some(stats);
+                }
+            }
+            for (k, (origin, _)) in renderers.iter().enumerate() {
+                let stats = last[k].expect("at least one rep");
+                let med = median(&times[k]);
+                println!(
+                    "| {spp} | {depth} | {origin} | {med:.3} | {:.3} | {} | {} | {:.2} | {:.1} |",
+                    times[k].iter().cloned().fold(f64::INFINITY, f64::min),
+                    stats.rays,
+                    stats.secondary_rays,
+                    stats.rays as f64 / med / 1e6,
+                    stats.working_bytes as f64 / 1048576.0
+                );
+            }
         }
     }
     if args.hd_memory {
         let depth = args.depths.iter().copied().max().unwrap_or(10);
         let mut options = crate::render::RenderOptions::from_scene(&scene);
         (options.width, options.height, options.spp, options.max_depth) = (1920, 1080, 1, depth);
-        let (_, stats) = renderer.render(&options)?;
+        let (_, stats) = renderers[0].1.render(&options)?;
         println!(
             "1920x1080, depth {depth}, 1 spp: queues {:.1} MiB (deepest level reached {}), trace {:.3} s",
             stats.working_bytes as f64 / 1048576.0,
