@@ -308,6 +308,8 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     let _ = writeln!(header, "// Generated for this scene by host/shaders.rs.");
     // The arithmetic of the ray-primitive tests (triangle, sphere and plane leaves).
     let _ = writeln!(header, "alias real = {};", if f.f64 { "f64" } else { "f32" });
+    // Its unit roundoff (2^-24 or 2^-53), for gamma(n) bounds in real arithmetic.
+    let _ = writeln!(header, "const REAL_EPSILON: real = {};", if f.f64 { "1.1102230246251565e-16" } else { "5.9604645e-8" });
     let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;");
     let _ = writeln!(header, "const PI: f32 = 3.14159265358979;");
     let _ = writeln!(header, "const STACK_SIZE: u32 = {stack}u;");
@@ -423,6 +425,7 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                 let blas_test = source(test)
                     .expect("embedded")
                     .replace("tri_leaf", "blas_leaf")
+                    .replace("tri_delta_t", "blas_delta_t")
                     .replace("tri_prims", "blas_prims")
                     .replace("KIND_TRI", "KIND_INST");
                 modules.push((format!("{test}[blas]"), blas_test));
@@ -584,7 +587,7 @@ fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
     for k in present {
         let _ = writeln!(
             intersect,
-            "            case {}: {{\n                c = {}_intersect(o, d, ray.tmin, (*hit).t, s.param);\n            }}",
+            "            case {}: {{\n                c = {}_intersect(o, d, max(ray.tmin, shape_t_floor(o, d)), (*hit).t, s.param);\n            }}",
             k.constant, k.prefix
         );
         let _ = writeln!(

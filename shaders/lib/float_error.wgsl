@@ -15,6 +15,13 @@ fn gamma(n: f32) -> f32 {
     return e / (1.0 - e);
 }
 
+// gamma(n) in the ray-primitive tests' arithmetic (`real`: f32, or f64 in the f64
+// precision mode), of that type's own unit roundoff.
+fn real_gamma(n: real) -> real {
+    let e = n * REAL_EPSILON;
+    return e / (1.0 - e);
+}
+
 fn f32_infinity() -> f32 {
     return bitcast<f32>(0x7f800000u);
 }
