@@ -41,6 +41,8 @@ enum BenchCommand {
     /// 1,000 instances of one UV sphere (a two-level BVH): scene bytes, bytes per
     /// instance, BVH build time and closest-hit throughput.
     Instances(InstancesArgs),
+    /// `raywave tradeoff` over every scene of a folder (scenes/ by default), with a summary.
+    Tradeoff(crate::tradeoff::FolderArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -206,6 +208,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Whitted(a) => whitted(a),
         BenchCommand::Instances(a) => instances(a),
         BenchCommand::Shapes(a) => shapes(a),
+        BenchCommand::Tradeoff(a) => crate::tradeoff::bench(a),
     }
 }
 

@@ -26,6 +26,8 @@ enum Command {
     Devices,
     /// Measure ray throughput, BVH build, memory and cold start (see docs/benchmarks.md).
     Bench(raywave::bench::BenchArgs),
+    /// Sweep the speed-for-accuracy knobs against a converged reference: CSV, table, plot.
+    Tradeoff(raywave::tradeoff::TradeoffArgs),
 }
 
 #[derive(clap::Args)]
@@ -125,6 +127,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Query(args) => query(args),
         Command::Render(args) => render(args),
         Command::Bench(args) => raywave::bench::run(&args),
+        Command::Tradeoff(args) => raywave::tradeoff::run(&args),
     }
 }
 
