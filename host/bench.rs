@@ -43,6 +43,9 @@ enum BenchCommand {
     Instances(InstancesArgs),
     /// `raywave tradeoff` over every scene of a folder (scenes/ by default), with a summary.
     Tradeoff(crate::tradeoff::FolderArgs),
+    /// Composed pipelines against everything-enabled ones: SPIR-V size, compile and trace
+    /// time; scene bytes per primitive kind.
+    Composition(crate::specialisation::CompositionArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -209,6 +212,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Instances(a) => instances(a),
         BenchCommand::Shapes(a) => shapes(a),
         BenchCommand::Tradeoff(a) => crate::tradeoff::bench(a),
+        BenchCommand::Composition(a) => crate::specialisation::run(a),
     }
 }
 

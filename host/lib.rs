@@ -15,6 +15,7 @@ pub mod rayfile;
 pub mod render;
 pub mod scene;
 pub mod shaders;
+pub mod specialisation;
 pub mod tradeoff;
 
 pub use error::{Error, Result};

@@ -1,9 +1,11 @@
 //! The render step: scene arrays uploaded once ([`GpuScene`]), kernels composed for the
 //! scene ([`StageKernels`]), and the wavefront loop ([`Renderer`]).
 
+mod everything;
 mod prepare;
 mod wavefront;
 
+pub use everything::everything_enabled;
 pub use prepare::{camera_params, SceneData};
 pub use wavefront::{RenderOptions, RenderStats, Renderer};
 

@@ -105,9 +105,14 @@ fn tile_pixels(ctx: &Context, pixels: u32, lights: u32, levels: u32) -> u32 {
 
 impl Renderer {
     pub fn new(ctx: &Context, scene: &Scene, preset: BvhPreset) -> Result<Renderer> {
-        let data = SceneData::new(scene, preset);
+        Renderer::from_data(ctx, scene, &SceneData::new(scene, preset))
+    }
+
+    /// A renderer of prepared scene arrays (`scene` gives the camera), e.g. the
+    /// everything-enabled variant of `render::everything_enabled`.
+    pub fn from_data(ctx: &Context, scene: &Scene, data: &SceneData) -> Result<Renderer> {
         let upload_start = Instant::now();
-        let gpu = GpuScene::upload(ctx, &data)?;
+        let gpu = GpuScene::upload(ctx, data)?;
         let upload = upload_start.elapsed();
         let f = gpu.features.clone();
         let mut compile = CompileStats::default();
