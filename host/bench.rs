@@ -1052,6 +1052,19 @@ impl Drop for TempDir {
 /// the PNG written. `cache` becomes XDG_CACHE_HOME (raywave's SPIR-V cache) and holds
 /// Mesa's shader cache; `no_cache` sets RAYWAVE_NO_CACHE=1.
 fn timed_render(exe: &Path, png: &Path, cache: &Path, no_cache: bool, device: Option<&str>) -> Result<f64> {
+    timed_render_with(exe, png, cache, no_cache, false, device)
+}
+
+/// `timed_render`, with Mesa's on-disk shader cache turned off when `mesa_off`
+/// (MESA_SHADER_CACHE_DISABLE=true): what raywave's own caches save alone.
+fn timed_render_with(
+    exe: &Path,
+    png: &Path,
+    cache: &Path,
+    no_cache: bool,
+    mesa_off: bool,
+    device: Option<&str>,
+) -> Result<f64> {
     if png.exists() {
         std::fs::remove_file(png).with_context(|| format!("removing {}", png.display()))?;
     }
@@ -1066,6 +1079,11 @@ fn timed_render(exe: &Path, png: &Path, cache: &Path, no_cache: bool, device: Op
         cmd.env("RAYWAVE_NO_CACHE", "1");
     } else {
         cmd.env_remove("RAYWAVE_NO_CACHE");
+    }
+    if mesa_off {
+        cmd.env("MESA_SHADER_CACHE_DISABLE", "true");
+    } else {
+        cmd.env_remove("MESA_SHADER_CACHE_DISABLE");
     }
     let start = Instant::now();
     let output = cmd.output().with_context(|| format!("running {}", exe.display()))?;
@@ -1096,6 +1114,19 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
     for _ in 0..args.runs {
         warm.push(timed_render(&exe, &png, &warm_cache, false, device)?);
     }
+    // raywave's caches (SPIR-V and Vulkan pipeline cache) warm, Mesa's shader cache off:
+    // what raywave's own caches save; and both off for comparison.
+    let own_cache = tmp.0.join("own");
+    timed_render_with(&exe, &png, &own_cache, false, true, device)?;
+    let mut own = Vec::new();
+    let mut none = Vec::new();
+    for i in 0..args.runs {
+        own.push(timed_render_with(&exe, &png, &own_cache, false, true, device)?);
+        none.push(timed_render_with(&exe, &png, &tmp.0.join(format!("none-{i}")), true, true, device)?);
+    }
+    let pipeline_cache_bytes: u64 = std::fs::read_dir(own_cache.join("raywave").join("pipelines"))
+        .map(|d| d.filter_map(|e| e.ok()?.metadata().ok()).map(|m| m.len()).sum())
+        .unwrap_or(0);
     println!(
         "Cold start: `raywave render -o X.png --width 640 --height 480 --spp 1` (default scene), {} runs each",
         args.runs
@@ -1107,8 +1138,12 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
         &[
             row("cold (RAYWAVE_NO_CACHE=1, empty Mesa cache)", &cold),
             row("warm (SPIR-V and Mesa caches filled)", &warm),
+            row("raywave's caches filled, Mesa's off (MESA_SHADER_CACHE_DISABLE=true)", &own),
+            row("no cache at all (RAYWAVE_NO_CACHE=1, Mesa's off)", &none),
         ],
     );
+    println!();
+    println!("pipeline cache file(s) after the runs: {pipeline_cache_bytes} bytes");
     Ok(())
 }
 

@@ -75,6 +75,10 @@ struct RenderArgs {
     /// No progress bar or summary.
     #[arg(short, long)]
     quiet: bool,
+    /// Neither read nor write the SPIR-V and pipeline caches in ~/.cache/raywave (as
+    /// RAYWAVE_NO_CACHE=1 does).
+    #[arg(long)]
+    no_cache: bool,
 }
 
 #[derive(clap::Args)]
@@ -161,6 +165,18 @@ fn query(args: QueryArgs) -> Result<()> {
     Ok(())
 }
 
+/// Create pipelines through the on-disk pipeline cache (unless caches are off); says
+/// what it found, for the summary. A corrupt or foreign file is ignored (and replaced).
+fn open_pipeline_cache(ctx: &Context) -> Result<String> {
+    use raywave::gpu::PipelineCacheLoad;
+    let Some(dir) = raywave::shaders::pipeline_cache_dir() else { return Ok("no pipeline cache".into()) };
+    Ok(match ctx.use_pipeline_cache(&dir)? {
+        PipelineCacheLoad::Loaded(bytes) => format!("pipeline cache {bytes} B"),
+        PipelineCacheLoad::Missing | PipelineCacheLoad::AlreadyOpen => "pipeline cache empty".into(),
+        PipelineCacheLoad::Rejected(why) => format!("pipeline cache file ignored: {why}"),
+    })
+}
+
 fn devices() -> Result<()> {
     for d in raywave::gpu::list_devices()? {
         println!(
@@ -222,8 +238,12 @@ fn render(args: RenderArgs) -> Result<()> {
     if options.spp == 0 || options.width == 0 || options.height == 0 {
         bail!("--spp, --width and --height must be at least 1");
     }
+    if args.no_cache {
+        raywave::shaders::disable_disk_caches();
+    }
     let ctx = Context::new(&ContextOptions { device: args.device.clone().unwrap_or_default(), validation: None })
         .context("starting Vulkan")?;
+    let pipeline_cache = open_pipeline_cache(&ctx)?;
     let mut renderer = Renderer::new(&ctx, &scene, options.preset)?;
     let bar = indicatif::ProgressBar::new(u64::from(options.spp));
     bar.set_style(
@@ -250,11 +270,12 @@ fn render(args: RenderArgs) -> Result<()> {
             info.name
         );
         println!(
-            "  BVH build {} | shader compile {} ({} cached) + pipelines {} | trace {} | {} rays ({} secondary, depth {}), {:.2} Mrays/s",
+            "  BVH build {} | shader compile {} ({} cached) + pipelines {} ({}) | trace {} | {} rays ({} secondary, depth {}), {:.2} Mrays/s",
             ms(stats.bvh_build),
             ms(stats.compile.compose_and_translate),
             stats.compile.cache_hits,
             ms(stats.compile.pipeline_create),
+            pipeline_cache,
             ms(stats.trace),
             stats.rays,
             stats.secondary_rays,

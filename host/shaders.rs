@@ -791,16 +791,34 @@ fn fnv1a(parts: &[&[u8]]) -> u64 {
     h
 }
 
+/// Set by `disable_disk_caches` (the command line's `--no-cache`).
+static DISK_CACHES_OFF: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Turn off the on-disk SPIR-V and pipeline caches for the rest of the process, as
+/// `RAYWAVE_NO_CACHE=1` does.
+pub fn disable_disk_caches() {
+    DISK_CACHES_OFF.store(true, std::sync::atomic::Ordering::Relaxed);
+}
+
 /// Where compiled SPIR-V is kept between runs: `$XDG_CACHE_HOME/raywave/spirv` or
-/// `~/.cache/raywave/spirv`; `None` when `RAYWAVE_NO_CACHE=1` or no home is known.
+/// `~/.cache/raywave/spirv`; `None` when `RAYWAVE_NO_CACHE=1`, after
+/// `disable_disk_caches`, or when no home is known.
 pub fn cache_dir() -> Option<PathBuf> {
-    if std::env::var("RAYWAVE_NO_CACHE").is_ok_and(|v| v == "1") {
+    if std::env::var("RAYWAVE_NO_CACHE").is_ok_and(|v| v == "1")
+        || DISK_CACHES_OFF.load(std::sync::atomic::Ordering::Relaxed)
+    {
         return None;
     }
     let base = std::env::var_os("XDG_CACHE_HOME")
         .map(PathBuf::from)
         .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))?;
     Some(base.join("raywave").join("spirv"))
+}
+
+/// Where the Vulkan pipeline cache is kept (`gpu::Context::use_pipeline_cache`): beside
+/// the SPIR-V cache, `.../raywave/pipelines`; `None` when the SPIR-V cache is off.
+pub fn pipeline_cache_dir() -> Option<PathBuf> {
+    cache_dir().and_then(|d| d.parent().map(|p| p.join("pipelines")))
 }
 
 /// Whether the last `compile_cached` found its SPIR-V in a cache.

@@ -135,3 +135,19 @@ fn query_spawns_rays_that_read_back_and_leave_the_surface() {
     assert!(String::from_utf8_lossy(&r.stderr).contains("expected error-bounds, epsilon or epsilon=VALUE"));
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+#[test]
+fn render_keeps_spirv_and_pipeline_caches_unless_no_cache() {
+    let dir = temp_dir("caches");
+    for (flag, kept) in [(None, true), (Some("--no-cache"), false)] {
+        let cache = dir.join(if kept { "kept" } else { "none" });
+        let mut cmd = raywave();
+        cmd.args(["render", "--width", "16", "--height", "12", "--quiet", "-o"]).arg(dir.join("out.png"));
+        cmd.args(flag).env("XDG_CACHE_HOME", &cache).env_remove("RAYWAVE_NO_CACHE");
+        let r = cmd.output().unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let files = |sub: &str| std::fs::read_dir(cache.join("raywave").join(sub)).map_or(0, |d| d.count());
+        assert_eq!((files("spirv") > 0, files("pipelines") == 1), (kept, kept), "{flag:?}");
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}

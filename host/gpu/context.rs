@@ -66,6 +66,9 @@ pub struct DeviceInfo {
     pub max_compute_workgroup_count: [u32; 3],
     pub timestamp_period_ns: f32,
     pub shader_float64: bool,
+    pub vendor_id: u32,
+    pub device_id: u32,
+    pub pipeline_cache_uuid: [u8; 16], // which pipeline cache data the driver accepts
     /// Devices below Vulkan 1.3 or without a compute queue are listed but not usable.
     pub usable: bool,
 }
@@ -107,6 +110,7 @@ pub(super) struct Inner {
     pub queue_family: u32,
     pub allocator: ManuallyDrop<Mutex<Allocator>>,
     pub info: DeviceInfo,
+    pub pipeline_cache: Mutex<Option<super::pipeline_cache::PipelineCacheFile>>, // see Context::use_pipeline_cache
 }
 
 impl Drop for Inner {
@@ -115,6 +119,7 @@ impl Drop for Inner {
         // alive now; wait for the queue, then destroy in reverse order of creation.
         unsafe {
             let _ = self.device.device_wait_idle();
+            self.close_pipeline_cache();
             ManuallyDrop::drop(&mut self.allocator);
             self.device.destroy_device(None);
             if let Some((loader, messenger)) = self.debug.take() {
@@ -214,6 +219,9 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             max_compute_workgroup_count: props.limits.max_compute_work_group_count,
             timestamp_period_ns: props.limits.timestamp_period,
             shader_float64: features.shader_float64 == vk::TRUE,
+            vendor_id: props.vendor_id,
+            device_id: props.device_id,
+            pipeline_cache_uuid: props.pipeline_cache_uuid,
             usable: has_compute && props.api_version >= vk::API_VERSION_1_3,
         }
     }
@@ -370,6 +378,7 @@ impl Context {
                     queue_family,
                     allocator: ManuallyDrop::new(Mutex::new(allocator)),
                     info,
+                    pipeline_cache: Mutex::new(None),
                 }),
             })
         }

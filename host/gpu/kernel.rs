@@ -93,7 +93,7 @@ impl Kernel {
                 .name(&entry_c);
             let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layout)];
             let start = Instant::now();
-            let result = d.create_compute_pipelines(vk::PipelineCache::null(), &info, None);
+            let result = d.create_compute_pipelines(ctx.inner.pipeline_cache_handle(), &info, None);
             let create_time = start.elapsed();
             d.destroy_shader_module(module, None);
             let pipeline = match result {

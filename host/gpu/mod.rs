@@ -4,11 +4,13 @@
 mod buffer;
 mod context;
 mod kernel;
+mod pipeline_cache;
 
 pub use buffer::{Buffer, BufferLocation, RawBuffer};
 use context::Inner;
 pub use context::{list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo};
 pub use kernel::{Bind, Kernel, Recording, MAX_GROUPS_X};
+pub use pipeline_cache::PipelineCacheLoad;
 
 use crate::error::Error;
 use ash::vk;
