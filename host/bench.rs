@@ -46,6 +46,9 @@ enum BenchCommand {
     /// Composed pipelines against everything-enabled ones: SPIR-V size, compile and trace
     /// time; scene bytes per primitive kind.
     Composition(crate::specialisation::CompositionArgs),
+    /// BVH build, GPU memory and time per ray against triangle count (10^3..10^7), and
+    /// time per pixel against image size; tables, CSV and a log-log plot.
+    Scaling(crate::scaling::ScalingArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -186,7 +189,7 @@ struct ColdStartArgs {
 
 /// Which rays a set holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum RaySet {
+pub(crate) enum RaySet {
     /// A pinhole camera's pixel-centre rays, in row order, most of them hitting the sphere.
     Coherent,
     /// Random origins on a sphere around the mesh aimed at random points of its bounds.
@@ -213,6 +216,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Shapes(a) => shapes(a),
         BenchCommand::Tradeoff(a) => crate::tradeoff::bench(a),
         BenchCommand::Composition(a) => crate::specialisation::run(a),
+        BenchCommand::Scaling(a) => crate::scaling::run(a),
     }
 }
 
@@ -409,7 +413,7 @@ const CAMERA_HALF_TAN: f32 = 0.3;
 /// A UV sphere of radius `SPHERE_RADIUS` at the origin with about `triangles` triangles:
 /// `stacks` bands of latitude and `slices` of longitude, one vertex at each pole; closed,
 /// counter-clockwise seen from outside. Has `2 slices (stacks - 1)` triangles.
-fn uv_sphere(triangles: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+pub(crate) fn uv_sphere(triangles: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
     let stacks = ((triangles as f64 / 4.0).sqrt().round() as usize).max(2);
     let slices = ((triangles as f64 / (2.0 * (stacks - 1) as f64)).round() as usize).max(3);
     let mut positions = vec![Vec3::Y * SPHERE_RADIUS];
@@ -442,7 +446,7 @@ fn uv_sphere(triangles: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
 }
 
 /// A scene holding one mesh and nothing else (no lights): what the tracer needs.
-fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
+pub(crate) fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
     Scene {
         camera: Camera {
             eye: Vec3::Z * VIEW_DISTANCE,
@@ -496,7 +500,7 @@ impl SplitMix64 {
 }
 
 /// `side * side` rays, unit directions, t in [0, inf).
-fn make_rays(set: RaySet, side: usize, seed: u64) -> Vec<Ray> {
+pub(crate) fn make_rays(set: RaySet, side: usize, seed: u64) -> Vec<Ray> {
     let ray = |origin: Vec3, dir: Vec3| Ray {
         origin: origin.to_array(),
         tmin: 0.0,
@@ -546,7 +550,7 @@ fn count_label(n: usize) -> String {
 // ---------------------------------------------------------------------------------------
 // Statistics and output
 
-fn median(values: &[f64]) -> f64 {
+pub(crate) fn median(values: &[f64]) -> f64 {
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
     match v.len() {
@@ -830,7 +834,7 @@ fn rays(args: &RaysArgs) -> Result<()> {
 // ---------------------------------------------------------------------------------------
 // bench build
 
-fn triangle_boxes(scene: &Scene) -> Vec<([f32; 3], [f32; 3])> {
+pub(crate) fn triangle_boxes(scene: &Scene) -> Vec<([f32; 3], [f32; 3])> {
     let mesh = &scene.meshes[0];
     mesh.indices
         .iter()

@@ -13,6 +13,7 @@ pub mod output;
 pub mod query;
 pub mod rayfile;
 pub mod render;
+pub mod scaling;
 pub mod scene;
 pub mod shaders;
 pub mod specialisation;

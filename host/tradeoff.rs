@@ -222,7 +222,8 @@ pub struct TradeoffArgs {
     /// Override the reference's value of a knob, e.g. `--reference spp=1024`; repeatable.
     #[arg(long = "reference", value_name = "NAME=VALUE")]
     pub references: Vec<String>,
-    /// Timed renders per setting (the median is reported).
+    /// Timed renders per setting (the median is reported); the reference and its noise
+    /// floor are rendered once.
     #[arg(long, default_value_t = 1)]
     pub reps: usize,
     /// Device index or part of its name (see `raywave devices`).
@@ -418,7 +419,9 @@ pub fn measure(
             let s = &plan[i];
             let mut times = Vec::new();
             let mut last = None;
-            for _ in 0..reps.max(1) {
+            // The reference and its noise floor, by far the longest renders, once each.
+            let reps = if matches!(s.kind, "reference" | "noise floor") { 1 } else { reps.max(1) };
+            for _ in 0..reps {
                 let start = Instant::now();
                 let (image, stats) = renderer.render(&s.options)?;
                 times.push(start.elapsed().as_secs_f64() * 1e3);
@@ -589,7 +592,16 @@ pub fn plot(rows: &[Measurement], title: &str) -> Result<Vec<u8>> {
             let (px, py) = chart.backend_coord(&(x, y));
             let (tw, th) = font.box_size(&m.setting.label).map_err(|e| err(&e))?;
             let (tw, th) = (tw as i32, th as i32);
-            let candidates = [(7, -th - 2), (7, 4), (-tw - 7, -th - 2), (-tw - 7, 4)];
+            let candidates = [
+                (7, -th - 2),
+                (7, 4),
+                (-tw - 7, -th - 2),
+                (-tw - 7, 4),
+                (7, -2 * th - 4),
+                (7, th + 6),
+                (-tw / 2, -2 * th - 4),
+                (-tw / 2, th + 6),
+            ];
             let overlaps = |&(dx, dy): &(i32, i32)| {
                 let r = (px + dx, py + dy, px + dx + tw, py + dy + th);
                 placed.iter().any(|q| r.0 < q.2 && q.0 < r.2 && r.1 < q.3 && q.1 < r.3)
@@ -626,7 +638,7 @@ pub fn plot(rows: &[Measurement], title: &str) -> Result<Vec<u8>> {
 
 /// plotters draws text through ab_glyph with the fonts registered here: DejaVu Sans,
 /// embedded in the binary, so no system font is needed.
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, dejavu::sans::regular())
