@@ -193,6 +193,20 @@ pub fn run(args: &ScalingArgs) -> Result<()> {
     Ok(())
 }
 
+/// A tick label: two significant digits, with k and M for large values.
+fn significant(v: f64) -> String {
+    let digits = |x: f64| {
+        let p = 10f64.powf(x.abs().log10().floor() - 1.0);
+        (x / p).round() * p
+    };
+    match v {
+        v if v >= 1e6 => format!("{}M", digits(v / 1e6)),
+        v if v >= 1e3 => format!("{}k", digits(v / 1e3)),
+        v if v >= 1.0 => format!("{}", digits(v)),
+        v => format!("{:.2}", digits(v)),
+    }
+}
+
 type Series = (&'static str, plotters::style::RGBColor, Vec<(f64, f64)>);
 
 /// Four log-log panels: BVH build, scene bytes and time per ray against triangles, and
@@ -248,31 +262,40 @@ fn plot(meshes: &[MeshRow], images: &[ImageRow], scene: &std::path::Path) -> Res
         let title = format!("raywave scaling: UV spheres; {}", scene.display());
         let root = root.titled(&title, ("sans-serif", 22)).map_err(|e| err(&e))?;
         for (area, (title, xdesc, ydesc, series)) in root.split_evenly((2, 2)).iter().zip(panels) {
+            // Log-log as log10 of both on linear axes, labelled with the values themselves:
+            // plotters' log axes label only whole decades, too few over one or two.
+            let log = |(x, y): (f64, f64)| (x.log10(), y.log10());
             let points: Vec<(f64, f64)> =
-                series.iter().flat_map(|s| s.2.iter().copied()).filter(|p| p.1 > 0.0).collect();
+                series.iter().flat_map(|s| s.2.iter().copied()).filter(|p| p.0 > 0.0 && p.1 > 0.0).map(log).collect();
             if points.is_empty() {
                 continue;
             }
-            let (xlo, xhi) = points.iter().fold((f64::INFINITY, 0f64), |(a, b), p| (a.min(p.0), b.max(p.0)));
-            let (ylo, yhi) = points.iter().fold((f64::INFINITY, 0f64), |(a, b), p| (a.min(p.1), b.max(p.1)));
+            let (xlo, xhi) =
+                points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
+            let (ylo, yhi) =
+                points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+            let (xpad, ypad) = (((xhi - xlo) * 0.08).max(0.1), ((yhi - ylo) * 0.1).max(0.1));
             let mut chart = ChartBuilder::on(area)
                 .caption(title, ("sans-serif", 18))
                 .margin(15)
                 .x_label_area_size(45)
                 .y_label_area_size(65)
-                .build_cartesian_2d((xlo / 1.5..xhi * 1.5).log_scale(), (ylo / 1.5..yhi * 1.5).log_scale())
+                .build_cartesian_2d(xlo - xpad..xhi + xpad, ylo - ypad..yhi + ypad)
                 .map_err(|e| err(&e))?;
             chart
                 .configure_mesh()
-                .x_desc(xdesc)
-                .y_desc(ydesc)
-                .x_label_formatter(&|v| format!("{v:.0e}"))
-                .y_label_formatter(&|v| if *v >= 1.0 { format!("{v:.0}") } else { format!("{v:.1e}") })
+                .x_desc(format!("{xdesc} (log scale)"))
+                .y_desc(format!("{ydesc} (log scale)"))
+                .x_labels(8)
+                .y_labels(10)
+                .x_label_formatter(&|v| significant(10f64.powf(*v)))
+                .y_label_formatter(&|v| significant(10f64.powf(*v)))
                 .label_style(("sans-serif", 13))
                 .axis_desc_style(("sans-serif", 15))
                 .draw()
                 .map_err(|e| err(&e))?;
             for (name, color, data) in series {
+                let data: Vec<(f64, f64)> = data.into_iter().filter(|p| p.0 > 0.0 && p.1 > 0.0).map(log).collect();
                 chart
                     .draw_series(LineSeries::new(data.clone(), color.stroke_width(2)))
                     .map_err(|e| err(&e))?
