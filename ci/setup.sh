@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Install what raywave needs on Debian 12 (or a later Debian/Ubuntu): the Vulkan loader,
 # Mesa's lavapipe (software Vulkan on the CPU), the Khronos validation layer, and a C++
-# compiler for the nv-flip test dependency. On Debian 12 lavapipe comes from
-# bookworm-backports (Mesa 25: Vulkan 1.4, faster BVH traversal than the default 22.3.6).
+# compiler for nv-flip (FLIP: `raywave tradeoff` and the golden tests). On Debian 12
+# lavapipe comes from bookworm-backports (Mesa 25: Vulkan 1.4, faster BVH traversal than
+# the default 22.3.6).
 # Idempotent; run as root (or with sudo available).
 set -euo pipefail
 SUDO=""
