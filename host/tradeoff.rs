@@ -65,10 +65,10 @@ fn spawns_rays(scene: &Scene) -> bool {
     scene.materials.iter().any(|m| m.mirror != glam::Vec3::ZERO || m.glass.is_some())
 }
 
-/// The knobs, most accurate value first as the reference. A new knob (the ray-origin
-/// strategy `epsilon` / `error-bounds` and f32 / f64 precision, once `RenderSettings`
-/// carries them) is one more entry here: the reference takes the robust value, and
-/// `apply` sets the field on `Setting::scene`; the renderer key and the CSV follow.
+/// The knobs, most accurate value first as the reference. A new knob is one more entry
+/// here: the reference takes the robust value, and `apply` sets the field (on
+/// `Setting::options` for a per-render option, on `Setting::scene` for a setting that
+/// changes the shaders or the BVH); the renderer key, the CSV and the labels follow.
 pub const KNOBS: &[Knob] = &[
     Knob {
         name: "spp",
@@ -166,7 +166,35 @@ pub const KNOBS: &[Knob] = &[
         },
         current: |s| s.options.tile_pixels.to_string(),
     },
-    // Ray origins ("epsilon" values / "error-bounds") and precision ("f32" / "f64") go here.
+    Knob {
+        // How spawned rays leave a surface: error bounds (robust) or a fixed epsilon.
+        name: "ray_origin",
+        reference: "error-bounds",
+        quick_reference: "error-bounds",
+        sweep: &["epsilon=1e-4", "epsilon=1e-3", "epsilon=1e-2"],
+        quick: &["epsilon=1e-3"],
+        applies: |_| true,
+        apply: |s, v| {
+            s.scene.ray_origin = v.parse().map_err(|e| format!("ray_origin: {e}"))?;
+            Ok(())
+        },
+        current: |s| s.scene.ray_origin.to_string(),
+    },
+    Knob {
+        // Arithmetic of the triangle, sphere and plane tests (f64 needs shaderFloat64;
+        // `run_scene` takes f32 for the reference on a device without it).
+        name: "precision",
+        reference: "f64",
+        quick_reference: "f64",
+        sweep: &["f32", "f64"], // whichever the scene does not use
+        quick: &["f32", "f64"],
+        applies: |s| s.triangle_count() > 0 || !s.spheres.is_empty() || !s.planes.is_empty(),
+        apply: |s, v| {
+            s.scene.precision = v.parse().map_err(|e| format!("precision: {e}"))?;
+            Ok(())
+        },
+        current: |s| s.scene.precision.to_string(),
+    },
 ];
 
 /// Knobs swept together over every pair of their values: samples and depth both cost
@@ -656,6 +684,12 @@ pub struct Report {
 
 /// Run a whole sweep on a loaded scene and write its files into `args.out`.
 pub fn run_scene(ctx: &Context, scene: &Scene, name: &str, args: &TradeoffArgs) -> Result<Report> {
+    let mut args = args.clone();
+    if !ctx.info().shader_float64 {
+        // No f64 on this device: the reference keeps f32 (and precision is not swept).
+        args.references.insert(0, "precision=f32".into());
+    }
+    let args = &args;
     let plan = plan(scene, args)?;
     let (reference, rows) = measure(ctx, scene, &plan, args.reps, args.quiet)?;
     let out = &args.out;

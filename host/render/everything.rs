@@ -9,7 +9,9 @@
 //! sphere or a unit sphere 1e30 away); an absent plane list gets a plane of zero normal
 //! (t = 0 / 0 is NaN, which no comparison accepts). So the image is the scene's own, while
 //! every traversal runs and every module is compiled. The scene's light count, background,
-//! environment and shadow mode stay: they are the scene's data, not modules.
+//! environment, shadow mode, ray-origin strategy and precision stay: they are the scene's
+//! data and settings, not modules; so do its implicit surfaces (code generated from the
+//! scene's own expressions).
 
 use super::prepare::{InstanceData, SceneData};
 use crate::bvh::FlatBvh;
@@ -39,9 +41,14 @@ fn unreachable_bvh() -> FlatBvh {
     }
 }
 
-/// The row form of "translate by -FAR": a shape or instance sitting at FAR.
+/// The row form of "translate by -FAR" (world to object) and of its inverse (object to
+/// world): a shape or instance sitting at FAR.
 fn at_far() -> [[f32; 4]; 3] {
     [[1.0, 0.0, 0.0, -FAR[0]], [0.0, 1.0, 0.0, -FAR[1]], [0.0, 0.0, 1.0, -FAR[2]]]
+}
+
+fn from_far() -> [[f32; 4]; 3] {
+    [[1.0, 0.0, 0.0, FAR[0]], [0.0, 1.0, 0.0, FAR[1]], [0.0, 0.0, 1.0, FAR[2]]]
 }
 
 /// `data` with every shape kind, material module and texture path enabled.
@@ -59,10 +66,14 @@ pub fn everything_enabled(data: &SceneData) -> SceneData {
     }
     if d.shapes.is_none() {
         let [to_object0, to_object1, to_object2] = at_far();
+        let [to_world0, to_world1, to_world2] = from_far();
         let sphere = layout::Shape {
             to_object0,
             to_object1,
             to_object2,
+            to_world0,
+            to_world1,
+            to_world2,
             kind: layout::SHAPE_SPHERE,
             object: 0,
             material: 0,
@@ -82,12 +93,16 @@ pub fn everything_enabled(data: &SceneData) -> SceneData {
     d.csg_stack = d.csg_stack.max(2);
     if d.instances.is_none() {
         let [to_object0, to_object1, to_object2] = at_far();
+        let [to_world0, to_world1, to_world2] = from_far();
         d.instances = Some(InstanceData {
             tlas: unreachable_bvh(),
             records: vec![layout::Instance {
                 to_object0,
                 to_object1,
                 to_object2,
+                to_world0,
+                to_world1,
+                to_world2,
                 root: LEAF_BIT, // the BLAS is a single leaf: the degenerate triangle
                 object: 0,
                 material: 0,
