@@ -46,6 +46,14 @@ enum BenchCommand {
     /// 1,000 instances of one UV sphere (a two-level BVH): scene bytes, bytes per
     /// instance, BVH build time and closest-hit throughput.
     Instances(InstancesArgs),
+    /// `raywave tradeoff` over every scene of a folder (scenes/ by default), with a summary.
+    Tradeoff(crate::tradeoff::FolderArgs),
+    /// Composed pipelines against everything-enabled ones: SPIR-V size, compile and trace
+    /// time; scene bytes per primitive kind.
+    Composition(crate::specialisation::CompositionArgs),
+    /// BVH build, GPU memory and time per ray against triangle count (10^3..10^7), and
+    /// time per pixel against image size; tables, CSV and a log-log plot.
+    Scaling(crate::scaling::ScalingArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -190,7 +198,7 @@ struct ColdStartArgs {
 
 /// Which rays a set holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-enum RaySet {
+pub(crate) enum RaySet {
     /// A pinhole camera's pixel-centre rays, in row order, most of them hitting the sphere.
     Coherent,
     /// Random origins on a sphere around the mesh aimed at random points of its bounds.
@@ -216,6 +224,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Instances(a) => instances(a),
         BenchCommand::Shapes(a) => shapes(a),
         BenchCommand::Precision(a) => precision::precision(a),
+        BenchCommand::Tradeoff(a) => crate::tradeoff::bench(a),
+        BenchCommand::Composition(a) => crate::specialisation::run(a),
+        BenchCommand::Scaling(a) => crate::scaling::run(a),
     }
 }
 
@@ -424,7 +435,7 @@ const CAMERA_HALF_TAN: f32 = 0.3;
 /// A UV sphere of radius `SPHERE_RADIUS` at the origin with about `triangles` triangles:
 /// `stacks` bands of latitude and `slices` of longitude, one vertex at each pole; closed,
 /// counter-clockwise seen from outside. Has `2 slices (stacks - 1)` triangles.
-fn uv_sphere(triangles: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+pub(crate) fn uv_sphere(triangles: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
     let stacks = ((triangles as f64 / 4.0).sqrt().round() as usize).max(2);
     let slices = ((triangles as f64 / (2.0 * (stacks - 1) as f64)).round() as usize).max(3);
     let mut positions = vec![Vec3::Y * SPHERE_RADIUS];
@@ -457,7 +468,7 @@ fn uv_sphere(triangles: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
 }
 
 /// A scene holding one mesh and nothing else (no lights): what the tracer needs.
-fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
+pub(crate) fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
     Scene {
         camera: Camera {
             eye: Vec3::Z * VIEW_DISTANCE,
@@ -511,7 +522,7 @@ impl SplitMix64 {
 }
 
 /// `side * side` rays, unit directions, t in [0, inf).
-fn make_rays(set: RaySet, side: usize, seed: u64) -> Vec<Ray> {
+pub(crate) fn make_rays(set: RaySet, side: usize, seed: u64) -> Vec<Ray> {
     let ray = |origin: Vec3, dir: Vec3| Ray {
         origin: origin.to_array(),
         tmin: 0.0,
@@ -561,7 +572,7 @@ fn count_label(n: usize) -> String {
 // ---------------------------------------------------------------------------------------
 // Statistics and output
 
-fn median(values: &[f64]) -> f64 {
+pub(crate) fn median(values: &[f64]) -> f64 {
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
     match v.len() {
@@ -845,7 +856,7 @@ fn rays(args: &RaysArgs) -> Result<()> {
 // ---------------------------------------------------------------------------------------
 // bench build
 
-fn triangle_boxes(scene: &Scene) -> Vec<([f32; 3], [f32; 3])> {
+pub(crate) fn triangle_boxes(scene: &Scene) -> Vec<([f32; 3], [f32; 3])> {
     let mesh = &scene.meshes[0];
     mesh.indices
         .iter()
@@ -1067,6 +1078,19 @@ impl Drop for TempDir {
 /// the PNG written. `cache` becomes XDG_CACHE_HOME (raywave's SPIR-V cache) and holds
 /// Mesa's shader cache; `no_cache` sets RAYWAVE_NO_CACHE=1.
 fn timed_render(exe: &Path, png: &Path, cache: &Path, no_cache: bool, device: Option<&str>) -> Result<f64> {
+    timed_render_with(exe, png, cache, no_cache, false, device)
+}
+
+/// `timed_render`, with Mesa's on-disk shader cache turned off when `mesa_off`
+/// (MESA_SHADER_CACHE_DISABLE=true): what raywave's own caches save alone.
+fn timed_render_with(
+    exe: &Path,
+    png: &Path,
+    cache: &Path,
+    no_cache: bool,
+    mesa_off: bool,
+    device: Option<&str>,
+) -> Result<f64> {
     if png.exists() {
         std::fs::remove_file(png).with_context(|| format!("removing {}", png.display()))?;
     }
@@ -1081,6 +1105,11 @@ fn timed_render(exe: &Path, png: &Path, cache: &Path, no_cache: bool, device: Op
         cmd.env("RAYWAVE_NO_CACHE", "1");
     } else {
         cmd.env_remove("RAYWAVE_NO_CACHE");
+    }
+    if mesa_off {
+        cmd.env("MESA_SHADER_CACHE_DISABLE", "true");
+    } else {
+        cmd.env_remove("MESA_SHADER_CACHE_DISABLE");
     }
     let start = Instant::now();
     let output = cmd.output().with_context(|| format!("running {}", exe.display()))?;
@@ -1111,6 +1140,19 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
     for _ in 0..args.runs {
         warm.push(timed_render(&exe, &png, &warm_cache, false, device)?);
     }
+    // raywave's caches (SPIR-V and Vulkan pipeline cache) warm, Mesa's shader cache off:
+    // what raywave's own caches save; and both off for comparison.
+    let own_cache = tmp.0.join("own");
+    timed_render_with(&exe, &png, &own_cache, false, true, device)?;
+    let mut own = Vec::new();
+    let mut none = Vec::new();
+    for i in 0..args.runs {
+        own.push(timed_render_with(&exe, &png, &own_cache, false, true, device)?);
+        none.push(timed_render_with(&exe, &png, &tmp.0.join(format!("none-{i}")), true, true, device)?);
+    }
+    let pipeline_cache_bytes: u64 = std::fs::read_dir(own_cache.join("raywave").join("pipelines"))
+        .map(|d| d.filter_map(|e| e.ok()?.metadata().ok()).map(|m| m.len()).sum())
+        .unwrap_or(0);
     println!(
         "Cold start: `raywave render -o X.png --width 640 --height 480 --spp 1` (default scene), {} runs each",
         args.runs
@@ -1122,8 +1164,12 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
         &[
             row("cold (RAYWAVE_NO_CACHE=1, empty Mesa cache)", &cold),
             row("warm (SPIR-V and Mesa caches filled)", &warm),
+            row("raywave's caches filled, Mesa's off (MESA_SHADER_CACHE_DISABLE=true)", &own),
+            row("no cache at all (RAYWAVE_NO_CACHE=1, Mesa's off)", &none),
         ],
     );
+    println!();
+    println!("pipeline cache file(s) after the runs: {pipeline_cache_bytes} bytes");
     Ok(())
 }
 

@@ -13,8 +13,11 @@ pub mod output;
 pub mod query;
 pub mod rayfile;
 pub mod render;
+pub mod scaling;
 pub mod scene;
 pub mod shaders;
+pub mod specialisation;
+pub mod tradeoff;
 
 pub use error::{Error, Result};
 pub use layout::{Hit, Ray, NO_HIT};
