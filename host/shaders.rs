@@ -309,7 +309,11 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     // The arithmetic of the ray-primitive tests (triangle, sphere and plane leaves).
     let _ = writeln!(header, "alias real = {};", if f.f64 { "f64" } else { "f32" });
     // Its unit roundoff (2^-24 or 2^-53), for gamma(n) bounds in real arithmetic.
-    let _ = writeln!(header, "const REAL_EPSILON: real = {};", if f.f64 { "1.1102230246251565e-16" } else { "5.9604645e-8" });
+    let _ = writeln!(
+        header,
+        "const REAL_EPSILON: real = {};",
+        if f.f64 { "1.1102230246251565e-16" } else { "5.9604645e-8" }
+    );
     let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;");
     let _ = writeln!(header, "const PI: f32 = 3.14159265358979;");
     let _ = writeln!(header, "const STACK_SIZE: u32 = {stack}u;");
