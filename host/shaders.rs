@@ -105,6 +105,7 @@ pub struct Features {
     pub lights: u32,                      // count of lights
     pub ray_origin: RayOrigin,            // how spawned rays leave surfaces (lib/spawn_*.wgsl)
     pub f64: bool,                        // triangle, sphere and plane tests in f64 (`real` = f64)
+    pub edge_f64: bool, // the device has shaderFloat64: exactly-zero watertight edge functions are redone in f64
     pub shading: ShadingFeatures,
 }
 
@@ -301,7 +302,9 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
         .max()
         .unwrap_or(0)
         .max(1);
-    if f.f64 {
+    // The f32 watertight test's fallback needs f64 only where the device has it.
+    let edge_fallback = f.edge_f64 && !f.f64 && (f.triangles.is_some() || f.instances.is_some()) && !f.moller_trumbore;
+    if f.f64 || edge_fallback {
         // A directive: it must come before every declaration.
         let _ = writeln!(header, "enable wgpu_f64;");
     }
@@ -309,7 +312,25 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     // The arithmetic of the ray-primitive tests (triangle, sphere and plane leaves).
     let _ = writeln!(header, "alias real = {};", if f.f64 { "f64" } else { "f32" });
     // Its unit roundoff (2^-24 or 2^-53), for gamma(n) bounds in real arithmetic.
-    let _ = writeln!(header, "const REAL_EPSILON: real = {};", if f.f64 { "1.1102230246251565e-16" } else { "5.9604645e-8" });
+    let _ = writeln!(
+        header,
+        "const REAL_EPSILON: real = {};",
+        if f.f64 { "1.1102230246251565e-16" } else { "5.9604645e-8" }
+    );
+    let _ = writeln!(header, "const EDGE_FALLBACK: bool = {edge_fallback};");
+    // The watertight test's edge functions U, V, W from the sheared vertices, each product
+    // and difference in f64 when the fallback is on (rounded back: the sign survives).
+    let wide = if edge_fallback { "f64" } else { "real" };
+    let _ = write!(
+        header,
+        "fn edge_functions_precise(ax: real, ay: real, bx: real, by: real, cx: real, cy: real) -> vec3<real> {{
+    let u = {wide}(cx) * {wide}(by) - {wide}(cy) * {wide}(bx);
+    let v = {wide}(ax) * {wide}(cy) - {wide}(ay) * {wide}(cx);
+    let w = {wide}(bx) * {wide}(ay) - {wide}(by) * {wide}(ax);
+    return vec3<real>(real(u), real(v), real(w));
+}}
+"
+    );
     let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;");
     let _ = writeln!(header, "const PI: f32 = 3.14159265358979;");
     let _ = writeln!(header, "const STACK_SIZE: u32 = {stack}u;");
@@ -883,6 +904,7 @@ mod tests {
             lights: 3,
             ray_origin: RayOrigin::Epsilon(1e-3),
             f64: true,
+            edge_f64: true,
             shading: ShadingFeatures {
                 lit: true,
                 phong: true,
@@ -951,6 +973,12 @@ mod tests {
                 spheres: tri,
                 planes: 1,
                 f64: true,
+                ..Default::default()
+            },
+            Features {
+                triangles: tri,
+                instances: Some(InstanceShape { tlas: BvhShape { root: 0, depth: 5 }, blas_depth: 7 }),
+                edge_f64: true,
                 ..Default::default()
             },
             Features {
@@ -1071,6 +1099,29 @@ mod tests {
         for stage in [Stage::Generate, Stage::Shade, Stage::Accumulate, Stage::Compact] {
             assert_eq!(compose(stage, &alone).bindings, compose(stage, &Features::default()).bindings);
         }
+    }
+
+    #[test]
+    fn precision_and_the_watertight_edge_fallback_compose_f64_only_where_asked() {
+        let tri = Some(BvhShape { root: 0, depth: 5 });
+        let plain = Features { triangles: tri, ..Default::default() };
+        let source = |f: &Features| compose(Stage::Intersect, f).source;
+        // A device without shaderFloat64: no f64 anywhere, the fallback off.
+        let s = source(&plain);
+        assert!(!s.contains("enable wgpu_f64") && !s.contains("f64("), "no f64 without the device feature");
+        assert!(s.contains("const EDGE_FALLBACK: bool = false;") && s.contains("alias real = f32;"));
+        // With it: the f32 test redoes exactly-zero edge functions in f64.
+        let s = source(&Features { edge_f64: true, ..plain.clone() });
+        assert!(s.starts_with("enable wgpu_f64;") && s.contains("const EDGE_FALLBACK: bool = true;"));
+        assert!(s.contains("let u = f64(cx) * f64(by) - f64(cy) * f64(bx);") && s.contains("alias real = f32;"));
+        // Moller-Trumbore has no edge functions; the f64 mode needs no fallback.
+        let s = source(&Features { edge_f64: true, moller_trumbore: true, ..plain.clone() });
+        assert!(!s.contains("enable wgpu_f64") && s.contains("const EDGE_FALLBACK: bool = false;"));
+        let s = source(&Features { edge_f64: true, f64: true, ..plain.clone() });
+        assert!(s.contains("alias real = f64;") && s.contains("const EDGE_FALLBACK: bool = false;"));
+        // Scenes without triangles do not pay for it.
+        let spheres = Features { spheres: tri, edge_f64: true, ..Default::default() };
+        assert!(!source(&spheres).contains("enable wgpu_f64"));
     }
 
     #[test]

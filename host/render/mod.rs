@@ -53,7 +53,7 @@ impl GpuScene {
         // A BVH whose root is a leaf has no nodes; kernels never read the buffer then.
         let nodes = |b: &crate::bvh::FlatBvh, name| Buffer::from_slice(ctx, &b.nodes, name);
         Ok(GpuScene {
-            features: data.features(),
+            features: Features { edge_f64: ctx.info().shader_float64, ..data.features() },
             tri_nodes: data.triangles.as_ref().map(|(b, _)| nodes(b, "tri_nodes")).transpose()?,
             tri_prims: data.triangles.as_ref().map(|(_, t)| Buffer::from_slice(ctx, t, "tri_prims")).transpose()?,
             sphere_nodes: data.spheres.as_ref().map(|(b, _)| nodes(b, "sphere_nodes")).transpose()?,

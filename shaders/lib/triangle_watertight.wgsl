@@ -2,9 +2,11 @@
 // moved into a ray-aligned frame (shear and permutation, so the ray is the +z axis) and
 // the 2-D edge functions U, V, W are evaluated there. A point exactly on an edge gives an
 // edge function of exactly 0 in both triangles sharing the edge, and zero is accepted by
-// both: no ray passes between two triangles of a closed mesh. (The paper's recomputation
-// of an exactly-zero edge function in double precision is not done: an edge ray may then
-// report either triangle, never neither.)
+// both: no ray passes between two triangles of a closed mesh. As in the paper, an edge
+// function that comes out exactly 0 is recomputed in double precision on devices with
+// shaderFloat64 (EDGE_FALLBACK, lib/float_error.wgsl's edge_functions_precise): the two
+// triangles sharing an edge compute it from the same products with opposite signs, so
+// the f64 value gives the edge to exactly one of them unless the ray truly meets it.
 
 // A bound on the rounding error of t (pbrt-v4 6.8.4, "Conservative ray-triangle t"):
 // from the sheared vertices (x, y; z unscaled and scaled by sz), the edge functions and
@@ -61,9 +63,15 @@ fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, 
         let by = pb[ky] - sy * pb[kz];
         let cx = pc[kx] - sx * pc[kz];
         let cy = pc[ky] - sy * pc[kz];
-        let u = cx * by - cy * bx;
-        let v = ax * cy - ay * cx;
-        let w = bx * ay - by * ax;
+        var u = cx * by - cy * bx;
+        var v = ax * cy - ay * cx;
+        var w = bx * ay - by * ax;
+        if EDGE_FALLBACK && (u == 0.0 || v == 0.0 || w == 0.0) {
+            let e = edge_functions_precise(ax, ay, bx, by, cx, cy);
+            u = e.x;
+            v = e.y;
+            w = e.z;
+        }
         if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
             continue;
         }
