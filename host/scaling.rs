@@ -314,10 +314,5 @@ fn plot(meshes: &[MeshRow], images: &[ImageRow], scene: &std::path::Path) -> Res
         }
         root.present().map_err(|e| err(&e))?;
     }
-    let mut png = Vec::new();
-    image::RgbImage::from_raw(w, h, buffer)
-        .expect("buffer of the plot's size")
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .context("encoding the scaling plot")?;
-    Ok(png)
+    crate::tradeoff::encode_plot(w, h, buffer)
 }

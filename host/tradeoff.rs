@@ -656,6 +656,11 @@ pub fn plot(rows: &[Measurement], title: &str) -> Result<Vec<u8>> {
             .map_err(|e| err(&e))?;
         root.present().map_err(|e| err(&e))?;
     }
+    encode_plot(w, h, buffer)
+}
+
+/// A plot drawn by plotters' bitmap backend (RGB rows) as PNG bytes.
+pub(crate) fn encode_plot(w: u32, h: u32, buffer: Vec<u8>) -> Result<Vec<u8>> {
     let mut png = Vec::new();
     image::RgbImage::from_raw(w, h, buffer)
         .expect("buffer of the plot's size")

@@ -332,18 +332,7 @@ fn check_tree(ctx: &raywave::gpu::Context, root: &CsgNode, rays: &[Ray], counts:
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
-        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
-        let near_edge = (0..8).any(|k| {
-            let angle = k as f64 * std::f64::consts::FRAC_PI_4;
-            let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
-            match (reference.hit(o + shift, d), expected) {
-                (None, None) => false,
-                (Some(a), Some(b)) => {
-                    a.2 != b.2 || (a.0 - b.0).abs() * d.length() > 50.0 * delta || (a.1 - b.1).length() > 0.05
-                }
-                _ => true,
-            }
-        });
+        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d));
         if near_edge {
             continue;
         }
@@ -688,16 +677,7 @@ fn check_blob(ctx: &raywave::gpu::Context, blob: &Blob, rays: &[Ray], counts: &m
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
-        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
-        let near_edge = (0..8).any(|k| {
-            let angle = k as f64 * std::f64::consts::FRAC_PI_4;
-            let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
-            match (reference.hit(o + shift, d), expected) {
-                (None, None) => false,
-                (Some(a), Some(b)) => (a.0 - b.0).abs() * d.length() > 50.0 * delta || (a.1 - b.1).length() > 0.05,
-                _ => true,
-            }
-        });
+        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d).map(|(t, n)| (t, n, ())));
         // A grazing hit in object space (where the field is defined and evaluated in f32)
         // is a silhouette too, however the transform tilts it in the world.
         let grazing = expected.is_some_and(|_| reference.object_cos(o, d).abs() < 0.02);

@@ -204,16 +204,7 @@ fn check(ctx: &raywave::gpu::Context, surface: &Implicit, rays: &[Ray], counts: 
         if expected.is_some_and(|h| h.2.abs() < 0.02) {
             continue;
         }
-        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
-        let near_edge = (0..8).any(|k| {
-            let angle = k as f64 * std::f64::consts::FRAC_PI_4;
-            let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
-            match (reference.hit(o + shift, d), expected) {
-                (None, None) => false,
-                (Some(a), Some(b)) => (a.0 - b.0).abs() * d.length() > 50.0 * delta || (a.1 - b.1).length() > 0.05,
-                _ => true,
-            }
-        });
+        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d).map(|(t, n, _)| (t, n, ())));
         if near_edge {
             continue;
         }

@@ -246,18 +246,7 @@ fn check_shape(ctx: &raywave::gpu::Context, shape: &Shape, rays: &[Ray], counts:
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
         // Near a silhouette or an edge between parts: some sideways shift changes the answer.
-        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
-        let near_edge = (0..8).any(|k| {
-            let angle = k as f64 * std::f64::consts::FRAC_PI_4;
-            let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
-            match (reference.hit(o + shift, d), expected) {
-                (None, None) => false,
-                (Some(a), Some(b)) => {
-                    a.2 != b.2 || (a.0 - b.0).abs() * d.length() > 50.0 * delta || (a.1 - b.1).length() > 0.05
-                }
-                _ => true,
-            }
-        });
+        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d));
         if near_edge {
             continue;
         }

@@ -21,6 +21,22 @@ fn render(path: &std::path::Path) -> raywave::output::Image {
     image
 }
 
+/// Writes t.png, a 2x2 texture (its texels returned, rows top to bottom), and quad.obj, a
+/// unit quad facing +z with (u, v) from (0, 0) at its bottom left, into dir.
+fn write_textured_quad(dir: &std::path::Path) -> [[u8; 3]; 4] {
+    let texels: [[u8; 3]; 4] = [[200, 30, 30], [30, 200, 30], [30, 30, 200], [220, 220, 30]];
+    image::RgbImage::from_raw(2, 2, texels.iter().flatten().copied().collect())
+        .unwrap()
+        .save(dir.join("t.png"))
+        .unwrap();
+    std::fs::write(
+        dir.join("quad.obj"),
+        "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n",
+    )
+    .unwrap();
+    texels
+}
+
 fn srgb_to_linear(v: u8) -> f32 {
     let v = v as f32 / 255.0;
     if v <= 0.04045 {
@@ -35,16 +51,7 @@ fn textured_quad_shows_its_texels_under_a_directional_light() {
     // A unit quad facing +z with (u, v) from (0, 0) at the bottom left, a 2x2 texture, a
     // directional light of irradiance pi straight at it: radiance = texel (albedo/pi * E).
     let dir = temp_dir("quad");
-    let texels: [[u8; 3]; 4] = [[200, 30, 30], [30, 200, 30], [30, 30, 200], [220, 220, 30]]; // rows top to bottom
-    image::RgbImage::from_raw(2, 2, texels.iter().flatten().copied().collect())
-        .unwrap()
-        .save(dir.join("t.png"))
-        .unwrap();
-    std::fs::write(
-        dir.join("quad.obj"),
-        "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n",
-    )
-    .unwrap();
+    let texels = write_textured_quad(&dir);
     std::fs::write(
         dir.join("scene.toml"),
         "[camera]\neye = [0, 0, 2]\nlook_at = [0, 0, 0]\nfov = 53.13010235\nwidth = 8\nheight = 8\njitter = false\n\
@@ -142,16 +149,7 @@ fn instances_carry_their_meshs_texture_coordinates_mirrored_or_not() {
     // The textured quad of the test above, placed twice side by side, once mirrored in x and
     // once not: as instances it must look exactly as the same meshes baked into world space.
     let dir = temp_dir("inst");
-    let texels: [[u8; 3]; 4] = [[200, 30, 30], [30, 200, 30], [30, 30, 200], [220, 220, 30]];
-    image::RgbImage::from_raw(2, 2, texels.iter().flatten().copied().collect())
-        .unwrap()
-        .save(dir.join("t.png"))
-        .unwrap();
-    std::fs::write(
-        dir.join("quad.obj"),
-        "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n",
-    )
-    .unwrap();
+    write_textured_quad(&dir);
     let scene = |kind: &str| {
         format!(
             "[camera]\neye = [0, 0, 4]\nlook_at = [0, 0, 0]\nfov = 35\nwidth = 48\nheight = 24\njitter = false\n\

@@ -64,6 +64,13 @@ fn rebase(word: u32, nodes: u32, prims: u32) -> u32 {
 }
 
 /// The rows of the world-to-object map M^-1 (computed in f64) for the GPU.
+/// A shape record placed by m (object to world): the rows of M^-1 and of M.
+fn placed_shape(m: &DAffine3, kind: u32, object: u32, material: u32, param: f32) -> layout::Shape {
+    let [to_object0, to_object1, to_object2] = to_object_rows(m);
+    let [to_world0, to_world1, to_world2] = to_world_rows(m);
+    layout::Shape { to_object0, to_object1, to_object2, to_world0, to_world1, to_world2, kind, object, material, param }
+}
+
 fn to_object_rows(m: &DAffine3) -> [[f32; 4]; 3] {
     to_world_rows(&m.inverse())
 }
@@ -355,21 +362,7 @@ pub fn shape_record(shape: &Shape, object: u32) -> (layout::Shape, ([f32; 3], [f
     }
     let pad = (whi - wlo).max_element() * 1e-5 + wlo.abs().max(whi.abs()) * 1e-6;
     let bounds = ((wlo - pad).as_vec3().to_array(), (whi + pad).as_vec3().to_array());
-    let [to_object0, to_object1, to_object2] = to_object_rows(&m);
-    let [to_world0, to_world1, to_world2] = to_world_rows(&m);
-    let record = layout::Shape {
-        to_object0,
-        to_object1,
-        to_object2,
-        kind,
-        object,
-        material: shape.material,
-        param,
-        to_world0,
-        to_world1,
-        to_world2,
-    };
-    (record, bounds)
+    (placed_shape(&m, kind, object, shape.material, param), bounds)
 }
 
 fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout::Shape>)>, u32) {
@@ -386,19 +379,9 @@ fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout:
         trees.push(layout::Shape::default());
         let bounds = csg_nodes(&csg.root, &mut trees);
         trees[header].object = (trees.len() - header - 1) as u32; // node count
-        let [x, y, z] = to_world_rows(&DAffine3::IDENTITY);
-        let leaf = layout::Shape {
-            to_object0: x,
-            to_object1: y,
-            to_object2: z,
-            to_world0: x,
-            to_world1: y,
-            to_world2: z,
-            kind: layout::SHAPE_CSG,
-            object,
-            material: csg.material,
-            param: f32::from_bits(header as u32), // made absolute below
-        };
+                                                                  // param: the tree's first record, made absolute below.
+        let leaf =
+            placed_shape(&DAffine3::IDENTITY, layout::SHAPE_CSG, object, csg.material, f32::from_bits(header as u32));
         records.push(leaf);
         boxes.push(bounds);
     }
@@ -409,20 +392,14 @@ fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout:
     }
     // Implicit surfaces: one leaf each, param = the surface's index (its compiled functions).
     for (i, imp) in scene.implicits.iter().enumerate() {
-        let [to_object0, to_object1, to_object2] = to_object_rows(&imp.transform);
-        let [to_world0, to_world1, to_world2] = to_world_rows(&imp.transform);
-        records.push(layout::Shape {
-            to_object0,
-            to_object1,
-            to_object2,
-            to_world0,
-            to_world1,
-            to_world2,
-            kind: layout::SHAPE_IMPLICIT,
-            object: scene.object_id(ObjectRef::Implicit(i)),
-            material: imp.material,
-            param: f32::from_bits(i as u32),
-        });
+        let object = scene.object_id(ObjectRef::Implicit(i));
+        records.push(placed_shape(
+            &imp.transform,
+            layout::SHAPE_IMPLICIT,
+            object,
+            imp.material,
+            f32::from_bits(i as u32),
+        ));
         boxes.push(world_bounds(&imp.transform, imp.bounds.0.as_dvec3(), imp.bounds.1.as_dvec3()));
     }
     let kinds = records.iter().chain(&trees).filter(|r| r.kind < 16).fold(0, |k, r| k | (1 << r.kind));
@@ -466,20 +443,7 @@ fn blob_records(blob: &Blob, object: u32, out: &mut Vec<layout::Shape>) -> (layo
         wlo = wlo.min(Vec3::from(lo).as_dvec3());
         whi = whi.max(Vec3::from(hi).as_dvec3());
     }
-    let [to_object0, to_object1, to_object2] = to_object_rows(&blob.transform);
-    let [to_world0, to_world1, to_world2] = to_world_rows(&blob.transform);
-    let leaf = layout::Shape {
-        to_object0,
-        to_object1,
-        to_object2,
-        to_world0,
-        to_world1,
-        to_world2,
-        kind: layout::SHAPE_BLOB,
-        object,
-        material: blob.material,
-        param: f32::from_bits(header),
-    };
+    let leaf = placed_shape(&blob.transform, layout::SHAPE_BLOB, object, blob.material, f32::from_bits(header));
     (leaf, (wlo.as_vec3().to_array(), whi.as_vec3().to_array()))
 }
 

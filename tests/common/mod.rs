@@ -199,3 +199,28 @@ pub fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
     }
     roots
 }
+
+/// Whether the ray (o, d) passes within `delta` of a silhouette or of an edge between parts:
+/// some sideways shift of its origin by delta (8 directions about d) changes the reference's
+/// answer (hit or miss, the part hit, t by more than 50 delta along d, the normal by 0.05).
+/// `reference(origin)` is the exact (t, normal, part) of the ray from `origin` along d.
+pub fn near_silhouette<P: PartialEq>(
+    o: DVec3,
+    d: DVec3,
+    delta: f64,
+    reference: impl Fn(DVec3) -> Option<(f64, DVec3, P)>,
+) -> bool {
+    let expected = reference(o);
+    let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
+    (0..8).any(|k| {
+        let angle = k as f64 * std::f64::consts::FRAC_PI_4;
+        let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
+        match (reference(o + shift), &expected) {
+            (None, None) => false,
+            (Some(a), Some(b)) => {
+                a.2 != b.2 || (a.0 - b.0).abs() * d.length() > 50.0 * delta || (a.1 - b.1).length() > 0.05
+            }
+            _ => true,
+        }
+    })
+}
