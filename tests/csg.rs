@@ -542,14 +542,7 @@ fn span_limit_is_a_scene_error() {
 
 #[test]
 fn golden_csg() {
-    use raywave::render::{RenderOptions, Renderer};
-    let ctx = common::context();
-    let scene = common::scene("csg.toml");
-    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let options = RenderOptions { width: 160, height: 120, spp: 2, ..RenderOptions::from_scene(&scene) };
-    let (image, _) = renderer.render(&options).unwrap();
-    common::assert_no_validation_errors();
-    common::assert_golden("csg", &image, 0.02);
+    common::assert_golden("csg", &common::render_example("csg.toml", 160, 120, 2), 0.02);
 }
 
 // ---- Blobby objects ----
@@ -861,12 +854,5 @@ fn blob_scene_errors() {
 
 #[test]
 fn golden_blobs() {
-    use raywave::render::{RenderOptions, Renderer};
-    let ctx = common::context();
-    let scene = common::scene("blobs.toml");
-    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let options = RenderOptions { width: 160, height: 120, spp: 2, ..RenderOptions::from_scene(&scene) };
-    let (image, _) = renderer.render(&options).unwrap();
-    common::assert_no_validation_errors();
-    common::assert_golden("blobs", &image, 0.02);
+    common::assert_golden("blobs", &common::render_example("blobs.toml", 160, 120, 2), 0.02);
 }

@@ -3,18 +3,8 @@
 
 mod common;
 
+use common::render_example as render;
 use raywave::render::{RenderOptions, Renderer};
-
-/// Render an example scene at a reduced size (the references' size) with `spp` samples.
-fn render(name: &str, width: u32, height: u32, spp: u32) -> raywave::output::Image {
-    let ctx = common::context();
-    let scene = common::scene(name);
-    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let options = RenderOptions { width, height, spp, ..RenderOptions::from_scene(&scene) };
-    let (image, _) = renderer.render(&options).unwrap();
-    common::assert_no_validation_errors();
-    image
-}
 
 #[test]
 fn golden_default() {

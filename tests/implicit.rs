@@ -469,12 +469,5 @@ fn malformed_expressions_are_located_in_the_file() {
 
 #[test]
 fn golden_implicit() {
-    use raywave::render::{RenderOptions, Renderer};
-    let ctx = common::context();
-    let scene = common::scene("implicit.toml");
-    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let options = RenderOptions { width: 160, height: 120, spp: 2, ..RenderOptions::from_scene(&scene) };
-    let (image, _) = renderer.render(&options).unwrap();
-    common::assert_no_validation_errors();
-    common::assert_golden("implicit", &image, 0.02);
+    common::assert_golden("implicit", &common::render_example("implicit.toml", 160, 120, 2), 0.02);
 }

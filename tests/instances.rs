@@ -8,7 +8,6 @@ mod common;
 use common::Rng;
 use glam::{DAffine3, DQuat, DVec3, Vec3};
 use raywave::bvh::BvhPreset;
-use raywave::render::{RenderOptions, Renderer};
 use raywave::scene::{default_scene::icosphere, Instance, Material, Mesh, Scene, TriangleTest};
 use raywave::{Hit, Ray, Tracer};
 
@@ -220,15 +219,10 @@ fn a_thousand_instances_cost_one_mesh_plus_the_instances() {
 
 #[test]
 fn golden_instances() {
-    let ctx = common::context();
     let scene = common::scene("instances.toml");
     assert_eq!(scene.instances.len(), 1000);
     assert_eq!(scene.instance_meshes.len(), 1);
-    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let options = RenderOptions { width: 160, height: 120, spp: 2, ..RenderOptions::from_scene(&scene) };
-    let (image, _) = renderer.render(&options).unwrap();
-    common::assert_no_validation_errors();
-    common::assert_golden("instances", &image, 0.02);
+    common::assert_golden("instances", &common::render_example("instances.toml", 160, 120, 2), 0.02);
 }
 
 #[test]

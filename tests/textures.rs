@@ -135,13 +135,7 @@ fn missing_and_bad_images_are_located_errors() {
 
 #[test]
 fn golden_textured() {
-    let scene = common::scene("textured.toml");
-    let ctx = common::context();
-    let mut r = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let (image, _) =
-        r.render(&RenderOptions { width: 160, height: 120, spp: 2, ..RenderOptions::from_scene(&scene) }).unwrap();
-    common::assert_no_validation_errors();
-    common::assert_golden("textured", &image, 0.02);
+    common::assert_golden("textured", &common::render_example("textured.toml", 160, 120, 2), 0.02);
 }
 
 #[test]

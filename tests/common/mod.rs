@@ -224,3 +224,16 @@ pub fn near_silhouette<P: PartialEq>(
         }
     })
 }
+
+/// Render an example scene of scenes/ at a reduced size (the golden references' size) with
+/// `spp` samples, checking that the validation layer saw nothing.
+pub fn render_example(name: &str, width: u32, height: u32, spp: u32) -> Image {
+    use raywave::render::{RenderOptions, Renderer};
+    let ctx = context();
+    let scene = scene(name);
+    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
+    let options = RenderOptions { width, height, spp, ..RenderOptions::from_scene(&scene) };
+    let (image, _) = renderer.render(&options).unwrap();
+    assert_no_validation_errors();
+    image
+}
