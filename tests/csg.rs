@@ -332,18 +332,7 @@ fn check_tree(ctx: &raywave::gpu::Context, root: &CsgNode, rays: &[Ray], counts:
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
-        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
-        let near_edge = (0..8).any(|k| {
-            let angle = k as f64 * std::f64::consts::FRAC_PI_4;
-            let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
-            match (reference.hit(o + shift, d), expected) {
-                (None, None) => false,
-                (Some(a), Some(b)) => {
-                    a.2 != b.2 || (a.0 - b.0).abs() * d.length() > 50.0 * delta || (a.1 - b.1).length() > 0.05
-                }
-                _ => true,
-            }
-        });
+        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d));
         if near_edge {
             continue;
         }
@@ -553,14 +542,7 @@ fn span_limit_is_a_scene_error() {
 
 #[test]
 fn golden_csg() {
-    use raywave::render::{RenderOptions, Renderer};
-    let ctx = common::context();
-    let scene = common::scene("csg.toml");
-    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let options = RenderOptions { width: 160, height: 120, spp: 2, ..RenderOptions::from_scene(&scene) };
-    let (image, _) = renderer.render(&options).unwrap();
-    common::assert_no_validation_errors();
-    common::assert_golden("csg", &image, 0.02);
+    common::assert_golden("csg", &common::render_example("csg.toml", 160, 120, 2), 0.02);
 }
 
 // ---- Blobby objects ----
@@ -688,16 +670,7 @@ fn check_blob(ctx: &raywave::gpu::Context, blob: &Blob, rays: &[Ray], counts: &m
         let o = Vec3::from(ray.origin).as_dvec3();
         let d = Vec3::from(ray.dir).as_dvec3();
         let expected = reference.hit(o, d);
-        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
-        let near_edge = (0..8).any(|k| {
-            let angle = k as f64 * std::f64::consts::FRAC_PI_4;
-            let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
-            match (reference.hit(o + shift, d), expected) {
-                (None, None) => false,
-                (Some(a), Some(b)) => (a.0 - b.0).abs() * d.length() > 50.0 * delta || (a.1 - b.1).length() > 0.05,
-                _ => true,
-            }
-        });
+        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d).map(|(t, n)| (t, n, ())));
         // A grazing hit in object space (where the field is defined and evaluated in f32)
         // is a silhouette too, however the transform tilts it in the world.
         let grazing = expected.is_some_and(|_| reference.object_cos(o, d).abs() < 0.02);
@@ -881,12 +854,5 @@ fn blob_scene_errors() {
 
 #[test]
 fn golden_blobs() {
-    use raywave::render::{RenderOptions, Renderer};
-    let ctx = common::context();
-    let scene = common::scene("blobs.toml");
-    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let options = RenderOptions { width: 160, height: 120, spp: 2, ..RenderOptions::from_scene(&scene) };
-    let (image, _) = renderer.render(&options).unwrap();
-    common::assert_no_validation_errors();
-    common::assert_golden("blobs", &image, 0.02);
+    common::assert_golden("blobs", &common::render_example("blobs.toml", 160, 120, 2), 0.02);
 }

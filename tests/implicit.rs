@@ -204,16 +204,7 @@ fn check(ctx: &raywave::gpu::Context, surface: &Implicit, rays: &[Ray], counts: 
         if expected.is_some_and(|h| h.2.abs() < 0.02) {
             continue;
         }
-        let side = d.normalize().any_orthonormal_pair(); // (glam wants a unit vector)
-        let near_edge = (0..8).any(|k| {
-            let angle = k as f64 * std::f64::consts::FRAC_PI_4;
-            let shift = (side.0 * angle.cos() + side.1 * angle.sin()) * delta;
-            match (reference.hit(o + shift, d), expected) {
-                (None, None) => false,
-                (Some(a), Some(b)) => (a.0 - b.0).abs() * d.length() > 50.0 * delta || (a.1 - b.1).length() > 0.05,
-                _ => true,
-            }
-        });
+        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d).map(|(t, n, _)| (t, n, ())));
         if near_edge {
             continue;
         }
@@ -478,12 +469,5 @@ fn malformed_expressions_are_located_in_the_file() {
 
 #[test]
 fn golden_implicit() {
-    use raywave::render::{RenderOptions, Renderer};
-    let ctx = common::context();
-    let scene = common::scene("implicit.toml");
-    let mut renderer = Renderer::new(&ctx, &scene, Default::default()).unwrap();
-    let options = RenderOptions { width: 160, height: 120, spp: 2, ..RenderOptions::from_scene(&scene) };
-    let (image, _) = renderer.render(&options).unwrap();
-    common::assert_no_validation_errors();
-    common::assert_golden("implicit", &image, 0.02);
+    common::assert_golden("implicit", &common::render_example("implicit.toml", 160, 120, 2), 0.02);
 }
