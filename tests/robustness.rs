@@ -16,8 +16,8 @@ use glam::{DAffine3, DVec3, Vec3};
 use raywave::bvh::BvhPreset;
 use raywave::scene::default_scene::icosphere;
 use raywave::scene::{
-    Ball, Blob, Csg, CsgNode, CsgOp, Instance, Light, Mesh, Plane, RayOrigin, Scene, Shape, ShapeKind, Sphere,
-    TriangleTest,
+    Ball, Blob, Csg, CsgNode, CsgOp, Implicit, Instance, Light, Mesh, Plane, RayOrigin, Scene, Shape, ShapeKind,
+    Sphere, TriangleTest,
 };
 use raywave::{Hit, Ray, SpawnTo, Tracer};
 use std::sync::Mutex;
@@ -72,11 +72,12 @@ enum Kind {
     Cylinder,
     Cone,
     Torus,
-    Csg,  // a box intersected with a sphere (convex)
-    Blob, // one ball (convex)
+    Csg,      // a box intersected with a sphere (convex)
+    Blob,     // one ball (convex)
+    Implicit, // x^4 + y^4 + z^4 = 1 by interval root finding (convex)
 }
 
-const KINDS: [Kind; 12] = [
+const KINDS: [Kind; 13] = [
     Kind::Sphere,
     Kind::Plane,
     Kind::Triangle,
@@ -89,6 +90,7 @@ const KINDS: [Kind; 12] = [
     Kind::Torus,
     Kind::Csg,
     Kind::Blob,
+    Kind::Implicit,
 ];
 
 impl Kind {
@@ -213,6 +215,17 @@ fn place(scene: &mut Scene, kind: Kind, s: f64, rng: &mut Rng) -> Placed {
             transform: m,
             material: 0,
         }),
+        Kind::Implicit => {
+            let text = "x^4 + y^4 + z^4 - 1";
+            scene.implicits.push(Implicit {
+                expr: raywave::scene::implicit::parse(text).unwrap(),
+                text: text.to_string(),
+                bounds: (Vec3::splat(-1.2), Vec3::splat(1.2)),
+                lipschitz: None,
+                transform: m,
+                material: 0,
+            });
+        }
     }
     // Every object lies within 2 of its centre in object space, 4 s in world space; a
     // plane has no bound: rays start within 4 s of its point, on either side.
