@@ -498,73 +498,50 @@ pub enum ObjectRef {
 }
 
 impl Scene {
+    /// Object ids run through the kinds in this order, each kind's objects in file order:
+    /// (how many there are, the reference to the i-th).
+    fn id_blocks(&self) -> [(usize, fn(usize) -> ObjectRef); 8] {
+        [
+            (self.spheres.len(), ObjectRef::Sphere),
+            (self.planes.len(), ObjectRef::Plane),
+            (self.meshes.len(), ObjectRef::Mesh),
+            (self.shapes.len(), ObjectRef::Shape),
+            (self.csgs.len(), ObjectRef::Csg),
+            (self.blobs.len(), ObjectRef::Blob),
+            (self.instances.len(), ObjectRef::Instance),
+            (self.implicits.len(), ObjectRef::Implicit),
+        ]
+    }
+
     pub fn object_count(&self) -> usize {
-        self.spheres.len()
-            + self.planes.len()
-            + self.meshes.len()
-            + self.shapes.len()
-            + self.csgs.len()
-            + self.blobs.len()
-            + self.instances.len()
-            + self.implicits.len()
+        self.id_blocks().iter().map(|b| b.0).sum()
     }
 
     /// The id of an object, as reported in hits.
     pub fn object_id(&self, object: ObjectRef) -> u32 {
-        (match object {
-            ObjectRef::Sphere(i) => i,
-            ObjectRef::Plane(i) => self.spheres.len() + i,
-            ObjectRef::Mesh(i) => self.spheres.len() + self.planes.len() + i,
-            ObjectRef::Shape(i) => self.spheres.len() + self.planes.len() + self.meshes.len() + i,
-            ObjectRef::Csg(i) => self.spheres.len() + self.planes.len() + self.meshes.len() + self.shapes.len() + i,
-            ObjectRef::Blob(i) => {
-                self.spheres.len() + self.planes.len() + self.meshes.len() + self.shapes.len() + self.csgs.len() + i
-            }
-            ObjectRef::Instance(i) => {
-                self.spheres.len()
-                    + self.planes.len()
-                    + self.meshes.len()
-                    + self.shapes.len()
-                    + self.csgs.len()
-                    + self.blobs.len()
-                    + i
-            }
-            ObjectRef::Implicit(i) => self.object_count() - self.implicits.len() + i,
-        }) as u32
+        let (block, i) = match object {
+            ObjectRef::Sphere(i) => (0, i),
+            ObjectRef::Plane(i) => (1, i),
+            ObjectRef::Mesh(i) => (2, i),
+            ObjectRef::Shape(i) => (3, i),
+            ObjectRef::Csg(i) => (4, i),
+            ObjectRef::Blob(i) => (5, i),
+            ObjectRef::Instance(i) => (6, i),
+            ObjectRef::Implicit(i) => (7, i),
+        };
+        (self.id_blocks()[..block].iter().map(|b| b.0).sum::<usize>() + i) as u32
     }
 
     /// The object an id names, if any.
     pub fn object(&self, id: u32) -> Option<ObjectRef> {
         let mut i = id as usize;
-        if i < self.spheres.len() {
-            return Some(ObjectRef::Sphere(i));
+        for (count, make) in self.id_blocks() {
+            if i < count {
+                return Some(make(i));
+            }
+            i -= count;
         }
-        i -= self.spheres.len();
-        if i < self.planes.len() {
-            return Some(ObjectRef::Plane(i));
-        }
-        i -= self.planes.len();
-        if i < self.meshes.len() {
-            return Some(ObjectRef::Mesh(i));
-        }
-        i -= self.meshes.len();
-        if i < self.shapes.len() {
-            return Some(ObjectRef::Shape(i));
-        }
-        i -= self.shapes.len();
-        if i < self.csgs.len() {
-            return Some(ObjectRef::Csg(i));
-        }
-        i -= self.csgs.len();
-        if i < self.blobs.len() {
-            return Some(ObjectRef::Blob(i));
-        }
-        i -= self.blobs.len();
-        if i < self.instances.len() {
-            return Some(ObjectRef::Instance(i));
-        }
-        i -= self.instances.len();
-        (i < self.implicits.len()).then_some(ObjectRef::Implicit(i))
+        None
     }
 
     /// Triangles stored: the plain meshes' and each instanced mesh's once.
