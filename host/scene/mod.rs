@@ -497,10 +497,13 @@ pub enum ObjectRef {
     Implicit(usize),
 }
 
+/// A kind's objects in the id order: how many, and the reference to the i-th.
+type IdBlock = (usize, fn(usize) -> ObjectRef);
+
 impl Scene {
     /// Object ids run through the kinds in this order, each kind's objects in file order:
     /// (how many there are, the reference to the i-th).
-    fn id_blocks(&self) -> [(usize, fn(usize) -> ObjectRef); 8] {
+    fn id_blocks(&self) -> [IdBlock; 8] {
         [
             (self.spheres.len(), ObjectRef::Sphere),
             (self.planes.len(), ObjectRef::Plane),
