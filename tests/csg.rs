@@ -317,47 +317,40 @@ struct Counts {
     loose_normals: usize, // normals off by 1e-3 to 2e-3
 }
 
+impl Counts {
+    fn add(&mut self, seen: common::Compared) {
+        (self.rays, self.compared, self.hits) =
+            (self.rays + seen.rays, self.compared + seen.compared, self.hits + seen.hits);
+    }
+}
+
 fn check_tree(ctx: &raywave::gpu::Context, root: &CsgNode, rays: &[Ray], counts: &mut Counts) {
     let mut scene = empty_scene();
     scene.csgs.push(Csg { root: root.clone(), material: 0 });
-    let tracer = Tracer::new(ctx, &scene, BvhPreset::default()).unwrap();
-    let hits = tracer.trace(rays).unwrap();
-    let occluded = tracer.occluded(rays).unwrap();
     let reference = Reference::new(root);
-    let (_, size) = world_size(root);
-    let delta = 1e-4 * size;
-    for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
-        counts.rays += 1;
-        assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?}");
-        let o = Vec3::from(ray.origin).as_dvec3();
-        let d = Vec3::from(ray.dir).as_dvec3();
-        let expected = reference.hit(o, d);
-        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d));
-        if near_edge {
-            continue;
-        }
-        counts.compared += 1;
-        assert_eq!(hit.is_hit(), blocked, "closest and any hit disagree for {ray:?}");
-        match expected {
-            Some((t, normal, code)) => {
-                assert!(hit.is_hit(), "ray {ray:?} should hit surface {code} at t = {t}");
-                assert!(((hit.t as f64) - t).abs() <= 1e-4 * t, "t = {} vs {t} (surface {code}), {ray:?}", hit.t);
-                let n = Vec3::from(hit.normal).as_dvec3();
-                // f32 rounding through a transform of aspect ratio up to 100 can turn a
-                // torus normal by a little more than 1e-3 (seen: 1 ray in 16,000 hits,
-                // 1.15e-3); allow 1 in 5,000 hits up to 2e-3, none beyond.
-                let error = (n - normal).length();
-                assert!(error < 2e-3, "normal {n} vs {normal} (surface {code}), {ray:?}");
-                counts.loose_normals += (error >= 1e-3) as usize;
-                let p = Vec3::from(hit.point).as_dvec3();
-                assert!((p - (o + t * d)).length() <= 1e-4 * t * d.length(), "hit point {p} vs {}", o + t * d);
-                assert_eq!((hit.object, hit.material), (0, 0));
-                counts.hits += 1;
-                counts.flipped += (code & 1) as usize;
-            }
-            None => assert!(!hit.is_hit(), "ray {ray:?} should miss, got t = {}", hit.t),
-        }
-    }
+    let delta = 1e-4 * world_size(root).1;
+    let mut seen = common::Compared::default();
+    let no_skip = |_: DVec3, _: DVec3, _: &common::Exact<u32>| false;
+    common::compare_with_reference(
+        ctx,
+        &scene,
+        rays,
+        delta,
+        &mut seen,
+        |o, d| reference.hit(o, d),
+        no_skip,
+        |ray, hit, _, _, normal, &code| {
+            // f32 rounding through a transform of aspect ratio up to 100 can turn a torus
+            // normal by a little more than 1e-3 (seen: 1 ray in 16,000 hits, 1.15e-3); allow
+            // 1 in 5,000 hits up to 2e-3, none beyond.
+            let n = Vec3::from(hit.normal).as_dvec3();
+            let error = (n - normal).length();
+            assert!(error < 2e-3, "normal {n} vs {normal} (surface {code}), {ray:?}");
+            counts.loose_normals += (error >= 1e-3) as usize;
+            counts.flipped += (code & 1) as usize;
+        },
+    );
+    counts.add(seen);
 }
 
 /// `n` rays from a shell of 3 to 6 times the tree's world size around its centre, aimed
@@ -659,41 +652,31 @@ fn blob_size(blob: &Blob) -> (DVec3, f64) {
 fn check_blob(ctx: &raywave::gpu::Context, blob: &Blob, rays: &[Ray], counts: &mut Counts) {
     let mut scene = empty_scene();
     scene.blobs.push(blob.clone());
-    let tracer = Tracer::new(ctx, &scene, BvhPreset::default()).unwrap();
-    let hits = tracer.trace(rays).unwrap();
-    let occluded = tracer.occluded(rays).unwrap();
     let reference = BlobRef { blob: blob.clone(), to_object: blob.transform.inverse() };
-    let delta = 1e-4 * blob_size(blob).1;
-    for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
-        counts.rays += 1;
-        assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?}");
-        let o = Vec3::from(ray.origin).as_dvec3();
-        let d = Vec3::from(ray.dir).as_dvec3();
-        let expected = reference.hit(o, d);
-        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d).map(|(t, n)| (t, n, ())));
-        // A grazing hit in object space (where the field is defined and evaluated in f32)
-        // is a silhouette too, however the transform tilts it in the world.
-        let grazing = expected.is_some_and(|_| reference.object_cos(o, d).abs() < 0.02);
-        if near_edge || grazing {
-            continue;
-        }
-        counts.compared += 1;
-        assert_eq!(hit.is_hit(), blocked, "closest and any hit disagree for {ray:?}");
-        match expected {
-            Some((t, normal)) => {
-                assert!(hit.is_hit(), "ray {ray:?} should hit the blob at t = {t}");
-                assert!(((hit.t as f64) - t).abs() <= 1e-4 * t, "t = {} vs {t}, {ray:?}", hit.t);
-                // The f32 hit point o + t d is off by ~eps |o|, which tilts the normal by
-                // up to ~100x that over the blob's size where the field bends fast: allowed for rays from far away.
-                let n = Vec3::from(hit.normal).as_dvec3();
-                let tolerance = 1e-3 + 100.0 * f32::EPSILON as f64 * o.length() / blob_size(blob).1;
-                assert!((n - normal).length() < tolerance, "normal {n} vs {normal}, {ray:?}");
-                assert_eq!((hit.object, hit.material), (0, 0));
-                counts.hits += 1;
-            }
-            None => assert!(!hit.is_hit(), "ray {ray:?} should miss, got t = {}", hit.t),
-        }
-    }
+    let size = blob_size(blob).1;
+    let exact = |o, d| reference.hit(o, d).map(|(t, n)| (t, n, ()));
+    // A grazing hit in object space (where the field is defined and evaluated in f32)
+    // is a silhouette too, however the transform tilts it in the world.
+    let grazing = |o, d, e: &common::Exact<()>| e.is_some() && reference.object_cos(o, d).abs() < 0.02;
+    let mut seen = common::Compared::default();
+    common::compare_with_reference(
+        ctx,
+        &scene,
+        rays,
+        1e-4 * size,
+        &mut seen,
+        exact,
+        grazing,
+        |ray, hit, o, _, normal, _| {
+            // The f32 hit point o + t d is off by ~eps |o|, which tilts the normal by up to
+            // ~100x that over the blob's size where the field bends fast: allowed for rays
+            // from far away.
+            let n = Vec3::from(hit.normal).as_dvec3();
+            let tolerance = 1e-3 + 100.0 * f32::EPSILON as f64 * o.length() / size;
+            assert!((n - normal).length() < tolerance, "normal {n} vs {normal}, {ray:?}");
+        },
+    );
+    counts.add(seen);
 }
 
 fn blob_rays(blob: &Blob, n: usize, rng: &mut Rng) -> Vec<Ray> {

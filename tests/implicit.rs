@@ -178,57 +178,26 @@ fn rays_at(s: &Implicit, n: usize, rng: &mut Rng) -> Vec<Ray> {
         .collect()
 }
 
-#[derive(Default, Debug)]
-struct Counts {
-    rays: usize,
-    compared: usize,
-    hits: usize,
-}
+use common::Compared as Counts;
 
 fn check(ctx: &raywave::gpu::Context, surface: &Implicit, rays: &[Ray], counts: &mut Counts) {
     let mut scene = empty_scene();
     scene.implicits.push(surface.clone());
-    let tracer = Tracer::new(ctx, &scene, BvhPreset::default()).unwrap();
-    let hits = tracer.trace(rays).unwrap();
-    let occluded = tracer.occluded(rays).unwrap();
     let reference = Reference::new(surface);
     let delta = 1e-4 * world_size(surface).1;
-    for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
-        counts.rays += 1;
-        assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?}");
-        let o = Vec3::from(ray.origin).as_dvec3();
-        let d = Vec3::from(ray.dir).as_dvec3();
-        let expected = reference.hit(o, d);
-        // A grazing hit in object space is a silhouette too, however the transform
-        // tilts it in the world.
-        if expected.is_some_and(|h| h.2.abs() < 0.02) {
-            continue;
-        }
-        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d).map(|(t, n, _)| (t, n, ())));
-        if near_edge {
-            continue;
-        }
-        counts.compared += 1;
-        assert_eq!(hit.is_hit(), blocked, "closest and any hit disagree for {ray:?}");
-        match expected {
-            Some((t, normal, _)) => {
-                assert!(
-                    hit.is_hit(),
-                    "ray {ray:?} should hit {} at t = {t} (transform {:?})",
-                    surface.text,
-                    surface.transform
-                );
-                assert!(((hit.t as f64) - t).abs() <= 1e-4 * t, "t = {} vs {t}, {ray:?}", hit.t);
-                let n = Vec3::from(hit.normal).as_dvec3();
-                assert!((n - normal).length() < 1e-3, "normal {n} vs {normal}, t {} vs {t}, {ray:?}", hit.t);
-                let p = Vec3::from(hit.point).as_dvec3();
-                assert!((p - (o + t * d)).length() <= 1e-4 * t * d.length(), "hit point {p} vs {}", o + t * d);
-                assert_eq!((hit.object, hit.material), (0, 0));
-                counts.hits += 1;
-            }
-            None => assert!(!hit.is_hit(), "ray {ray:?} should miss {}, got t = {}", surface.text, hit.t),
-        }
-    }
+    // A grazing hit in object space (the third value: the cosine there) is a silhouette
+    // too, however the transform tilts it in the world.
+    let exact = |o, d| reference.hit(o, d).map(|(t, n, _)| (t, n, ()));
+    let grazing = |o, d, e: &common::Exact<()>| e.is_some() && reference.hit(o, d).is_some_and(|h| h.2.abs() < 0.02);
+    common::compare_with_reference(ctx, &scene, rays, delta, counts, exact, grazing, |ray, hit, _, t, normal, _| {
+        let n = Vec3::from(hit.normal).as_dvec3();
+        assert!(
+            (n - normal).length() < 1e-3,
+            "normal {n} vs {normal}, t {} vs {t}, {ray:?} of {}",
+            hit.t,
+            surface.text
+        );
+    });
 }
 
 const RAYS_PER_CASE: usize = 100_000;

@@ -221,56 +221,31 @@ impl WorldRef {
     }
 }
 
-#[derive(Default, Debug)]
-struct Counts {
-    rays: usize,
-    compared: usize,
-    hits: usize,
-}
+use common::Compared as Counts;
 
 /// Traces `rays` at a scene holding `shape` alone (object id 0) and compares with the
 /// reference.
 fn check_shape(ctx: &raywave::gpu::Context, shape: &Shape, rays: &[Ray], counts: &mut Counts) {
     let mut scene = common::empty_scene();
     scene.shapes.push(shape.clone());
-    let tracer = Tracer::new(ctx, &scene, BvhPreset::default()).unwrap();
-    let hits = tracer.trace(rays).unwrap();
-    let occluded = tracer.occluded(rays).unwrap();
     let reference = WorldRef::new(shape);
-    let (_, size) = world_size(shape);
-    let delta = 1e-4 * size;
-    for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
-        counts.rays += 1;
-        assert!(common::no_nan(hit), "NaN in {hit:?} for {ray:?} at {shape:?}");
-        let o = Vec3::from(ray.origin).as_dvec3();
-        let d = Vec3::from(ray.dir).as_dvec3();
-        let expected = reference.hit(o, d);
-        // Near a silhouette or an edge between parts: some sideways shift changes the answer.
-        let near_edge = common::near_silhouette(o, d, delta, |o| reference.hit(o, d));
-        if near_edge {
-            continue;
-        }
-        counts.compared += 1;
-        assert_eq!(hit.is_hit(), blocked, "closest and any hit disagree for {ray:?} at {shape:?}");
-        match expected {
-            Some((t, normal, part)) => {
-                assert!(hit.is_hit(), "ray {ray:?} should hit part {part} at t = {t} of {shape:?}");
-                assert!(
-                    ((hit.t as f64) - t).abs() <= 1e-4 * t,
-                    "t = {} vs {t} (part {part}) of {shape:?}, {ray:?}",
-                    hit.t
-                );
-                let n = Vec3::from(hit.normal).as_dvec3();
-                assert!((n - normal).length() < 1e-3, "normal {n} vs {normal} (part {part}) of {shape:?}, {ray:?}");
-                let p = Vec3::from(hit.point).as_dvec3();
-                assert!((p - (o + t * d)).length() <= 1e-4 * t * d.length(), "hit point {p} vs {}", o + t * d);
-                assert_eq!((hit.object, hit.prim, hit.material), (0, 0, 0));
-                assert!((0.0..=1.0).contains(&hit.u) && (0.0..=1.0).contains(&hit.v), "uv {} {}", hit.u, hit.v);
-                counts.hits += 1;
-            }
-            None => assert!(!hit.is_hit(), "ray {ray:?} should miss {shape:?}, got t = {}", hit.t),
-        }
-    }
+    let delta = 1e-4 * world_size(shape).1;
+    let no_skip = |_: DVec3, _: DVec3, _: &common::Exact<u32>| false;
+    common::compare_with_reference(
+        ctx,
+        &scene,
+        rays,
+        delta,
+        counts,
+        |o, d| reference.hit(o, d),
+        no_skip,
+        |ray, hit, _, _, normal, part| {
+            let n = Vec3::from(hit.normal).as_dvec3();
+            assert!((n - normal).length() < 1e-3, "normal {n} vs {normal} (part {part}) of {shape:?}, {ray:?}");
+            assert_eq!(hit.prim, 0);
+            assert!((0.0..=1.0).contains(&hit.u) && (0.0..=1.0).contains(&hit.v), "uv {} {}", hit.u, hit.v);
+        },
+    );
 }
 
 /// `n` rays from a shell of 3 to 6 times the shape's world size around its centre,

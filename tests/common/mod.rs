@@ -237,3 +237,61 @@ pub fn render_example(name: &str, width: u32, height: u32, spp: u32) -> Image {
     assert_no_validation_errors();
     image
 }
+
+/// What `compare_with_reference` counted: rays traced, rays compared (not near a
+/// silhouette), and hits among those.
+#[derive(Default, Debug)]
+pub struct Compared {
+    pub rays: usize,
+    pub compared: usize,
+    pub hits: usize,
+}
+
+/// The exact (t, normal, part) of a ray (origin, dir), or None for a miss.
+pub type Exact<P> = Option<(f64, DVec3, P)>;
+
+/// Traces `rays` at `scene` (one object: id 0, material 0), closest and any hit, and
+/// compares each ray with `reference` unless it passes within `delta` of a silhouette
+/// (`near_silhouette`) or `skip(o, d, &expected)` says so: no NaN; closest and any hit
+/// agree; hit or miss as the reference says; on a hit t within 1e-4 relative and the point
+/// on the ray within 1e-4 t |d|, then `check_hit(ray, hit, o, t, normal, part)` for the
+/// suite's own checks (normals, parts).
+#[allow(clippy::too_many_arguments)]
+pub fn compare_with_reference<P: PartialEq + std::fmt::Debug>(
+    ctx: &Context,
+    scene: &Scene,
+    rays: &[Ray],
+    delta: f64,
+    counts: &mut Compared,
+    reference: impl Fn(DVec3, DVec3) -> Exact<P>,
+    skip: impl Fn(DVec3, DVec3, &Exact<P>) -> bool,
+    mut check_hit: impl FnMut(&Ray, &Hit, DVec3, f64, DVec3, &P),
+) {
+    let tracer = raywave::Tracer::new(ctx, scene, raywave::bvh::BvhPreset::default()).unwrap();
+    let hits = tracer.trace(rays).unwrap();
+    let occluded = tracer.occluded(rays).unwrap();
+    for ((ray, hit), &blocked) in rays.iter().zip(&hits).zip(&occluded) {
+        counts.rays += 1;
+        assert!(no_nan(hit), "NaN in {hit:?} for {ray:?}");
+        let o = Vec3::from(ray.origin).as_dvec3();
+        let d = Vec3::from(ray.dir).as_dvec3();
+        let expected = reference(o, d);
+        if skip(o, d, &expected) || near_silhouette(o, d, delta, |o| reference(o, d)) {
+            continue;
+        }
+        counts.compared += 1;
+        assert_eq!(hit.is_hit(), blocked, "closest and any hit disagree for {ray:?}");
+        match expected {
+            Some((t, normal, part)) => {
+                assert!(hit.is_hit(), "ray {ray:?} should hit (part {part:?}) at t = {t}");
+                assert!(((hit.t as f64) - t).abs() <= 1e-4 * t, "t = {} vs {t} (part {part:?}), {ray:?}", hit.t);
+                let p = Vec3::from(hit.point).as_dvec3();
+                assert!((p - (o + t * d)).length() <= 1e-4 * t * d.length(), "hit point {p} vs {}", o + t * d);
+                assert_eq!((hit.object, hit.material), (0, 0));
+                check_hit(ray, hit, o, t, normal, &part);
+                counts.hits += 1;
+            }
+            None => assert!(!hit.is_hit(), "ray {ray:?} should miss, got t = {}", hit.t),
+        }
+    }
+}
