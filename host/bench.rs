@@ -670,6 +670,21 @@ impl Throughput {
     fn mrays(&self, seconds: f64) -> f64 {
         self.rays as f64 / seconds / 1e6
     }
+
+    /// Table cells: rays, hit fraction, device Mrays/s median, max and min, wall Mrays/s
+    /// median, first dispatch.
+    fn cells(&self) -> Vec<String> {
+        let (device, wall) = (&self.device, &self.wall);
+        vec![
+            self.rays.to_string(),
+            format!("{:.3}", self.hit_count() as f64 / self.rays as f64),
+            format!("{:.2}", self.mrays(median(device))),
+            format!("{:.2}", self.mrays(max(device))),
+            format!("{:.2}", self.mrays(min(device))),
+            format!("{:.2}", self.mrays(median(wall))),
+            ms(self.first_dispatch),
+        ]
+    }
 }
 
 fn measure(tracer: &Tracer, rays: &[Ray], reps: usize) -> Result<Throughput> {
@@ -819,18 +834,9 @@ fn rays(args: &RaysArgs) -> Result<()> {
             if let (Some(dir), Some(mesh)) = (&args.export, &exported) {
                 export_set(dir, mesh, *set, rays, &result, &ctx, args.gpu.bvh)?;
             }
-            let (device, wall) = (&result.device, &result.wall);
-            rows.push(vec![
-                label,
-                scene.triangle_count().to_string(),
-                rays.len().to_string(),
-                format!("{:.3}", result.hit_count() as f64 / rays.len() as f64),
-                format!("{:.2}", result.mrays(median(device))),
-                format!("{:.2}", result.mrays(max(device))),
-                format!("{:.2}", result.mrays(min(device))),
-                format!("{:.2}", result.mrays(median(wall))),
-                ms(result.first_dispatch),
-            ]);
+            let mut row = vec![label, scene.triangle_count().to_string()];
+            row.extend(result.cells());
+            rows.push(row);
         }
     }
     println!();
@@ -966,17 +972,9 @@ fn instances(args: &InstancesArgs) -> Result<()> {
         let rays = make_rays(set, side, args.seed);
         eprintln!("tracing {} rays ({})", rays.len(), set.name());
         let result = measure(&tracer, &rays, args.reps)?;
-        let (device, wall) = (&result.device, &result.wall);
-        rows.push(vec![
-            set.name().to_string(),
-            rays.len().to_string(),
-            format!("{:.3}", result.hit_count() as f64 / rays.len() as f64),
-            format!("{:.2}", result.mrays(median(device))),
-            format!("{:.2}", result.mrays(max(device))),
-            format!("{:.2}", result.mrays(min(device))),
-            format!("{:.2}", result.mrays(median(wall))),
-            ms(result.first_dispatch),
-        ]);
+        let mut row = vec![set.name().to_string()];
+        row.extend(result.cells());
+        rows.push(row);
     }
     println!();
     println!("Closest-hit throughput, {} timed reps per set", args.reps);
