@@ -135,8 +135,12 @@ struct DeviceArgs {
 
 impl DeviceArgs {
     fn context(&self) -> Result<Context> {
-        Context::new(&ContextOptions { device: self.device.clone().unwrap_or_default(), validation: None })
-            .context("starting Vulkan")
+        Context::new(&ContextOptions {
+            device: self.device.clone().unwrap_or_default(),
+            validation: None,
+            ..Default::default()
+        })
+        .context("starting Vulkan")
     }
 }
 

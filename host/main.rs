@@ -146,8 +146,12 @@ fn query(args: QueryArgs) -> Result<()> {
             bail!("{} spawn targets for {} rays: give one per ray", t.len(), rays.len());
         }
     }
-    let ctx = Context::new(&ContextOptions { device: args.device.clone().unwrap_or_default(), validation: None })
-        .context("starting Vulkan")?;
+    let ctx = Context::new(&ContextOptions {
+        device: args.device.clone().unwrap_or_default(),
+        validation: None,
+        ..Default::default()
+    })
+    .context("starting Vulkan")?;
     let tracer = raywave::Tracer::new(&ctx, &scene, BvhPreset::default())?;
     let bytes = if args.any {
         let occluded = tracer.occluded(&rays)?;
@@ -241,8 +245,12 @@ fn render(args: RenderArgs) -> Result<()> {
     if args.no_cache {
         raywave::shaders::disable_disk_caches();
     }
-    let ctx = Context::new(&ContextOptions { device: args.device.clone().unwrap_or_default(), validation: None })
-        .context("starting Vulkan")?;
+    let ctx = Context::new(&ContextOptions {
+        device: args.device.clone().unwrap_or_default(),
+        validation: None,
+        ..Default::default()
+    })
+    .context("starting Vulkan")?;
     let pipeline_cache = open_pipeline_cache(&ctx)?;
     let mut renderer = Renderer::new(&ctx, &scene, options.preset)?;
     let bar = indicatif::ProgressBar::new(u64::from(options.spp));

@@ -85,6 +85,11 @@ impl Tracer {
         Ok(out)
     }
 
+    /// The scene arrays split over several bindings, and how (none on most scenes).
+    pub fn splits(&self) -> &[(&'static str, crate::shaders::Split)] {
+        &self.scene.features.splits
+    }
+
     pub fn context(&self) -> &Context {
         &self.ctx
     }

@@ -63,8 +63,12 @@ struct ImageRow {
 
 pub fn run(args: &ScalingArgs) -> Result<()> {
     ensure!(args.reps >= 1 && !args.tris.is_empty(), "--reps and --tris must not be empty or zero");
-    let ctx = Context::new(&ContextOptions { device: args.device.clone().unwrap_or_default(), validation: None })
-        .context("starting Vulkan")?;
+    let ctx = Context::new(&ContextOptions {
+        device: args.device.clone().unwrap_or_default(),
+        validation: None,
+        ..Default::default()
+    })
+    .context("starting Vulkan")?;
     let range = ctx.info().max_storage_buffer_range as u64;
     println!("Scaling on {} (maxStorageBufferRange {} MiB)", ctx.info().name, range >> 20);
     let side = (args.rays as f64).sqrt().round().max(1.0) as usize;

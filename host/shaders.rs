@@ -96,16 +96,17 @@ pub struct Features {
     pub triangles: Option<BvhShape>,
     pub moller_trumbore: bool, // triangles by Moller-Trumbore instead of the watertight test
     pub spheres: Option<BvhShape>,
-    pub planes: u32,                      // count of infinite planes
-    pub shapes: Option<BvhShape>,         // the BVH over analytic shapes (layout::Shape)
-    pub shape_kinds: u32,                 // bit set of the shape kinds present: 1 << layout::SHAPE_*
-    pub csg_stack: u32,                   // span lists a CSG evaluation holds at once (0 without CSG)
-    pub instances: Option<InstanceShape>, // instanced meshes (layout::Instance), a two-level BVH
-    pub implicits: Vec<ImplicitSurface>,  // implicit surfaces (layout::SHAPE_IMPLICIT), by their records' param
-    pub lights: u32,                      // count of lights
-    pub ray_origin: RayOrigin,            // how spawned rays leave surfaces (lib/spawn_*.wgsl)
-    pub f64: bool,                        // triangle, sphere and plane tests in f64 (`real` = f64)
+    pub planes: u32,                        // count of infinite planes
+    pub shapes: Option<BvhShape>,           // the BVH over analytic shapes (layout::Shape)
+    pub shape_kinds: u32,                   // bit set of the shape kinds present: 1 << layout::SHAPE_*
+    pub csg_stack: u32,                     // span lists a CSG evaluation holds at once (0 without CSG)
+    pub instances: Option<InstanceShape>,   // instanced meshes (layout::Instance), a two-level BVH
+    pub implicits: Vec<ImplicitSurface>,    // implicit surfaces (layout::SHAPE_IMPLICIT), by their records' param
+    pub lights: u32,                        // count of lights
+    pub ray_origin: RayOrigin,              // how spawned rays leave surfaces (lib/spawn_*.wgsl)
+    pub f64: bool,                          // triangle, sphere and plane tests in f64 (`real` = f64)
     pub edge_f64: bool, // the device has shaderFloat64: exactly-zero watertight edge functions are redone in f64
+    pub splits: Vec<(&'static str, Split)>, // scene arrays split over several bindings (SPLITTABLE)
     pub shading: ShadingFeatures,
 }
 
@@ -153,13 +154,72 @@ impl Stage {
 /// One storage buffer a kernel binds, in binding order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Binding {
-    pub name: &'static str, // the WGSL variable and the host's buffer name
+    pub name: &'static str, // the host's buffer name (and the WGSL variable's, unsplit)
     pub ty: &'static str,   // element type
     pub write: bool,        // read_write, else read
+    pub part: u32,          // which part of a split scene array (0 unsplit)
+    pub parts: u32,         // how many parts its array has (1 unsplit)
 }
 
 const fn b(name: &'static str, ty: &'static str, write: bool) -> Binding {
-    Binding { name, ty, write }
+    Binding { name, ty, write, part: 0, parts: 1 }
+}
+
+impl Binding {
+    /// The WGSL variable: the name, with the part's number when the array is split.
+    pub fn var(&self) -> String {
+        if self.parts > 1 {
+            format!("{}_{}", self.name, self.part)
+        } else {
+            self.name.to_string()
+        }
+    }
+}
+
+/// The scene arrays that grow with the scene: shaders read them only through a generated
+/// accessor `NAME_at(i)`, so that one larger than a storage binding may hold (the device's
+/// maxStorageBufferRange) can be split over several bindings.
+pub const SPLITTABLE: &[&str] = &[
+    "tri_nodes",
+    "tri_prims",
+    "sphere_nodes",
+    "sphere_prims",
+    "plane_prims",
+    "shape_nodes",
+    "shape_prims",
+    "inst_nodes",
+    "inst_prims",
+    "blas_nodes",
+    "blas_prims",
+    "tri_uvs",
+    "texels",
+];
+
+/// How a scene array is split: `parts` bindings of `1 << shift` elements each (the last
+/// one holds the rest).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Split {
+    pub parts: u32,
+    pub shift: u32,
+}
+
+impl Split {
+    /// The split of `len` elements of `elem_bytes` bytes under a binding limit of
+    /// `max_bytes`, or None when one binding holds them all. Parts hold a power of two of
+    /// elements, so the shader finds one by a shift and a mask.
+    pub fn of(len: u64, elem_bytes: u64, max_bytes: u64) -> Option<Split> {
+        if len * elem_bytes <= max_bytes {
+            return None;
+        }
+        let per_part = (max_bytes / elem_bytes).max(1);
+        let shift = 63 - per_part.leading_zeros();
+        Some(Split { parts: len.div_ceil(1 << shift) as u32, shift })
+    }
+
+    /// Elements in each part but the last.
+    pub fn part_len(&self) -> usize {
+        1 << self.shift
+    }
 }
 
 /// A kernel's WGSL, composed for one scene.
@@ -274,7 +334,32 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             v.push(b("next_paths", "PathState", true));
         }
     }
-    v
+    // A split array is one binding per part.
+    v.into_iter()
+        .flat_map(|bd| {
+            let parts = f.splits.iter().find(|(n, _)| *n == bd.name).map_or(1, |(_, s)| s.parts);
+            (0..parts).map(move |part| Binding { part, parts, ..bd })
+        })
+        .collect()
+}
+
+/// The accessor `NAME_at(i)` through which shaders read a scene array (`SPLITTABLE`):
+/// one index into one binding, or the part's binding chosen by the index's high bits.
+fn accessor(bd: &Binding, split: Option<Split>) -> String {
+    let (name, ty) = (bd.name, bd.ty);
+    let Some(split) = split else {
+        return format!("fn {name}_at(i: u32) -> {ty} {{\n    return {name}[i];\n}}\n");
+    };
+    let mut s = format!(
+        "fn {name}_at(i: u32) -> {ty} {{\n    let part = i >> {}u;\n    let j = i & {}u;\n",
+        split.shift,
+        (1u32 << split.shift) - 1
+    );
+    for part in 0..split.parts - 1 {
+        let _ = writeln!(s, "    if part == {part}u {{\n        return {name}_{part}[j];\n    }}");
+    }
+    let _ = writeln!(s, "    return {name}_{}[j];\n}}", split.parts - 1);
+    s
 }
 
 fn float(x: f32) -> String {
@@ -358,7 +443,11 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     }
     for (i, bd) in bindings.iter().enumerate() {
         let access = if bd.write { "read_write" } else { "read" };
-        let _ = writeln!(header, "@group(0) @binding({i}) var<storage, {access}> {}: array<{}>;", bd.name, bd.ty);
+        let _ = writeln!(header, "@group(0) @binding({i}) var<storage, {access}> {}: array<{}>;", bd.var(), bd.ty);
+    }
+    for bd in bindings.iter().filter(|bd| bd.part == 0 && SPLITTABLE.contains(&bd.name)) {
+        let split = f.splits.iter().find(|(n, _)| *n == bd.name).map(|(_, s)| *s);
+        header.push_str(&accessor(bd, split));
     }
 
     let mut modules: Vec<(String, String)> = vec![];
@@ -620,7 +709,7 @@ fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
     format!(
         "fn shape_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {{
     for (var i = first; i < first + count; i += 1u) {{
-        let s = shape_prims[i];
+        let s = shape_prims_at(i);
         let o = shape_point_to_object(s, ray.origin);
         let d = shape_dir_to_object(s, ray.dir);
         var c = shape_miss();
@@ -638,7 +727,7 @@ fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
 }}
 
 fn shape_finalize(ray: Ray, hit: ptr<function, Hit>) {{
-    let s = shape_prims[(*hit).prim];
+    let s = shape_prims_at((*hit).prim);
 {csg_finalize}    let part = u32((*hit).u);
     let p = shape_point_to_object(s, ray.origin) + (*hit).t * shape_dir_to_object(s, ray.dir);
     var surface: ShapeSurface;
@@ -905,6 +994,7 @@ mod tests {
             ray_origin: RayOrigin::Epsilon(1e-3),
             f64: true,
             edge_f64: true,
+            splits: vec![("tri_prims", Split { parts: 3, shift: 4 }), ("texels", Split { parts: 2, shift: 20 })],
             shading: ShadingFeatures {
                 lit: true,
                 phong: true,
@@ -937,6 +1027,37 @@ mod tests {
                 lipschitz: Some(1.0),
             },
         ]
+    }
+
+    #[test]
+    fn splits_are_powers_of_two_within_the_limit() {
+        assert_eq!(Split::of(100, 48, 4800), None, "exactly the limit fits one binding");
+        // 128 MiB of 48-byte triangles: 2^21 per part (96 MiB), 10^7 triangles in 5 parts.
+        let s = Split::of(10_000_000, 48, 128 << 20).unwrap();
+        assert_eq!((s.parts, s.shift), (5, 21));
+        assert!((s.part_len() * 48) as u64 <= 128 << 20 && s.part_len() * 2 * 48 > 128 << 20);
+        // An element larger than the limit still gets a part of its own.
+        assert_eq!(Split::of(3, 100, 64), Some(Split { parts: 3, shift: 0 }));
+    }
+
+    #[test]
+    fn split_arrays_bind_each_part_and_read_through_one_accessor() {
+        let f = Features { splits: vec![("tri_prims", Split { parts: 3, shift: 4 })], ..all_features() };
+        let c = compose(Stage::Intersect, &f);
+        let vars: Vec<String> = c.bindings.iter().filter(|b| b.name == "tri_prims").map(|b| b.var()).collect();
+        assert_eq!(vars, ["tri_prims_0", "tri_prims_1", "tri_prims_2"]);
+        assert!(c.source.contains("let part = i >> 4u;") && c.source.contains("let j = i & 15u;"));
+        assert!(c.source.contains("fn tri_nodes_at(i: u32) -> BvhNode {\n    return tri_nodes[i];"), "unsplit");
+        // Outside the accessors no kernel indexes a splittable array directly.
+        for stage in [Stage::Intersect, Stage::Shade] {
+            let plain = compose(stage, &all_features());
+            for name in SPLITTABLE {
+                let direct = format!("{name}[");
+                for line in plain.source.lines().filter(|l| l.contains(&direct) && !l.trim_start().starts_with("//")) {
+                    assert!(line.trim_start().starts_with("return "), "{name} indexed outside its accessor: {line}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -135,8 +135,12 @@ pub fn run(args: &CompositionArgs) -> Result<()> {
         std::env::set_var("RAYWAVE_NO_CACHE", "1");
         std::env::set_var("MESA_SHADER_CACHE_DISABLE", "true");
     }
-    let ctx = Context::new(&ContextOptions { device: args.device.clone().unwrap_or_default(), validation: None })
-        .context("starting Vulkan")?;
+    let ctx = Context::new(&ContextOptions {
+        device: args.device.clone().unwrap_or_default(),
+        validation: None,
+        ..Default::default()
+    })
+    .context("starting Vulkan")?;
     let load = |p: PathBuf| crate::scene::load_scene(&p).with_context(|| format!("loading {}", p.display()));
     let mut spheres = load(args.scenes.join("spheres.toml"))?;
     spheres.planes.clear();

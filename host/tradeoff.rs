@@ -722,7 +722,7 @@ pub fn run_scene(ctx: &Context, scene: &Scene, name: &str, args: &TradeoffArgs) 
 }
 
 fn context(device: &Option<DeviceChoice>) -> Result<Context> {
-    Context::new(&ContextOptions { device: device.clone().unwrap_or_default(), validation: None })
+    Context::new(&ContextOptions { device: device.clone().unwrap_or_default(), validation: None, ..Default::default() })
         .context("starting Vulkan")
 }
 

@@ -52,6 +52,10 @@ pub struct ContextOptions {
     /// Enable the Khronos validation layer and count its errors. `None` reads the
     /// environment variable `RAYWAVE_VALIDATION` (`1` enables).
     pub validation: Option<bool>,
+    /// A smaller limit than the device's maxStorageBufferRange on the bytes of one scene
+    /// array's binding: arrays beyond it are split into parts (tests use it to split
+    /// small scenes; per-tile queues keep the device's limit).
+    pub max_scene_binding_bytes: Option<u32>,
 }
 
 /// What a device is, as `raywave devices` prints it.
@@ -63,6 +67,7 @@ pub struct DeviceInfo {
     pub api_version: u32,
     pub driver: String,
     pub max_storage_buffer_range: u32,
+    pub max_per_stage_storage_buffers: u32,
     pub max_compute_workgroup_count: [u32; 3],
     pub timestamp_period_ns: f32,
     pub shader_float64: bool,
@@ -111,6 +116,7 @@ pub(super) struct Inner {
     pub allocator: ManuallyDrop<Mutex<Allocator>>,
     pub info: DeviceInfo,
     pub pipeline_cache: Mutex<Option<super::pipeline_cache::PipelineCacheFile>>, // see Context::use_pipeline_cache
+    pub scene_binding_bytes: u32,                                                // see Context::scene_binding_bytes
 }
 
 impl Drop for Inner {
@@ -216,6 +222,7 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             api_version: props.api_version,
             driver: driver_name,
             max_storage_buffer_range: props.limits.max_storage_buffer_range,
+            max_per_stage_storage_buffers: props.limits.max_per_stage_descriptor_storage_buffers,
             max_compute_workgroup_count: props.limits.max_compute_work_group_count,
             timestamp_period_ns: props.limits.timestamp_period,
             shader_float64: features.shader_float64 == vk::TRUE,
@@ -276,7 +283,13 @@ impl Context {
         let instance = create_instance(&entry, validation)?;
         // From here on a failure must destroy the instance: build step by step.
         match Self::with_instance(entry, instance.clone(), validation, &options.device) {
-            Ok(ctx) => Ok(ctx),
+            Ok(mut ctx) => {
+                if let Some(max) = options.max_scene_binding_bytes {
+                    let inner = Arc::get_mut(&mut ctx.inner).expect("a context just made is not shared");
+                    inner.scene_binding_bytes = inner.scene_binding_bytes.min(max.max(16));
+                }
+                Ok(ctx)
+            }
             Err(e) => {
                 // SAFETY: with_instance destroyed whatever it created before failing.
                 unsafe { instance.destroy_instance(None) };
@@ -377,6 +390,7 @@ impl Context {
                     queue: Mutex::new(queue),
                     queue_family,
                     allocator: ManuallyDrop::new(Mutex::new(allocator)),
+                    scene_binding_bytes: info.max_storage_buffer_range,
                     info,
                     pipeline_cache: Mutex::new(None),
                 }),
@@ -386,6 +400,12 @@ impl Context {
 
     pub fn info(&self) -> &DeviceInfo {
         &self.inner.info
+    }
+
+    /// The most bytes one binding of a scene array holds before the array is split: the
+    /// device's maxStorageBufferRange, or less (`ContextOptions::max_scene_binding_bytes`).
+    pub fn scene_binding_bytes(&self) -> u32 {
+        self.inner.scene_binding_bytes
     }
 
     /// Whether the validation layer is on for this context.

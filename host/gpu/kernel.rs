@@ -47,6 +47,13 @@ impl Kernel {
         workgroup_size: u32,
     ) -> Result<Kernel> {
         let d = &ctx.inner.device;
+        let most = ctx.inner.info.max_per_stage_storage_buffers;
+        if bindings > most {
+            return Err(Error::Unsupported(format!(
+                "kernel {name} binds {bindings} storage buffers, more than the device's \
+                 maxPerStageDescriptorStorageBuffers of {most} (scene arrays split into parts count one each)"
+            )));
+        }
         let entry_c = CString::new(entry)
             .map_err(|_| Error::Shader { file: name.into(), msg: "entry point name contains NUL".into() })?;
         // SAFETY: handles are created in order and destroyed on each error path.
@@ -142,6 +149,7 @@ pub struct Recording {
     cmd: vk::CommandBuffer,
     descriptor_pool: vk::DescriptorPool,
     dispatches: u32,
+    descriptors: u32,
 }
 
 impl Drop for Recording {
@@ -158,7 +166,7 @@ impl Drop for Recording {
 /// Descriptor sets one recording can hold; a recording that needs more is split by
 /// its user (the render loop submits per sample pass).
 const MAX_SETS: u32 = 1024;
-const MAX_DESCRIPTORS: u32 = 16 * MAX_SETS;
+const MAX_DESCRIPTORS: u32 = 64 * MAX_SETS;
 
 impl Recording {
     pub fn new(ctx: &Context) -> Result<Recording> {
@@ -186,8 +194,14 @@ impl Recording {
                     return Err(Error::Vulkan { call: "vkCreateDescriptorPool", result: e });
                 }
             };
-            let mut recording =
-                Recording { ctx: ctx.clone(), pool, cmd: vk::CommandBuffer::null(), descriptor_pool, dispatches: 0 };
+            let mut recording = Recording {
+                ctx: ctx.clone(),
+                pool,
+                cmd: vk::CommandBuffer::null(),
+                descriptor_pool,
+                dispatches: 0,
+                descriptors: 0,
+            };
             let cmd = d
                 .allocate_command_buffers(
                     &vk::CommandBufferAllocateInfo::default()
@@ -236,7 +250,11 @@ impl Recording {
         if self.dispatches >= MAX_SETS {
             return Err(Error::Unsupported(format!("more than {MAX_SETS} dispatches in one submission")));
         }
+        if self.descriptors + kernel.bindings > MAX_DESCRIPTORS {
+            return Err(Error::Unsupported(format!("more than {MAX_DESCRIPTORS} buffer bindings in one submission")));
+        }
         self.dispatches += 1;
+        self.descriptors += kernel.bindings;
         let groups = threads.div_ceil(kernel.workgroup_size);
         let (gx, gy) = if groups <= MAX_GROUPS_X { (groups, 1) } else { (MAX_GROUPS_X, groups.div_ceil(MAX_GROUPS_X)) };
         let d = &self.ctx.inner.device;

@@ -11,30 +11,52 @@ pub use wavefront::{RenderOptions, RenderStats, Renderer};
 
 use crate::error::Result;
 use crate::gpu::{Bind, Buffer, Context, Kernel};
-use crate::layout::{self, BvhNode};
+use crate::layout;
 use crate::shaders::{self, Binding, CacheOutcome, Composition, Features, Stage};
 use std::time::{Duration, Instant};
 
-/// The scene's constant buffers on the device. Absent kinds have no buffer.
+/// The scene's constant buffers on the device. Absent kinds have no buffer; a scene
+/// array larger than one storage binding may hold is split into parts
+/// (`shaders::SPLITTABLE`, `Features::splits`).
 pub struct GpuScene {
     pub features: Features,
-    pub tri_nodes: Option<Buffer<BvhNode>>,
-    pub tri_prims: Option<Buffer<layout::Triangle>>,
-    pub sphere_nodes: Option<Buffer<BvhNode>>,
-    pub sphere_prims: Option<Buffer<layout::Sphere>>,
-    pub plane_prims: Option<Buffer<layout::Plane>>,
-    pub shape_nodes: Option<Buffer<BvhNode>>,
-    pub shape_prims: Option<Buffer<layout::Shape>>,
-    pub inst_nodes: Option<Buffer<BvhNode>>, // the TLAS over the instances
-    pub inst_prims: Option<Buffer<layout::Instance>>,
-    pub blas_nodes: Option<Buffer<BvhNode>>, // every instanced mesh's BLAS, concatenated
-    pub blas_prims: Option<Buffer<layout::Triangle>>, // their object-space triangles
-    pub materials: Buffer<layout::Material>,
-    pub lights: Option<Buffer<layout::Light>>,
-    pub texels: Option<Buffer<[f32; 4]>>,
-    pub texture_infos: Option<Buffer<layout::TextureInfo>>,
-    pub tri_uvs: Option<Buffer<layout::TriangleUv>>,
-    pub object_uv_base: Option<Buffer<u32>>,
+    arrays: Vec<(&'static str, Vec<Box<dyn Bind>>)>, // name, parts
+}
+
+/// Uploads scene arrays, splitting those that may be split where they must be.
+struct Uploader<'a> {
+    ctx: &'a Context,
+    arrays: Vec<(&'static str, Vec<Box<dyn Bind>>)>,
+    splits: Vec<(&'static str, shaders::Split)>,
+}
+
+impl Uploader<'_> {
+    fn add<T: bytemuck::Pod>(&mut self, name: &'static str, data: &[T]) -> Result<()> {
+        let max = self.ctx.scene_binding_bytes() as u64;
+        let split = shaders::SPLITTABLE
+            .contains(&name)
+            .then(|| shaders::Split::of(data.len() as u64, size_of::<T>() as u64, max))
+            .flatten();
+        let parts: Vec<Box<dyn Bind>> = match split {
+            None => vec![Box::new(Buffer::from_slice(self.ctx, data, name)?)],
+            Some(split) => {
+                self.splits.push((name, split));
+                data.chunks(split.part_len())
+                    .map(|part| Buffer::from_slice(self.ctx, part, name).map(|b| Box::new(b) as Box<dyn Bind>))
+                    .collect::<Result<_>>()?
+            }
+        };
+        self.arrays.push((name, parts));
+        Ok(())
+    }
+
+    /// Upload `data` unless it is empty (an absent kind).
+    fn add_nonempty<T: bytemuck::Pod>(&mut self, name: &'static str, data: &[T]) -> Result<()> {
+        if data.is_empty() {
+            return Ok(());
+        }
+        self.add(name, data)
+    }
 }
 
 impl GpuScene {
@@ -50,102 +72,49 @@ impl GpuScene {
                 return Err(crate::error::Error::Unsupported(msg.to_string()));
             }
         }
-        // A BVH whose root is a leaf has no nodes; kernels never read the buffer then.
-        let nodes = |b: &crate::bvh::FlatBvh, name| Buffer::from_slice(ctx, &b.nodes, name);
-        Ok(GpuScene {
-            features: Features { edge_f64: ctx.info().shader_float64, ..data.features() },
-            tri_nodes: data.triangles.as_ref().map(|(b, _)| nodes(b, "tri_nodes")).transpose()?,
-            tri_prims: data.triangles.as_ref().map(|(_, t)| Buffer::from_slice(ctx, t, "tri_prims")).transpose()?,
-            sphere_nodes: data.spheres.as_ref().map(|(b, _)| nodes(b, "sphere_nodes")).transpose()?,
-            sphere_prims: data.spheres.as_ref().map(|(_, s)| Buffer::from_slice(ctx, s, "sphere_prims")).transpose()?,
-            shape_nodes: data.shapes.as_ref().map(|(b, _)| nodes(b, "shape_nodes")).transpose()?,
-            shape_prims: data.shapes.as_ref().map(|(_, s)| Buffer::from_slice(ctx, s, "shape_prims")).transpose()?,
-            inst_nodes: data.instances.as_ref().map(|i| nodes(&i.tlas, "inst_nodes")).transpose()?,
-            inst_prims: data
-                .instances
-                .as_ref()
-                .map(|i| Buffer::from_slice(ctx, &i.records, "inst_prims"))
-                .transpose()?,
-            blas_nodes: data
-                .instances
-                .as_ref()
-                .map(|i| Buffer::from_slice(ctx, &i.blas_nodes, "blas_nodes"))
-                .transpose()?,
-            blas_prims: data
-                .instances
-                .as_ref()
-                .map(|i| Buffer::from_slice(ctx, &i.blas_prims, "blas_prims"))
-                .transpose()?,
-            plane_prims: (!data.planes.is_empty())
-                .then(|| Buffer::from_slice(ctx, &data.planes, "plane_prims"))
-                .transpose()?,
-            materials: Buffer::from_slice(ctx, &data.materials, "materials")?,
-            lights: (!data.lights.is_empty()).then(|| Buffer::from_slice(ctx, &data.lights, "lights")).transpose()?,
-            texels: (!data.texels.is_empty()).then(|| Buffer::from_slice(ctx, &data.texels, "texels")).transpose()?,
-            texture_infos: (!data.texture_infos.is_empty())
-                .then(|| Buffer::from_slice(ctx, &data.texture_infos, "texture_infos"))
-                .transpose()?,
-            tri_uvs: (!data.tri_uvs.is_empty())
-                .then(|| Buffer::from_slice(ctx, &data.tri_uvs, "tri_uvs"))
-                .transpose()?,
-            object_uv_base: (!data.tri_uvs.is_empty())
-                .then(|| Buffer::from_slice(ctx, &data.object_uv_base, "object_uv_base"))
-                .transpose()?,
-        })
+        let mut up = Uploader { ctx, arrays: Vec::new(), splits: Vec::new() };
+        // A BVH whose root is a leaf has no nodes; kernels never read the buffer then (it
+        // is bound all the same, as Vulkan's smallest buffer).
+        if let Some((bvh, tris)) = &data.triangles {
+            up.add("tri_nodes", &bvh.nodes)?;
+            up.add("tri_prims", tris)?;
+        }
+        if let Some((bvh, spheres)) = &data.spheres {
+            up.add("sphere_nodes", &bvh.nodes)?;
+            up.add("sphere_prims", spheres)?;
+        }
+        if let Some((bvh, shapes)) = &data.shapes {
+            up.add("shape_nodes", &bvh.nodes)?;
+            up.add("shape_prims", shapes)?;
+        }
+        if let Some(i) = &data.instances {
+            up.add("inst_nodes", &i.tlas.nodes)?;
+            up.add("inst_prims", &i.records)?;
+            up.add("blas_nodes", &i.blas_nodes)?;
+            up.add("blas_prims", &i.blas_prims)?;
+        }
+        up.add_nonempty("plane_prims", &data.planes)?;
+        up.add("materials", &data.materials)?;
+        up.add_nonempty("lights", &data.lights)?;
+        up.add_nonempty("texels", &data.texels)?;
+        up.add_nonempty("texture_infos", &data.texture_infos)?;
+        if !data.tri_uvs.is_empty() {
+            up.add("tri_uvs", &data.tri_uvs)?;
+            up.add("object_uv_base", &data.object_uv_base)?;
+        }
+        let features = Features { edge_f64: ctx.info().shader_float64, splits: up.splits, ..data.features() };
+        Ok(GpuScene { features, arrays: up.arrays })
     }
 
-    /// The scene buffer a binding names, if it is one of the scene's.
-    pub fn lookup(&self, name: &str) -> Option<&dyn Bind> {
-        fn opt<T: bytemuck::Pod>(b: &Option<Buffer<T>>) -> Option<&dyn Bind> {
-            b.as_ref().map(|b| b as &dyn Bind)
-        }
-        match name {
-            "tri_nodes" => opt(&self.tri_nodes),
-            "tri_prims" => opt(&self.tri_prims),
-            "sphere_nodes" => opt(&self.sphere_nodes),
-            "sphere_prims" => opt(&self.sphere_prims),
-            "plane_prims" => opt(&self.plane_prims),
-            "shape_nodes" => opt(&self.shape_nodes),
-            "shape_prims" => opt(&self.shape_prims),
-            "inst_nodes" => opt(&self.inst_nodes),
-            "inst_prims" => opt(&self.inst_prims),
-            "blas_nodes" => opt(&self.blas_nodes),
-            "blas_prims" => opt(&self.blas_prims),
-            "materials" => Some(&self.materials),
-            "lights" => opt(&self.lights),
-            "texels" => opt(&self.texels),
-            "texture_infos" => opt(&self.texture_infos),
-            "tri_uvs" => opt(&self.tri_uvs),
-            "object_uv_base" => opt(&self.object_uv_base),
-            _ => None,
-        }
+    /// Part `part` of the scene buffer a binding names, if it is one of the scene's.
+    pub fn lookup(&self, name: &str, part: u32) -> Option<&dyn Bind> {
+        let (_, parts) = self.arrays.iter().find(|(n, _)| *n == name)?;
+        parts.get(part as usize).map(|b| b.as_ref())
     }
 
     /// Bytes of device memory the scene's buffers take.
     pub fn size_bytes(&self) -> u64 {
-        [
-            "tri_nodes",
-            "tri_prims",
-            "sphere_nodes",
-            "sphere_prims",
-            "plane_prims",
-            "shape_nodes",
-            "shape_prims",
-            "inst_nodes",
-            "inst_prims",
-            "blas_nodes",
-            "blas_prims",
-            "materials",
-            "lights",
-            "texels",
-            "texture_infos",
-            "tri_uvs",
-            "object_uv_base",
-        ]
-        .iter()
-        .filter_map(|n| self.lookup(n))
-        .map(|b| b.raw().size_bytes())
-        .sum()
+        self.arrays.iter().flat_map(|(_, parts)| parts).map(|b| b.raw().size_bytes()).sum()
     }
 }
 
@@ -155,9 +124,9 @@ pub fn bind_list<'a>(bindings: &[Binding], scene: &'a GpuScene, extra: &[(&str, 
         .iter()
         .map(|b| {
             scene
-                .lookup(b.name)
+                .lookup(b.name, b.part)
                 .or_else(|| extra.iter().find(|(n, _)| *n == b.name).map(|(_, buf)| *buf))
-                .unwrap_or_else(|| panic!("no buffer for binding {}", b.name))
+                .unwrap_or_else(|| panic!("no buffer for binding {}", b.var()))
         })
         .collect()
 }

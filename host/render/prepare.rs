@@ -306,7 +306,8 @@ impl SceneData {
             lights: self.lights.len() as u32,
             ray_origin: self.ray_origin,
             f64: self.precision == crate::scene::Precision::F64,
-            edge_f64: false, // a property of the device: GpuScene::upload sets it
+            edge_f64: false,    // a property of the device: GpuScene::upload sets it
+            splits: Vec::new(), // a property of the device too
             shading: self.shading.clone(),
         }
     }

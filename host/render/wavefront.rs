@@ -144,6 +144,11 @@ impl Renderer {
         })
     }
 
+    /// The scene arrays split over several bindings, and how (none on most scenes).
+    pub fn splits(&self) -> &[(&'static str, crate::shaders::Split)] {
+        &self.scene.features.splits
+    }
+
     /// The composed modules of each stage (what the scene pulled in).
     pub fn modules(&self) -> Vec<(Stage, Vec<String>)> {
         [&self.generate, &self.intersect, &self.shade, &self.accumulate, &self.compact]

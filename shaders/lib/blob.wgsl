@@ -19,10 +19,10 @@ const T_ULP2: f32 = 2.384185791e-7;
 const BLOB_MAX_STEPS: u32 = 4096u;
 
 fn blob_field(header: u32, p: vec3<f32>) -> f32 {
-    let n = shape_prims[header].object;
+    let n = shape_prims_at(header).object;
     var f = 0.0;
     for (var i = 1u; i <= n; i += 1u) {
-        let b = shape_prims[header + i];
+        let b = shape_prims_at(header + i);
         let q = p - b.to_object0.xyz;
         let x = 1.0 - dot(q, q) / (b.to_object0.w * b.to_object0.w);
         if x > 0.0 {
@@ -34,7 +34,7 @@ fn blob_field(header: u32, p: vec3<f32>) -> f32 {
 
 fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
     let header = bitcast<u32>(param);
-    let h = shape_prims[header];
+    let h = shape_prims_at(header);
     let threshold = h.param;
     let rate = h.to_object0.x * length(d);
     // The ray's stretch through the union of the spheres of influence.
@@ -42,7 +42,7 @@ fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
     var hi = tmin;
     let a = dot(d, d);
     for (var i = 1u; i <= h.object; i += 1u) {
-        let b = shape_prims[header + i];
+        let b = shape_prims_at(header + i);
         let oc = o - b.to_object0.xyz;
         let bb = dot(oc, d);
         let l = oc - (bb / a) * d;
@@ -106,14 +106,14 @@ fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
 // the gradient, to first order: twice that distance bounds every component.
 fn blob_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {
     let header = bitcast<u32>(param);
-    let h = shape_prims[header];
+    let h = shape_prims_at(header);
     let n = h.object;
     var grad = vec3<f32>(0.0);
     var field = 0.0;
     var sum_abs = 0.0;
     var rounding = 0.0;
     for (var i = 1u; i <= n; i += 1u) {
-        let b = shape_prims[header + i];
+        let b = shape_prims_at(header + i);
         let q = p - b.to_object0.xyz;
         let inv_r2 = 1.0 / (b.to_object0.w * b.to_object0.w);
         let x = 1.0 - dot(q, q) * inv_r2;

@@ -24,7 +24,7 @@ fn traverse_KIND(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
             word = stack[sp];
             continue;
         }
-        let node = KIND_nodes[word];
+        let node = KIND_nodes_at(word);
         let tl = ray_box(ray.origin, inv_dir, ray.tmin, (*hit).t, node.left_min, node.left_max);
         let tr = ray_box(ray.origin, inv_dir, ray.tmin, (*hit).t, node.right_min, node.right_max);
         let hit_l = tl != BOX_MISS;

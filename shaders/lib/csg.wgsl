@@ -237,10 +237,10 @@ fn csg_combine(la: u32, op: u32) {
 // The closest boundary of the CSG tree at shape_prims[header] in (tmin, tmax), its
 // surface code as the part. (o, d): the world ray (a CSG leaf's transform is identity).
 fn csg_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, header: u32) -> ShapeHit {
-    let count = shape_prims[header].object;
+    let count = shape_prims_at(header).object;
     var top = 0u;
     for (var k = 0u; k < count; k += 1u) {
-        let node = shape_prims[header + 1u + k];
+        let node = shape_prims_at(header + 1u + k);
         if node.kind >= CSG_UNION {
             top -= 1u;
             csg_combine(top - 1u, node.kind);
@@ -265,7 +265,7 @@ fn csg_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, header: u32) 
 // Normal and (u, v) of the CSG hit: the primitive's surface, flipped on subtracted parts.
 fn csg_finalize(s: Shape, ray: Ray, hit: ptr<function, Hit>) {
     let code = u32((*hit).u);
-    var node = shape_prims[bitcast<u32>(s.param) + 1u + code / 16u];
+    var node = shape_prims_at(bitcast<u32>(s.param) + 1u + code / 16u);
     let part = (code / 2u) % 8u;
     let p = shape_point_to_object(node, ray.origin) + (*hit).t * shape_dir_to_object(node, ray.dir);
     var surface = csg_prim_surface(node, p, part);

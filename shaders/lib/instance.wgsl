@@ -23,7 +23,7 @@ fn inst_dir_to_object(s: Instance, d: vec3<f32>) -> vec3<f32> {
 // Tests instances first..first+count; returns true when any_hit and one was hit.
 fn inst_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     for (var i = first; i < first + count; i += 1u) {
-        let inst = inst_prims[i];
+        let inst = inst_prims_at(i);
         let local = Ray(inst_point_to_object(inst, ray.origin), ray.tmin, inst_dir_to_object(inst, ray.dir), ray.tmax);
         blas_ROOT = inst.root;
         let before = (*hit).t;
@@ -39,8 +39,8 @@ fn inst_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function,
 }
 
 fn inst_finalize(ray: Ray, hit: ptr<function, Hit>) {
-    let inst = inst_prims[(*hit).material];
-    let tri = blas_prims[(*hit).prim];
+    let inst = inst_prims_at((*hit).material);
+    let tri = blas_prims_at((*hit).prim);
     // The object-space normal by the inverse transpose, (M^-1)^T n: the rows of M^-1
     // weighted by n's components. This is the normal of the mesh baked into world space
     // with M (whose winding is reversed under a mirroring M, det M < 0: the front side

@@ -4,7 +4,7 @@
 
 fn plane_all(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     for (var i = 0u; i < PLANE_COUNT; i += 1u) {
-        let p = plane_prims[i];
+        let p = plane_prims_at(i);
         let n = vec3<real>(p.normal);
         let t = f32((real(p.offset) - dot(n, vec3<real>(ray.origin))) / dot(n, vec3<real>(ray.dir)));
         if record_hit(hit, t, ray.tmin, i, KIND_PLANE) && any_hit {
@@ -21,7 +21,7 @@ fn plane_all(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
 // dot(|n|, |q|) + |offset|), so that a ray spawned outside it computes the right sign
 // there; as every component's bound it reaches at least as far along n.
 fn plane_finalize(ray: Ray, hit: ptr<function, Hit>) {
-    let p = plane_prims[(*hit).prim];
+    let p = plane_prims_at((*hit).prim);
     (*hit).normal = p.normal;
     let raw = ray.origin + (*hit).t * ray.dir;
     let r = dot(p.normal, raw) - p.offset;

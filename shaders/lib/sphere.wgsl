@@ -7,7 +7,7 @@ fn sphere_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<functio
     let dir = vec3<real>(ray.dir);
     let a = dot(dir, dir);
     for (var i = first; i < first + count; i += 1u) {
-        let s = sphere_prims[i];
+        let s = sphere_prims_at(i);
         let oc = vec3<real>(ray.origin) - vec3<real>(s.center);
         let r = real(s.radius);
         let b = dot(oc, dir); // half the linear coefficient
@@ -40,7 +40,7 @@ fn sphere_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<functio
 // length r is within gamma(5) |q| of the sphere about c, and c + q adds a rounding of
 // gamma(1) |c + q| (gamma(6) and gamma(2) with the subtraction's rounding folded in).
 fn sphere_finalize(ray: Ray, hit: ptr<function, Hit>) {
-    let s = sphere_prims[(*hit).prim];
+    let s = sphere_prims_at((*hit).prim);
     let raw = ray.origin + (*hit).t * ray.dir - s.center;
     let q = raw * (s.radius / length(raw));
     let p = s.center + q;

@@ -7,7 +7,7 @@ fn surface_uv(hit: Hit) -> vec2<f32> {
     }
     // For triangles, the hit's (u, v) are the barycentrics b1 and b2; a mirroring instance
     // reports them as for its mesh baked with v1 and v2 swapped.
-    let t = tri_uvs[(entry & ~UV_SWAP_BIT) + hit.prim];
+    let t = tri_uvs_at((entry & ~UV_SWAP_BIT) + hit.prim);
     let swap = (entry & UV_SWAP_BIT) != 0u;
     let b1 = select(hit.u, hit.v, swap);
     let b2 = select(hit.v, hit.u, swap);

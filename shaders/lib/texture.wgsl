@@ -2,7 +2,7 @@
 // repeating in u and, for surfaces, in v; (u, v) = (0, 0) is the image's bottom left.
 
 fn texel(t: TextureInfo, x: u32, y: u32) -> vec4<f32> {
-    return texels[t.offset + y * t.width + x];
+    return texels_at(t.offset + y * t.width + x);
 }
 
 // repeat_v: false clamps v (environment images, whose rows end at the poles).

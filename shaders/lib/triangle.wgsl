@@ -4,7 +4,7 @@
 // fills in the rest.
 
 fn tri_finalize(ray: Ray, hit: ptr<function, Hit>) {
-    let tri = tri_prims[(*hit).prim];
+    let tri = tri_prims_at((*hit).prim);
     (*hit).normal = normalize(cross(tri.v1 - tri.v0, tri.v2 - tri.v0));
     let p = barycentric_point(tri.v0, tri.v1, tri.v2, (*hit).u, (*hit).v);
     (*hit).point = p.p;

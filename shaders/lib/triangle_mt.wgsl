@@ -8,7 +8,7 @@ fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, 
     let dir = vec3<real>(ray.dir);
     let origin = vec3<real>(ray.origin);
     for (var i = first; i < first + count; i += 1u) {
-        let tri = tri_prims[i];
+        let tri = tri_prims_at(i);
         let v0 = vec3<real>(tri.v0);
         let e1 = vec3<real>(tri.v1) - v0;
         let e2 = vec3<real>(tri.v2) - v0;

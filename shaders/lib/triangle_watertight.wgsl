@@ -53,7 +53,7 @@ fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, 
     let sx = dir[kx] * sz;
     let sy = dir[ky] * sz;
     for (var i = first; i < first + count; i += 1u) {
-        let tri = tri_prims[i];
+        let tri = tri_prims_at(i);
         let pa = vec3<real>(tri.v0) - origin;
         let pb = vec3<real>(tri.v1) - origin;
         let pc = vec3<real>(tri.v2) - origin;
