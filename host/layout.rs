@@ -75,6 +75,29 @@ pub struct BvhNode {
 }
 const _: () = assert!(size_of::<BvhNode>() == 64);
 
+/// A node of the compressed 8-wide BVH (Ylitie, Karras and Laine 2017, "Efficient
+/// incoherent ray traversal on GPUs through compressed wide BVHs"), byte for byte obvhs's
+/// `CwBvhNode` (host/bvh/cwbvh.rs). Child c's box is `p + q * 2^(e - 127)` per axis for
+/// its bytes q = lo_*[c], hi_*[c] (byte c of a pair of words is bits 8 (c % 4).. of word
+/// c / 4), computed in f32 exactly so; host/bvh/cwbvh.rs quantizes so that box contains the
+/// child's contents. repr(C), Pod, 80 bytes.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct CwNode {
+    pub p: [f32; 3],          // origin of the quantization grid: the minimum of the node's contents
+    pub e_imask: u32, // bytes: biased f32 exponents of the grid step in x, y, z; imask (bit c: child c is a node)
+    pub child_base: u32, // index of the first child node; inner children follow in slot order
+    pub prim_base: u32, // first primitive slot of the leaf children
+    pub child_meta: [u32; 2], // per child, a byte: 0 empty; inner 0b001_11sss (24 + slot s); leaf: unary count (1..=3) in bits 5..8, offset from prim_base in bits 0..5
+    pub lo_x: [u32; 2],       // per child, quantized box bytes
+    pub hi_x: [u32; 2],
+    pub lo_y: [u32; 2],
+    pub hi_y: [u32; 2],
+    pub lo_z: [u32; 2],
+    pub hi_z: [u32; 2],
+}
+const _: () = assert!(size_of::<CwNode>() == 80);
+
 /// A triangle, vertices in world space. repr(C), Pod, 48 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
@@ -317,6 +340,7 @@ pub fn shared_structs() -> Vec<StructLayout> {
         layout!(Ray { origin, tmin, dir, tmax }),
         layout!(Hit { t, prim, object, material, point, u, normal, v, error, pad0 }),
         layout!(BvhNode { left_min, left, left_max, right, right_min, pad0, right_max, pad1 }),
+        layout!(CwNode { p, e_imask, child_base, prim_base, child_meta, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z }),
         layout!(Triangle { v0, prim, v1, object, v2, material }),
         layout!(Sphere { center, radius, object, material, pad0, pad1 }),
         layout!(Plane { normal, offset, object, material, pad0, pad1 }),
@@ -395,6 +419,6 @@ mod tests {
             }
             checked += 1;
         }
-        assert_eq!(checked, 15);
+        assert_eq!(checked, 16);
     }
 }

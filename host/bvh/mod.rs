@@ -1,6 +1,8 @@
 //! BVH construction (obvhs) and flattening into the GPU layout (`layout::BvhNode`).
 //! Knows nothing of Vulkan: it produces plain arrays that `render` uploads.
 
+pub mod cwbvh;
+
 use crate::layout::{BvhNode, LEAF_BIT, LEAF_COUNT_SHIFT, MAX_LEAF_FIRST, MAX_LEAF_PRIMS};
 use crate::shaders::BvhShape;
 use obvhs::aabb::Aabb;

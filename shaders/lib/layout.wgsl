@@ -34,6 +34,22 @@ struct BvhNode {
     pad1: u32,
 }
 
+// A compressed 8-wide BVH node (host layout::CwNode, lib/cwbvh.wgsl): child c's box is
+// p + q * 2^(e - 127) per axis, q its bytes in lo_* / hi_* (byte c % 4 of word c / 4).
+struct CwNode {
+    p: vec3<f32>,
+    e_imask: u32,
+    child_base: u32,
+    prim_base: u32,
+    child_meta: vec2<u32>,
+    lo_x: vec2<u32>,
+    hi_x: vec2<u32>,
+    lo_y: vec2<u32>,
+    hi_y: vec2<u32>,
+    lo_z: vec2<u32>,
+    hi_z: vec2<u32>,
+}
+
 struct Triangle {
     v0: vec3<f32>,
     prim: u32,
