@@ -11,7 +11,7 @@ mod implicit;
 pub use implicit::ImplicitSurface;
 
 use crate::error::{Error, Result};
-use crate::scene::RayOrigin;
+use crate::scene::{BvhLayout, RayOrigin};
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -29,6 +29,7 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/rng.wgsl", include_str!("../shaders/lib/rng.wgsl")),
     ("lib/ray.wgsl", include_str!("../shaders/lib/ray.wgsl")),
     ("lib/bvh.wgsl", include_str!("../shaders/lib/bvh.wgsl")),
+    ("lib/cwbvh.wgsl", include_str!("../shaders/lib/cwbvh.wgsl")),
     ("lib/triangle.wgsl", include_str!("../shaders/lib/triangle.wgsl")),
     ("lib/triangle_mt.wgsl", include_str!("../shaders/lib/triangle_mt.wgsl")),
     ("lib/triangle_watertight.wgsl", include_str!("../shaders/lib/triangle_watertight.wgsl")),
@@ -93,8 +94,9 @@ pub struct InstanceShape {
 /// What a scene needs from the shaders: the kinds it has and its constant sizes.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Features {
-    pub triangles: Option<BvhShape>,
-    pub moller_trumbore: bool, // triangles by Moller-Trumbore instead of the watertight test
+    pub triangles: Option<BvhShape>, // with tri_layout Cwbvh: root 0, depth = the node-group stack size
+    pub tri_layout: BvhLayout,       // the triangles' BVH: lib/bvh.wgsl or lib/cwbvh.wgsl
+    pub moller_trumbore: bool,       // triangles by Moller-Trumbore instead of the watertight test
     pub spheres: Option<BvhShape>,
     pub planes: u32,                      // count of infinite planes
     pub shapes: Option<BvhShape>,         // the BVH over analytic shapes (layout::Shape)
@@ -201,7 +203,10 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
                 v.push(b("transmittance", "vec4<f32>", true));
             }
             if f.triangles.is_some() {
-                v.push(b("tri_nodes", "BvhNode", false));
+                match f.tri_layout {
+                    BvhLayout::Bvh2 => v.push(b("tri_nodes", "BvhNode", false)),
+                    BvhLayout::Cwbvh => v.push(b("tri_cwnodes", "CwNode", false)),
+                }
                 v.push(b("tri_prims", "Triangle", false));
             }
             if f.spheres.is_some() {
@@ -294,7 +299,9 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     // Each traversal has its own stack; nested ones (an instance's BLAS inside the TLAS)
     // each get STACK_SIZE entries, so the deepest single tree decides.
     let instance_depths = f.instances.iter().flat_map(|i| [i.tlas.depth, i.blas_depth]);
-    let stack = [f.triangles, f.spheres, f.shapes]
+    // A CWBVH has its own stack of node groups (CW_STACK_SIZE).
+    let bvh2_triangles = f.triangles.filter(|_| f.tri_layout == BvhLayout::Bvh2);
+    let stack = [bvh2_triangles, f.spheres, f.shapes]
         .iter()
         .flatten()
         .map(|s| s.depth)
@@ -350,8 +357,14 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
     if let Some(s) = f.shapes {
         let _ = writeln!(header, "const shape_ROOT: u32 = {}u;", s.root);
     }
-    if let Some(t) = f.triangles {
-        let _ = writeln!(header, "const tri_ROOT: u32 = {}u;", t.root);
+    match (f.triangles, f.tri_layout) {
+        (Some(t), BvhLayout::Bvh2) => {
+            let _ = writeln!(header, "const tri_ROOT: u32 = {}u;", t.root);
+        }
+        (Some(t), BvhLayout::Cwbvh) => {
+            let _ = writeln!(header, "const CW_STACK_SIZE: u32 = {}u;", t.depth.max(1));
+        }
+        (None, _) => {}
     }
     if let Some(s) = f.spheres {
         let _ = writeln!(header, "const sphere_ROOT: u32 = {}u;", s.root);
@@ -406,10 +419,15 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                         "lib/triangle_watertight.wgsl"
                     }));
                 }
-                let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", kind);
-                modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
-                let _ = writeln!(closest, "    traverse_{kind}(ray, false, &hit);");
-                let _ = writeln!(any, "    if traverse_{kind}(ray, true, &hit) {{\n        return true;\n    }}");
+                // Only triangles have a CWBVH layout (traverse_tri_cw).
+                let (file, traverse) = match f.tri_layout {
+                    BvhLayout::Cwbvh if kind == "tri" => ("lib/cwbvh.wgsl", format!("traverse_{kind}_cw")),
+                    _ => ("lib/bvh.wgsl", format!("traverse_{kind}")),
+                };
+                let template = source(file).expect("embedded").replace("KIND", kind);
+                modules.push((format!("{file}[{kind}]"), template));
+                let _ = writeln!(closest, "    {traverse}(ray, false, &hit);");
+                let _ = writeln!(any, "    if {traverse}(ray, true, &hit) {{\n        return true;\n    }}");
                 let _ =
                     writeln!(finalize, "        case {tag}: {{\n            {kind}_finalize(ray, &hit);\n        }}");
             }
@@ -893,6 +911,7 @@ mod tests {
     fn all_features() -> Features {
         Features {
             triangles: Some(BvhShape { root: 0, depth: 12 }),
+            tri_layout: BvhLayout::Bvh2,
             moller_trumbore: false,
             spheres: Some(BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
             planes: 2,
@@ -967,6 +986,9 @@ mod tests {
             all_features(),
             Features { triangles: tri, ..Default::default() },
             Features { triangles: tri, moller_trumbore: true, ..Default::default() },
+            Features { triangles: tri, tri_layout: BvhLayout::Cwbvh, edge_f64: true, ..Default::default() },
+            Features { triangles: tri, tri_layout: BvhLayout::Cwbvh, moller_trumbore: true, ..Default::default() },
+            Features { tri_layout: BvhLayout::Cwbvh, f64: true, ..all_features() },
             Features {
                 triangles: tri,
                 moller_trumbore: true,
@@ -1099,6 +1121,31 @@ mod tests {
         for stage in [Stage::Generate, Stage::Shade, Stage::Accumulate, Stage::Compact] {
             assert_eq!(compose(stage, &alone).bindings, compose(stage, &Features::default()).bindings);
         }
+    }
+
+    #[test]
+    fn bvh_layout_brings_only_its_traversal_and_buffer() {
+        let tri = Some(BvhShape { root: 0, depth: 5 });
+        let bvh2 = compose(Stage::Intersect, &Features { triangles: tri, ..Default::default() });
+        assert!(bvh2.modules.iter().any(|m| m == "lib/bvh.wgsl[tri]"));
+        assert!(
+            !bvh2.source.contains("_cw_") && !bvh2.source.contains("traverse_tri_cw"),
+            "no CWBVH code in a BVH2 scene"
+        );
+        assert!(!bvh2.source.contains("tri_cwnodes") && !bvh2.source.contains("CW_STACK_SIZE"));
+        let f = Features { triangles: tri, tri_layout: BvhLayout::Cwbvh, ..Default::default() };
+        let cw = compose(Stage::Intersect, &f);
+        assert!(cw.modules.iter().any(|m| m == "lib/cwbvh.wgsl[tri]"), "{:?}", cw.modules);
+        assert!(!cw.modules.iter().any(|m| m == "lib/bvh.wgsl[tri]"));
+        assert!(cw.source.contains("const CW_STACK_SIZE: u32 = 5u;") && cw.source.contains("traverse_tri_cw(ray"));
+        assert!(!cw.source.contains("tri_ROOT") && !cw.source.contains("tri_nodes"));
+        let names: Vec<_> = cw.bindings.iter().map(|b| b.name).filter(|n| n.starts_with("tri_")).collect();
+        assert_eq!(names, ["tri_cwnodes", "tri_prims"]);
+        // Spheres keep their BVH2 beside a CWBVH of triangles.
+        let both = compose(Stage::Intersect, &Features { spheres: tri, ..f });
+        assert!(both.modules.iter().any(|m| m == "lib/bvh.wgsl[sphere]"));
+        assert!(both.source.contains("const STACK_SIZE: u32 = 5u;"));
+        compile(&both).unwrap();
     }
 
     #[test]

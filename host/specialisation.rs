@@ -106,6 +106,10 @@ pub fn bytes_per_kind(data: &SceneData) -> Vec<(&'static str, usize, u64)> {
         bvh_kind("instances (record + TLAS)", i.records.len(), size_of::<layout::Instance>(), i.tlas.nodes.len());
         bvh_kind("instanced triangles (BLAS)", i.blas_prims.len(), size_of::<layout::Triangle>(), i.blas_nodes.len());
     }
+    if let Some((b, t)) = &data.tri_cwbvh {
+        let bytes = t.len() * size_of::<layout::Triangle>() + b.nodes.len() * size_of::<layout::CwNode>();
+        rows.push(("triangles (CWBVH)", t.len(), bytes as u64));
+    }
     let uv = size_of::<layout::TriangleUv>();
     if !data.tri_uvs.is_empty() {
         rows.push((

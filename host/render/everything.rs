@@ -55,7 +55,7 @@ fn from_far() -> [[f32; 4]; 3] {
 pub fn everything_enabled(data: &SceneData) -> SceneData {
     let mut d = data.clone();
     let degenerate = |p: [f32; 3]| layout::Triangle { v0: p, v1: p, v2: p, ..Default::default() };
-    if d.triangles.is_none() {
+    if d.triangles.is_none() && d.tri_cwbvh.is_none() {
         d.triangles = Some((unreachable_bvh(), vec![degenerate(FAR)]));
     }
     if d.spheres.is_none() {

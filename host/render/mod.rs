@@ -20,6 +20,7 @@ pub struct GpuScene {
     pub features: Features,
     pub tri_nodes: Option<Buffer<BvhNode>>,
     pub tri_prims: Option<Buffer<layout::Triangle>>,
+    pub tri_cwnodes: Option<Buffer<layout::CwNode>>, // the triangles' CWBVH, when the scene asks for it
     pub sphere_nodes: Option<Buffer<BvhNode>>,
     pub sphere_prims: Option<Buffer<layout::Sphere>>,
     pub plane_prims: Option<Buffer<layout::Plane>>,
@@ -55,7 +56,15 @@ impl GpuScene {
         Ok(GpuScene {
             features: Features { edge_f64: ctx.info().shader_float64, ..data.features() },
             tri_nodes: data.triangles.as_ref().map(|(b, _)| nodes(b, "tri_nodes")).transpose()?,
-            tri_prims: data.triangles.as_ref().map(|(_, t)| Buffer::from_slice(ctx, t, "tri_prims")).transpose()?,
+            tri_prims: (data.triangles.as_ref().map(|(_, t)| t))
+                .or(data.tri_cwbvh.as_ref().map(|(_, t)| t))
+                .map(|t| Buffer::from_slice(ctx, t, "tri_prims"))
+                .transpose()?,
+            tri_cwnodes: data
+                .tri_cwbvh
+                .as_ref()
+                .map(|(b, _)| Buffer::from_slice(ctx, &b.nodes, "tri_cwnodes"))
+                .transpose()?,
             sphere_nodes: data.spheres.as_ref().map(|(b, _)| nodes(b, "sphere_nodes")).transpose()?,
             sphere_prims: data.spheres.as_ref().map(|(_, s)| Buffer::from_slice(ctx, s, "sphere_prims")).transpose()?,
             shape_nodes: data.shapes.as_ref().map(|(b, _)| nodes(b, "shape_nodes")).transpose()?,
@@ -102,6 +111,7 @@ impl GpuScene {
         match name {
             "tri_nodes" => opt(&self.tri_nodes),
             "tri_prims" => opt(&self.tri_prims),
+            "tri_cwnodes" => opt(&self.tri_cwnodes),
             "sphere_nodes" => opt(&self.sphere_nodes),
             "sphere_prims" => opt(&self.sphere_prims),
             "plane_prims" => opt(&self.plane_prims),
@@ -126,6 +136,7 @@ impl GpuScene {
         [
             "tri_nodes",
             "tri_prims",
+            "tri_cwnodes",
             "sphere_nodes",
             "sphere_prims",
             "plane_prims",

@@ -1,9 +1,9 @@
 //! From a validated `Scene` to the plain arrays the kernels read: BVHs built, primitives
 //! laid out in leaf order, and the feature set that decides which shader code is composed.
 
-use crate::bvh::{self, BvhPreset, FlatBvh};
+use crate::bvh::{self, cwbvh::FlatCwbvh, BvhPreset, FlatBvh};
 use crate::layout;
-use crate::scene::{Background, GlassShadows, LightKind, TextureSpace};
+use crate::scene::{Background, BvhLayout, GlassShadows, LightKind, TextureSpace};
 use crate::scene::{Blob, CsgNode, CsgOp, ObjectRef, Scene, Shape, ShapeKind};
 use crate::shaders::{Features, ImplicitSurface, InstanceShape, ShadingFeatures};
 use glam::{DAffine3, DVec3, Vec3};
@@ -13,6 +13,9 @@ use std::time::Duration;
 #[derive(Clone, Debug, Default)]
 pub struct SceneData {
     pub triangles: Option<(FlatBvh, Vec<layout::Triangle>)>,
+    /// The triangles in a compressed 8-wide BVH instead (`bvh_layout = "cwbvh"`): at most
+    /// one of `triangles` and `tri_cwbvh` is set.
+    pub tri_cwbvh: Option<(FlatCwbvh, Vec<layout::Triangle>)>,
     pub spheres: Option<(FlatBvh, Vec<layout::Sphere>)>,
     pub planes: Vec<layout::Plane>,
     /// Analytic shapes (scene::Shape) in leaf order, and a bit set of the kinds present
@@ -187,15 +190,22 @@ impl SceneData {
                 tris.push(layout::Triangle { v0: a, prim: prim as u32, v1: b, object, v2: c, material: mesh.material });
             }
         }
-        let triangles = (!tris.is_empty()).then(|| {
-            let boxes: Vec<_> = tris
-                .iter()
+        let tri_boxes = || -> Vec<_> {
+            tris.iter()
                 .map(|t| {
                     let (a, b, c) = (Vec3::from(t.v0), Vec3::from(t.v1), Vec3::from(t.v2));
                     (arr(a.min(b).min(c)), arr(a.max(b).max(c)))
                 })
-                .collect();
-            let flat = bvh::build(&boxes, preset);
+                .collect()
+        };
+        let cw = scene.settings.bvh_layout == crate::scene::BvhLayout::Cwbvh;
+        let triangles = (!tris.is_empty() && !cw).then(|| {
+            let flat = bvh::build(&tri_boxes(), preset);
+            let ordered = flat.primitive_order.iter().map(|&i| tris[i as usize]).collect();
+            (flat, ordered)
+        });
+        let tri_cwbvh = (!tris.is_empty() && cw).then(|| {
+            let flat = bvh::cwbvh::build(&tri_boxes(), preset);
             let ordered = flat.primitive_order.iter().map(|&i| tris[i as usize]).collect();
             (flat, ordered)
         });
@@ -242,6 +252,7 @@ impl SceneData {
         SceneData {
             instances: instance_data(scene, preset),
             triangles,
+            tri_cwbvh,
             spheres,
             planes,
             shapes,
@@ -291,7 +302,9 @@ impl SceneData {
 
     pub fn features(&self) -> Features {
         Features {
-            triangles: self.triangles.as_ref().map(|(b, _)| b.shape()),
+            triangles: (self.triangles.as_ref().map(|(b, _)| b.shape()))
+                .or(self.tri_cwbvh.as_ref().map(|(b, _)| b.shape())),
+            tri_layout: if self.tri_cwbvh.is_some() { BvhLayout::Cwbvh } else { BvhLayout::Bvh2 },
             moller_trumbore: self.moller_trumbore,
             spheres: self.spheres.as_ref().map(|(b, _)| b.shape()),
             planes: self.planes.len() as u32,
@@ -316,6 +329,7 @@ impl SceneData {
         self.triangles
             .iter()
             .map(|(b, _)| b.build_time)
+            .chain(self.tri_cwbvh.iter().map(|(b, _)| b.build_time))
             .chain(self.spheres.iter().map(|(b, _)| b.build_time))
             .sum::<Duration>()
             + self.shapes.iter().map(|(b, _)| b.build_time).sum::<Duration>()

@@ -685,6 +685,17 @@ material = "floor"
     }
 
     #[test]
+    fn bvh_layout_is_parsed_and_checked() {
+        let scene = parse(&format!("{CAMERA}[render]\nbvh_layout = \"cwbvh\"\n")).unwrap();
+        assert_eq!(scene.settings.bvh_layout, crate::scene::BvhLayout::Cwbvh);
+        assert_eq!(parse(CAMERA).unwrap().settings.bvh_layout, crate::scene::BvhLayout::Bvh2);
+        assert_error(
+            &format!("{CAMERA}[render]\nbvh_layout = \"bvh4\"\n"),
+            "6:14: bvh_layout: expected bvh2 or cwbvh, got \"bvh4\"",
+        );
+    }
+
+    #[test]
     fn syntax_error() {
         assert_error("[camera\neye = [0, 1, 5]\n", "1:8: unclosed table, expected `]`");
         assert_error(&format!("{CAMERA}fov = 30\n"), "5:1: duplicate key");

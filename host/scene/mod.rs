@@ -341,6 +341,7 @@ pub struct RenderSettings {
     pub triangle_test: TriangleTest,
     pub ray_origin: RayOrigin, // how spawned rays avoid the surface they leave
     pub precision: Precision,  // arithmetic of the ray-primitive tests
+    pub bvh_layout: BvhLayout, // node layout of the triangles' BVH
 }
 
 /// The floating-point precision of the ray-primitive tests (triangles, spheres, planes):
@@ -370,6 +371,37 @@ impl std::str::FromStr for Precision {
             "f32" => Ok(Precision::F32),
             "f64" => Ok(Precision::F64),
             _ => Err(format!("expected f32 or f64, got \"{s}\"")),
+        }
+    }
+}
+
+/// The layout of the triangles' BVH: obvhs's binary BVH flattened two children per node
+/// (lib/bvh.wgsl), or its compressed 8-wide BVH (host/bvh/cwbvh.rs, lib/cwbvh.wgsl).
+/// Spheres, shapes and instances keep the binary BVH. Written `bvh2` / `cwbvh`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum BvhLayout {
+    #[default]
+    Bvh2,
+    Cwbvh,
+}
+
+impl std::fmt::Display for BvhLayout {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(match self {
+            BvhLayout::Bvh2 => "bvh2",
+            BvhLayout::Cwbvh => "cwbvh",
+        })
+    }
+}
+
+impl std::str::FromStr for BvhLayout {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<BvhLayout, String> {
+        match s {
+            "bvh2" => Ok(BvhLayout::Bvh2),
+            "cwbvh" => Ok(BvhLayout::Cwbvh),
+            _ => Err(format!("expected bvh2 or cwbvh, got \"{s}\"")),
         }
     }
 }
@@ -454,6 +486,7 @@ impl Default for RenderSettings {
             triangle_test: TriangleTest::Watertight,
             ray_origin: RayOrigin::ErrorBounds,
             precision: Precision::F32,
+            bvh_layout: BvhLayout::Bvh2,
         }
     }
 }

@@ -31,6 +31,7 @@ pub(super) struct RenderTable {
     triangle_test: Option<Spanned<String>>, // "watertight" (default) or "moller-trumbore"
     ray_origin: Option<Spanned<RayOriginValue>>, // "error-bounds" (default), "epsilon" or { epsilon = d }
     precision: Option<Spanned<String>>,     // "f32" (default) or "f64"
+    bvh_layout: Option<Spanned<String>>,    // "bvh2" (default) or "cwbvh"
 }
 
 /// `ray_origin = "error-bounds"`, `"epsilon"` or `{ epsilon = d }`.
@@ -310,8 +311,13 @@ pub(super) fn render_settings(
         None => defaults.precision,
         Some(p) => p.get_ref().parse().map_err(|e| source.error(p.span(), format!("precision: {e}")))?,
     };
+    let bvh_layout = match render.bvh_layout.as_ref() {
+        None => defaults.bvh_layout,
+        Some(l) => l.get_ref().parse().map_err(|e| source.error(l.span(), format!("bvh_layout: {e}")))?,
+    };
     Ok(RenderSettings {
         precision,
+        bvh_layout,
         glass_shadows,
         triangle_test,
         ray_origin,
