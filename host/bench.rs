@@ -7,7 +7,7 @@
 use crate::bvh::{self, BvhPreset};
 use crate::gpu::{Context, ContextOptions, DeviceChoice};
 use crate::layout::{Hit, Ray, NO_HIT};
-use crate::scene::{Camera, Material, Mesh, RenderSettings, Scene};
+use crate::scene::{BvhLayout, Camera, Material, Mesh, RenderSettings, Scene};
 use crate::Tracer;
 use anyhow::{bail, ensure, Context as _, Result};
 use glam::Vec3;
@@ -157,9 +157,14 @@ struct RaysArgs {
     /// Seed of the incoherent rays.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Write meshes, rays, raywave's hits and figures to this folder (for bench/embree_bench.py).
+    /// Write meshes, rays, raywave's hits and figures to this folder (for bench/embree_bench.py);
+    /// the figures of the first --bvh-layout.
     #[arg(long, value_name = "DIR")]
     export: Option<PathBuf>,
+    /// Layouts of the triangles' BVH, comma-separated (bvh2, cwbvh): one row each, their
+    /// repetitions alternating.
+    #[arg(long, value_name = "LAYOUT,...", value_delimiter = ',', default_values_t = [BvhLayout::Bvh2])]
+    bvh_layout: Vec<BvhLayout>,
     #[command(flatten)]
     gpu: DeviceArgs,
 }
@@ -175,6 +180,9 @@ struct BuildArgs {
     /// BVH builder preset.
     #[arg(long, value_enum, default_value_t = BvhPreset::MediumBuild)]
     bvh: BvhPreset,
+    /// Layout of the BVH built: bvh2 or cwbvh (obvhs's CWBVH and its re-quantization).
+    #[arg(long, value_name = "bvh2|cwbvh", default_value_t = BvhLayout::Bvh2)]
+    bvh_layout: BvhLayout,
 }
 
 #[derive(clap::Args, Debug)]
@@ -182,6 +190,9 @@ struct MemoryArgs {
     /// Triangle counts of the UV spheres, comma-separated.
     #[arg(long, value_name = "N,...", value_delimiter = ',', default_values_t = [100_000, 1_000_000])]
     tris: Vec<usize>,
+    /// Layouts of the triangles' BVH, comma-separated (bvh2, cwbvh): one row each.
+    #[arg(long, value_name = "LAYOUT,...", value_delimiter = ',', default_values_t = [BvhLayout::Bvh2])]
+    bvh_layout: Vec<BvhLayout>,
     #[command(flatten)]
     gpu: DeviceArgs,
 }
@@ -688,18 +699,29 @@ impl Throughput {
 }
 
 fn measure(tracer: &Tracer, rays: &[Ray], reps: usize) -> Result<Throughput> {
-    let start = Instant::now();
-    tracer.trace_timed(&rays[..rays.len().min(1024)])?;
-    let first_dispatch = start.elapsed().as_secs_f64();
-    let (mut device, mut wall, mut hits) = (Vec::new(), Vec::new(), Vec::new());
-    for _ in 0..reps {
+    Ok(measure_alternating(&[tracer], rays, reps)?.remove(0))
+}
+
+/// `measure` for several tracers of the same rays, their repetitions taken in turn so
+/// that the machine's drift falls on all of them alike.
+fn measure_alternating(tracers: &[&Tracer], rays: &[Ray], reps: usize) -> Result<Vec<Throughput>> {
+    let mut out = Vec::new();
+    for tracer in tracers {
         let start = Instant::now();
-        let (h, time) = tracer.trace_timed(rays)?;
-        wall.push(start.elapsed().as_secs_f64());
-        device.push(time.as_secs_f64());
-        hits = h;
+        tracer.trace_timed(&rays[..rays.len().min(1024)])?;
+        let first_dispatch = start.elapsed().as_secs_f64();
+        out.push(Throughput { rays: rays.len(), hits: vec![], first_dispatch, device: vec![], wall: vec![] });
     }
-    Ok(Throughput { rays: rays.len(), hits, first_dispatch, device, wall })
+    for _ in 0..reps {
+        for (tracer, t) in tracers.iter().zip(&mut out) {
+            let start = Instant::now();
+            let (h, time) = tracer.trace_timed(rays)?;
+            t.wall.push(start.elapsed().as_secs_f64());
+            t.device.push(time.as_secs_f64());
+            t.hits = h;
+        }
+    }
+    Ok(out)
 }
 
 /// The triangles and vertices of a mesh as exported.
@@ -821,22 +843,34 @@ fn rays(args: &RaysArgs) -> Result<()> {
     let ctx = args.gpu.context()?;
     println!("device: {}", device_line(&ctx));
     let ray_sets: Vec<(RaySet, Vec<Ray>)> = args.sets.iter().map(|&s| (s, make_rays(s, side, args.seed))).collect();
+    ensure!(!args.bvh_layout.is_empty(), "--bvh-layout: name one layout at least");
     let mut rows = Vec::new();
     for &requested in &args.tris {
         let (positions, indices) = uv_sphere(requested);
-        let scene = mesh_scene(positions, indices);
-        let tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
+        let mut scene = mesh_scene(positions, indices);
+        let mut tracers = Vec::new();
+        for &layout in &args.bvh_layout {
+            scene.settings.bvh_layout = layout;
+            tracers.push(Tracer::new(&ctx, &scene, args.gpu.bvh)?);
+        }
         let exported = args.export.as_deref().map(|dir| export_mesh(dir, requested, &scene)).transpose()?;
         for (set, rays) in &ray_sets {
             eprintln!("tracing {} rays ({}) at {} triangles", rays.len(), set.name(), scene.triangle_count());
-            let result = measure(&tracer, rays, args.reps)?;
+            let results = measure_alternating(&tracers.iter().collect::<Vec<_>>(), rays, args.reps)?;
             let label = format!("{} tris, {}", count_label(requested), set.name());
             if let (Some(dir), Some(mesh)) = (&args.export, &exported) {
-                export_set(dir, mesh, *set, rays, &result, &ctx, args.gpu.bvh)?;
+                export_set(dir, mesh, *set, rays, &results[0], &ctx, args.gpu.bvh)?;
             }
-            let mut row = vec![label, scene.triangle_count().to_string()];
-            row.extend(result.cells());
-            rows.push(row);
+            for ((layout, tracer), result) in args.bvh_layout.iter().zip(&tracers).zip(&results) {
+                let mut row = vec![
+                    label.clone(),
+                    layout.to_string(),
+                    scene.triangle_count().to_string(),
+                    tracer.scene_bytes().to_string(),
+                ];
+                row.extend(result.cells());
+                rows.push(row);
+            }
         }
     }
     println!();
@@ -845,7 +879,9 @@ fn rays(args: &RaysArgs) -> Result<()> {
     print_table(
         &[
             "mesh, rays",
+            "layout", // of the triangles' BVH (--bvh-layout)
             "triangles",
+            "scene bytes", // Tracer::scene_bytes(): BVH nodes and triangles on the device
             "rays",
             "hit fraction",
             "device Mrays/s median", // rays / device time of the intersect dispatch
@@ -882,12 +918,22 @@ fn build(args: &BuildArgs) -> Result<()> {
     let mut times = Vec::new();
     let mut last = None;
     for _ in 0..args.reps {
-        let flat = bvh::build(&boxes, args.bvh);
-        times.push(flat.build_time.as_secs_f64()); // obvhs build + flattening, single thread
-        last = Some(flat);
+        // obvhs build + flattening (BVH2) or re-quantization (CWBVH), single thread.
+        let (time, nodes, depth) = match args.bvh_layout {
+            BvhLayout::Bvh2 => {
+                let flat = bvh::build(&boxes, args.bvh);
+                (flat.build_time, flat.nodes.len(), flat.depth)
+            }
+            BvhLayout::Cwbvh => {
+                let flat = bvh::cwbvh::build(&boxes, args.bvh);
+                (flat.build_time, flat.nodes.len(), flat.depth)
+            }
+        };
+        times.push(time.as_secs_f64());
+        last = Some((nodes, depth));
     }
-    let Some(flat) = last else { bail!("no build ran") };
-    println!("BVH build ({}, obvhs single-threaded, {} builds)", preset_name(args.bvh), args.reps);
+    let Some((nodes, depth)) = last else { bail!("no build ran") };
+    println!("BVH build ({}, {}, obvhs single-threaded, {} builds)", preset_name(args.bvh), args.bvh_layout, args.reps);
     println!();
     print_table(
         &["triangles", "median ms", "min ms", "max ms", "inner nodes", "depth", "Mtris/s (median)"],
@@ -896,8 +942,8 @@ fn build(args: &BuildArgs) -> Result<()> {
             ms(median(&times)),
             ms(min(&times)),
             ms(max(&times)),
-            flat.nodes.len().to_string(),
-            flat.depth.to_string(),
+            nodes.to_string(),
+            depth.to_string(),
             format!("{:.2}", boxes.len() as f64 / median(&times) / 1e6),
         ]],
     );
@@ -1003,9 +1049,10 @@ fn memory(args: &MemoryArgs) -> Result<()> {
     let ctx = args.gpu.context()?;
     println!("device: {}", device_line(&ctx));
     let mut rows = Vec::new();
-    for &requested in &args.tris {
+    for (&requested, &layout) in args.tris.iter().flat_map(|n| args.bvh_layout.iter().map(move |l| (n, l))) {
         let (positions, indices) = uv_sphere(requested);
-        let scene = mesh_scene(positions, indices);
+        let mut scene = mesh_scene(positions, indices);
+        scene.settings.bvh_layout = layout;
         let tris = scene.triangle_count() as f64;
         let before = ctx.allocated_bytes();
         let start = Instant::now();
@@ -1017,6 +1064,7 @@ fn memory(args: &MemoryArgs) -> Result<()> {
         let allocated = ctx.allocated_bytes().saturating_sub(before);
         rows.push(vec![
             scene.triangle_count().to_string(),
+            layout.to_string(),
             format!("{scene_bytes} ({:.2} MiB)", scene_bytes as f64 / 1048576.0),
             format!("{:.2}", scene_bytes as f64 / tris),
             format!("{allocated} ({:.2} MiB)", allocated as f64 / 1048576.0),
@@ -1027,11 +1075,15 @@ fn memory(args: &MemoryArgs) -> Result<()> {
         ]);
     }
     println!();
-    println!("GPU memory of the scene (BVH nodes 64 B each, triangles 48 B each), BVH {}", preset_name(args.gpu.bvh));
+    println!(
+        "GPU memory of the scene (BVH2 nodes 64 B each, CWBVH nodes 80 B, triangles 48 B), BVH {}",
+        preset_name(args.gpu.bvh)
+    );
     println!();
     print_table(
         &[
             "triangles",
+            "layout",
             "scene_bytes", // Tracer::scene_bytes(): sum of the scene buffers' sizes
             "B/tri",
             "allocator bytes", // growth of ctx.allocated_bytes() across Tracer::new

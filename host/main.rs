@@ -69,6 +69,10 @@ struct RenderArgs {
     /// Arithmetic of the ray-primitive tests: f32 or f64 (default: the scene's, else f32).
     #[arg(long, value_name = "f32|f64")]
     precision: Option<raywave::scene::Precision>,
+    /// Layout of the triangles' BVH: bvh2 or cwbvh, the compressed 8-wide BVH (default:
+    /// the scene's, else bvh2). Spheres, shapes and instances keep bvh2.
+    #[arg(long, value_name = "bvh2|cwbvh")]
+    bvh_layout: Option<raywave::scene::BvhLayout>,
     /// Tone mapping of PNG output (EXR keeps linear radiance).
     #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
     tonemap: raywave::output::ToneMap,
@@ -107,6 +111,10 @@ struct QueryArgs {
     /// Arithmetic of the ray-primitive tests: f32 or f64 (default: the scene's, else f32).
     #[arg(long, value_name = "f32|f64")]
     precision: Option<raywave::scene::Precision>,
+    /// Layout of the triangles' BVH: bvh2 or cwbvh, the compressed 8-wide BVH (default:
+    /// the scene's, else bvh2). Spheres, shapes and instances keep bvh2.
+    #[arg(long, value_name = "bvh2|cwbvh")]
+    bvh_layout: Option<raywave::scene::BvhLayout>,
     /// Device index or part of its name.
     #[arg(long)]
     device: Option<DeviceChoice>,
@@ -139,6 +147,7 @@ fn query(args: QueryArgs) -> Result<()> {
     let mut scene = raywave::scene::load_scene(&args.scene)?;
     scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
     scene.settings.precision = args.precision.unwrap_or(scene.settings.precision);
+    scene.settings.bvh_layout = args.bvh_layout.unwrap_or(scene.settings.bvh_layout);
     let rays = raywave::rayfile::read_rays(&args.rays)?;
     let targets = args.spawn.as_deref().map(raywave::rayfile::read_spawn_targets).transpose()?;
     if let Some(t) = &targets {
@@ -224,6 +233,7 @@ fn render(args: RenderArgs) -> Result<()> {
     };
     scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
     scene.settings.precision = args.precision.unwrap_or(scene.settings.precision);
+    scene.settings.bvh_layout = args.bvh_layout.unwrap_or(scene.settings.bvh_layout);
     let mut options = RenderOptions::from_scene(&scene);
     options.spp = args.spp.unwrap_or(options.spp);
     options.seed = args.seed.unwrap_or(options.seed);

@@ -195,6 +195,22 @@ pub const KNOBS: &[Knob] = &[
         },
         current: |s| s.scene.precision.to_string(),
     },
+    Knob {
+        // Node layout of the triangles' BVH. Both layouts find the same hits (tests/cwbvh.rs),
+        // so the error column shows only noise and the time columns the layout; the
+        // reference is the BVH2, the layout every other part of the renderer uses.
+        name: "bvh_layout",
+        reference: "bvh2",
+        quick_reference: "bvh2",
+        sweep: &["bvh2", "cwbvh"], // whichever the scene does not use
+        quick: &["bvh2", "cwbvh"],
+        applies: |s| s.triangle_count() > 0,
+        apply: |s, v| {
+            s.scene.bvh_layout = v.parse().map_err(|e| format!("bvh_layout: {e}"))?;
+            Ok(())
+        },
+        current: |s| s.scene.bvh_layout.to_string(),
+    },
 ];
 
 /// Knobs swept together over every pair of their values: samples and depth both cost
@@ -902,6 +918,9 @@ mod tests {
         let mt = plan.iter().find(|s| s.label == "triangle_test=moller-trumbore").unwrap();
         assert_eq!(mt.scene.triangle_test, TriangleTest::MollerTrumbore);
         assert_ne!(mt.renderer_key(), plan[2].renderer_key());
+        let cw = plan.iter().find(|s| s.label == "bvh_layout=cwbvh").unwrap();
+        assert_eq!(cw.scene.bvh_layout, crate::scene::BvhLayout::Cwbvh);
+        assert_ne!(cw.renderer_key(), plan[2].renderer_key(), "a layout is a new renderer");
         let spp = plan.iter().find(|s| s.label == "spp=4").unwrap();
         assert_eq!(spp.renderer_key(), plan[2].renderer_key(), "spp needs no new renderer");
     }

@@ -231,3 +231,26 @@ fn render_is_the_same_in_both_layouts() {
     }
     common::assert_no_validation_errors();
 }
+
+/// `--bvh-layout` on the command line: cwbvh renders, an unknown layout is refused.
+#[test]
+fn command_line_takes_the_layout() {
+    use std::process::Command;
+    let out = std::env::temp_dir().join(format!("raywave-cwbvh-{}.png", std::process::id()));
+    let run = |layout: &str| {
+        Command::new(env!("CARGO_BIN_EXE_raywave"))
+            .arg("render")
+            .arg(common::root().join("scenes/mesh.toml"))
+            .args(["--width", "32", "--height", "24", "--spp", "1", "--quiet", "--bvh-layout", layout, "-o"])
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let ok = run("cwbvh");
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    assert!(out.exists());
+    std::fs::remove_file(&out).unwrap();
+    let bad = run("bvh4");
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected bvh2 or cwbvh"));
+}
