@@ -18,39 +18,45 @@ fn KIND_cw_node(i: u32) -> CwNode {
     return KIND_cwnodes[i];
 }
 
-fn KIND_cw_byte(w: vec2<u32>, c: u32) -> u32 {
-    return (select(w.x, w.y, c >= 4u) >> ((c & 3u) * 8u)) & 255u;
+// The four bytes of a word, lowest first (unpack4xU8 would make naga declare Int8).
+fn KIND_cw_bytes(w: u32) -> vec4<u32> {
+    return (vec4<u32>(w) >> vec4<u32>(0u, 8u, 16u, 24u)) & vec4<u32>(255u);
 }
 
-// The hit mask of a node's children for the ray within [tmin, tmax]. Each child's box is
-// decoded in world space as p + q * step (q * step is exact, one rounding: the f32 box the
-// host made contain the child) and tested by ray_box, the BVH2's conservative slab test.
+// The hit bits of four children (slots 4h..4h+4, bytes of word h) for the ray within
+// [tmin, tmax]: ray_box, the BVH2's conservative slab test, four boxes at a time. Each box
+// is decoded in world space as p + q * step (q * step is exact, so one rounding: the f32
+// box the host made contain the child), then the same operations as ray_box, lane by lane.
+fn KIND_cw_quad(n: CwNode, h: u32, ray: Ray, inv_dir: vec3<f32>, tmax: f32, step: vec3<f32>, oct_inv: u32) -> u32 {
+    let lo_x = (n.p.x + vec4<f32>(KIND_cw_bytes(n.lo_x[h])) * step.x - ray.origin.x) * inv_dir.x;
+    let hi_x = (n.p.x + vec4<f32>(KIND_cw_bytes(n.hi_x[h])) * step.x - ray.origin.x) * inv_dir.x;
+    let lo_y = (n.p.y + vec4<f32>(KIND_cw_bytes(n.lo_y[h])) * step.y - ray.origin.y) * inv_dir.y;
+    let hi_y = (n.p.y + vec4<f32>(KIND_cw_bytes(n.hi_y[h])) * step.y - ray.origin.y) * inv_dir.y;
+    let lo_z = (n.p.z + vec4<f32>(KIND_cw_bytes(n.lo_z[h])) * step.z - ray.origin.z) * inv_dir.z;
+    let hi_z = (n.p.z + vec4<f32>(KIND_cw_bytes(n.hi_z[h])) * step.z - ray.origin.z) * inv_dir.z;
+    let near = max(max(min(lo_x, hi_x), min(lo_y, hi_y)), max(min(lo_z, hi_z), vec4<f32>(ray.tmin)));
+    let exit_x = max(lo_x, hi_x) * ROBUST_EXIT;
+    let exit_y = max(lo_y, hi_y) * ROBUST_EXIT;
+    let exit_z = max(lo_z, hi_z) * ROBUST_EXIT;
+    let far = min(min(exit_x, exit_y), min(exit_z, vec4<f32>(tmax)));
+    let child_meta = KIND_cw_bytes(n.child_meta[h]);
+    let slot = vec4<u32>(0u, 1u, 2u, 3u) + 4u * h;
+    let inner = ((vec4<u32>(n.e_imask >> 24u) >> slot) & vec4<u32>(1u)) != vec4<u32>(0u);
+    let inner_bits = vec4<u32>(1u) << (vec4<u32>(24u) + (slot ^ vec4<u32>(oct_inv)));
+    let leaf_bits = (child_meta >> vec4<u32>(5u)) << (child_meta & vec4<u32>(31u));
+    let hit = (near <= far) & (child_meta != vec4<u32>(0u)); // empty slots are never hit
+    let bits = select(vec4<u32>(0u), select(leaf_bits, inner_bits, inner), hit);
+    return bits.x | bits.y | bits.z | bits.w;
+}
+
+// The hit mask of a node's eight children.
 fn KIND_cw_intersect(n: CwNode, ray: Ray, inv_dir: vec3<f32>, tmax: f32, oct_inv: u32) -> u32 {
     let step = vec3<f32>(
         bitcast<f32>((n.e_imask & 255u) << 23u),
         bitcast<f32>(((n.e_imask >> 8u) & 255u) << 23u),
         bitcast<f32>(((n.e_imask >> 16u) & 255u) << 23u),
     );
-    var mask = 0u;
-    for (var c = 0u; c < 8u; c += 1u) {
-        let child_meta = KIND_cw_byte(n.child_meta, c);
-        if child_meta == 0u {
-            continue; // empty slot
-        }
-        let qlo = vec3<f32>(f32(KIND_cw_byte(n.lo_x, c)), f32(KIND_cw_byte(n.lo_y, c)), f32(KIND_cw_byte(n.lo_z, c)));
-        let qhi = vec3<f32>(f32(KIND_cw_byte(n.hi_x, c)), f32(KIND_cw_byte(n.hi_y, c)), f32(KIND_cw_byte(n.hi_z, c)));
-        let lo = n.p + qlo * step;
-        let hi = n.p + qhi * step;
-        if ray_box(ray.origin, inv_dir, ray.tmin, tmax, lo, hi) == BOX_MISS {
-            continue;
-        }
-        if ((n.e_imask >> (24u + c)) & 1u) != 0u {
-            mask |= 1u << (24u + (c ^ oct_inv));
-        } else {
-            mask |= (child_meta >> 5u) << (child_meta & 31u);
-        }
-    }
-    return mask;
+    return KIND_cw_quad(n, 0u, ray, inv_dir, tmax, step, oct_inv) | KIND_cw_quad(n, 1u, ray, inv_dir, tmax, step, oct_inv);
 }
 
 fn traverse_KIND_cw(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
