@@ -44,7 +44,7 @@ fn textures_split() {
 
 #[test]
 fn instances_split() {
-    renders_the_same_split("instances.toml", 2048, &["inst_prims", "blas_nodes", "blas_prims"]);
+    renders_the_same_split("instances.toml", 8192, &["inst_nodes", "inst_prims", "blas_prims"]);
 }
 
 #[test]
@@ -61,15 +61,20 @@ fn spheres_split() {
     renders_the_same_split("spheres.toml", 64, &["sphere_prims"]);
 }
 
-/// The query API on a split mesh: closest and any hits of random rays agree bit for bit.
-#[test]
-fn split_mesh_traces_the_same() {
-    let src = "[camera]\neye = [0, 0, 5]\nlook_at = [0, 0, 0]\nfov = 40\n\n[[material]]\nname = \"m\"\nalbedo = [1, 1, 1]\n\n\
-               [[mesh]]\nfile = \"meshes/torus_knot.obj\"\nmaterial = \"m\"\n";
-    let scene = raywave::scene::parse_scene(src, &common::root().join("scenes/split.toml")).unwrap();
+/// The query API on a split mesh (576 triangles) in `layout`: closest and any hits of
+/// random rays agree bit for bit with the whole mesh's, and `split` are split.
+fn split_mesh_traces_the_same(layout: &str, bytes: u32, split: &[&str]) {
+    let src = format!(
+        "[camera]\neye = [0, 0, 5]\nlook_at = [0, 0, 0]\nfov = 40\n\n[render]\nbvh_layout = \"{layout}\"\n\n\
+         [[material]]\nname = \"m\"\nalbedo = [1, 1, 1]\n\n[[mesh]]\nfile = \"meshes/torus_knot.obj\"\nmaterial = \"m\"\n"
+    );
+    let scene = raywave::scene::parse_scene(&src, &common::root().join("scenes/split.toml")).unwrap();
     let whole = Tracer::new(&context(), &scene, Default::default()).unwrap();
-    let parts = Tracer::new(&capped(8192), &scene, Default::default()).unwrap();
-    assert!(parts.splits().iter().any(|(n, s)| *n == "tri_prims" && s.parts >= 3), "{:?}", parts.splits());
+    let parts = Tracer::new(&capped(bytes), &scene, Default::default()).unwrap();
+    for array in split {
+        let s = parts.splits().iter().find(|(n, _)| n == array);
+        assert!(s.is_some_and(|(_, s)| s.parts >= 2), "{layout}: {array} is not split: {:?}", parts.splits());
+    }
     let mut rng = Rng(7);
     let rays: Vec<_> = (0..20_000)
         .map(|_| {
@@ -79,7 +84,17 @@ fn split_mesh_traces_the_same() {
         .collect();
     let (a, b) = (whole.trace(&rays).unwrap(), parts.trace(&rays).unwrap());
     assert!(a.iter().filter(|h| h.is_hit()).count() > 1000, "the rays find the mesh");
-    assert!(a == b, "closest hits differ when split");
-    assert_eq!(whole.occluded(&rays).unwrap(), parts.occluded(&rays).unwrap(), "any hits differ when split");
+    assert!(a == b, "{layout}: closest hits differ when split");
+    assert_eq!(whole.occluded(&rays).unwrap(), parts.occluded(&rays).unwrap(), "{layout}: any hits differ when split");
     common::assert_no_validation_errors();
+}
+
+#[test]
+fn split_bvh2_mesh_traces_the_same() {
+    split_mesh_traces_the_same("bvh2", 4096, &["tri_nodes", "tri_prims"]);
+}
+
+#[test]
+fn split_cwbvh_mesh_traces_the_same() {
+    split_mesh_traces_the_same("cwbvh", 4096, &["tri_cwnodes", "tri_prims"]);
 }

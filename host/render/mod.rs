@@ -79,6 +79,10 @@ impl GpuScene {
             up.add("tri_nodes", &bvh.nodes)?;
             up.add("tri_prims", tris)?;
         }
+        if let Some((cwbvh, tris)) = &data.tri_cwbvh {
+            up.add("tri_cwnodes", &cwbvh.nodes)?;
+            up.add("tri_prims", tris)?;
+        }
         if let Some((bvh, spheres)) = &data.spheres {
             up.add("sphere_nodes", &bvh.nodes)?;
             up.add("sphere_prims", spheres)?;
