@@ -3,14 +3,17 @@
 //! per ray (the `bench rays` sets) against N; then the Whitted scene at 256^2 .. 4096^2
 //! pixels: time per pixel. Markdown tables, a CSV and a log-log plot (PNG).
 //!
-//! Scene buffers are not split: a mesh whose triangle buffer exceeds the device's
-//! maxStorageBufferRange (128 MiB on lavapipe: 2.79 M triangles of 48 B) is built on the
-//! CPU but not traced, and the tables say so.
+//! Scene arrays beyond the device's maxStorageBufferRange (128 MiB on lavapipe: 2.8 M
+//! triangles of 48 B) are split over several bindings (`shaders::Split`), so every size is
+//! traced. Beside the device time, the traversal's work per ray (inner nodes visited,
+//! triangles tested) is replayed on the CPU for a sample of the rays: where time per ray
+//! grows faster than the work, memory is the cause, not the tree.
 
-use crate::bench::{make_rays, median, mesh_scene, triangle_boxes, uv_sphere, RaySet};
+use crate::bench::{make_rays, median, mesh_scene, uv_sphere, RaySet};
+use crate::bvh::FlatBvh;
 use crate::gpu::{Context, ContextOptions, DeviceChoice};
-use crate::layout;
-use crate::render::{RenderOptions, Renderer};
+use crate::layout::{Ray, Triangle, LEAF_BIT, LEAF_COUNT_SHIFT, MAX_LEAF_FIRST};
+use crate::render::{RenderOptions, Renderer, SceneData};
 use crate::Tracer;
 use anyhow::{anyhow, ensure, Context as _, Result};
 use std::fmt::Write as _;
@@ -48,10 +51,16 @@ struct MeshRow {
     triangles: usize,
     build_ms: f64,
     depth: u32,
-    scene_bytes: Option<u64>,     // None: not uploaded (beyond the buffer range)
-    ns_per_ray: Option<[f64; 2]>, // coherent, incoherent
-    hit_fraction: Option<[f64; 2]>,
+    scene_bytes: u64,
+    parts: u32,             // bindings of the triangle array (1 unsplit)
+    ns_per_ray: [f64; 2],   // coherent, incoherent
+    hit_fraction: [f64; 2], // ...
+    nodes_per_ray: [f64; 2],
+    tris_per_ray: [f64; 2],
 }
+
+/// Rays of each set whose traversal is replayed on the CPU (every k-th ray).
+const WORK_SAMPLE: usize = 100_000;
 
 /// One image size.
 struct ImageRow {
@@ -79,41 +88,44 @@ pub fn run(args: &ScalingArgs) -> Result<()> {
         let (positions, indices) = uv_sphere(requested);
         let scene = mesh_scene(positions, indices);
         let triangles = scene.triangle_count();
-        let fits = (triangles * size_of::<layout::Triangle>()) as u64 <= range;
-        let mut row =
-            MeshRow { triangles, build_ms: 0.0, depth: 0, scene_bytes: None, ns_per_ray: None, hit_fraction: None };
-        if fits {
-            let tracer = Tracer::new(&ctx, &scene, Default::default())?;
-            row.build_ms = tracer.bvh_build.as_secs_f64() * 1e3;
-            row.scene_bytes = Some(tracer.scene_bytes());
-            tracer.trace(&sets[0][..1024.min(sets[0].len())])?; // the driver's compile
-            let mut ns = [0.0; 2];
-            let mut hits = [0.0; 2];
-            for (k, rays) in sets.iter().enumerate() {
-                let mut times = Vec::new();
-                for _ in 0..args.reps {
-                    let (h, t) = tracer.trace_timed(rays)?;
-                    times.push(t.as_secs_f64());
-                    hits[k] = h.iter().filter(|h| h.is_hit()).count() as f64 / rays.len() as f64;
-                }
-                ns[k] = median(&times) / rays.len() as f64 * 1e9;
+        let data = SceneData::new(&scene, Default::default());
+        let tracer = Tracer::from_data(&ctx, &data)?;
+        let (bvh, tris) = data.triangles.as_ref().ok_or_else(|| anyhow!("the UV sphere has no triangles"))?;
+        let parts = tracer.splits().iter().find(|(n, _)| *n == "tri_prims").map_or(1, |(_, s)| s.parts);
+        tracer.trace(&sets[0][..1024.min(sets[0].len())])?; // the driver's compile
+        let mut row = MeshRow {
+            triangles,
+            build_ms: tracer.bvh_build.as_secs_f64() * 1e3,
+            depth: bvh.depth,
+            scene_bytes: tracer.scene_bytes(),
+            parts,
+            ns_per_ray: [0.0; 2],
+            hit_fraction: [0.0; 2],
+            nodes_per_ray: [0.0; 2],
+            tris_per_ray: [0.0; 2],
+        };
+        for (k, rays) in sets.iter().enumerate() {
+            let mut times = Vec::new();
+            for _ in 0..args.reps {
+                let (h, t) = tracer.trace_timed(rays)?;
+                times.push(t.as_secs_f64());
+                row.hit_fraction[k] = h.iter().filter(|h| h.is_hit()).count() as f64 / rays.len() as f64;
             }
-            row.ns_per_ray = Some(ns);
-            row.hit_fraction = Some(hits);
+            row.ns_per_ray[k] = median(&times) / rays.len() as f64 * 1e9;
+            let step = rays.len().div_ceil(WORK_SAMPLE);
+            let (mut nodes, mut tested, mut n) = (0u64, 0u64, 0u64);
+            for ray in rays.iter().step_by(step) {
+                let w = traversal_work(bvh, tris, ray);
+                (nodes, tested, n) = (nodes + w.0 as u64, tested + w.1 as u64, n + 1);
+            }
+            row.nodes_per_ray[k] = nodes as f64 / n as f64;
+            row.tris_per_ray[k] = tested as f64 / n as f64;
         }
-        // The BVH's depth (and, for meshes too large to trace, its build time): the tree
-        // of the triangles' boxes alone.
-        let mut builds = Vec::new();
-        for _ in 0..if fits { 1 } else { args.reps } {
-            let boxes = triangle_boxes(&scene);
-            let flat = crate::bvh::build(&boxes, Default::default());
-            builds.push(flat.build_time.as_secs_f64() * 1e3);
-            row.depth = flat.depth;
-        }
-        if !fits {
-            row.build_ms = median(&builds);
-        }
-        eprintln!("{triangles} triangles: BVH {:.0} ms{}", row.build_ms, if fits { "" } else { ", not traced" });
+        eprintln!(
+            "{triangles} triangles: BVH {:.0} ms, {} part(s), {:.0}/{:.0} ns per ray",
+            row.build_ms, row.parts, row.ns_per_ray[0], row.ns_per_ray[1]
+        );
+        drop(tracer);
         meshes.push(row);
     }
 
@@ -139,37 +151,48 @@ pub fn run(args: &ScalingArgs) -> Result<()> {
     }
 
     let mut md = String::from(
-        "| triangles | BVH build ms | BVH depth | scene MiB | B/tri | coherent ns/ray | incoherent ns/ray | hit fraction (coh., inc.) |\n|---|---|---|---|---|---|---|---|\n",
+        "| triangles | BVH build ms | BVH depth | scene MiB | B/tri | triangle bindings | coherent ns/ray | incoherent ns/ray | nodes/ray (coh., inc.) | triangles tested/ray | ns per node visit | hit fraction |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
-    let mut csv =
-        String::from("triangles,bvh_build_ms,bvh_depth,scene_bytes,coherent_ns_per_ray,incoherent_ns_per_ray\n");
+    let mut csv = String::from(
+        "triangles,bvh_build_ms,bvh_depth,scene_bytes,triangle_bindings,coherent_ns_per_ray,incoherent_ns_per_ray,\
+         coherent_nodes_per_ray,incoherent_nodes_per_ray,coherent_tris_per_ray,incoherent_tris_per_ray\n",
+    );
     for m in &meshes {
-        let opt = |v: Option<f64>, p: usize| v.map_or("not traced".into(), |v| format!("{v:.p$}"));
+        let per_visit = [0, 1].map(|k| m.ns_per_ray[k] / m.nodes_per_ray[k].max(1.0));
         let _ = writeln!(
             md,
-            "| {} | {:.1} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {:.1} | {} | {:.2} | {:.1} | {} | {:.1} | {:.1} | {:.1}, {:.1} | {:.1}, {:.1} | {:.2}, {:.2} | {:.3}, {:.3} |",
             m.triangles,
             m.build_ms,
             m.depth,
-            m.scene_bytes.map_or(
-                format!("> range ({:.0} MiB of triangles)", (m.triangles * 48) as f64 / 1048576.0),
-                |b| format!("{:.2}", b as f64 / 1048576.0)
-            ),
-            opt(m.scene_bytes.map(|b| b as f64 / m.triangles as f64), 1),
-            opt(m.ns_per_ray.map(|n| n[0]), 1),
-            opt(m.ns_per_ray.map(|n| n[1]), 1),
-            m.hit_fraction.map_or("".into(), |h| format!("{:.3}, {:.3}", h[0], h[1])),
+            m.scene_bytes as f64 / 1048576.0,
+            m.scene_bytes as f64 / m.triangles as f64,
+            m.parts,
+            m.ns_per_ray[0],
+            m.ns_per_ray[1],
+            m.nodes_per_ray[0],
+            m.nodes_per_ray[1],
+            m.tris_per_ray[0],
+            m.tris_per_ray[1],
+            per_visit[0],
+            per_visit[1],
+            m.hit_fraction[0],
+            m.hit_fraction[1],
         );
-        let num = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.3}"));
         let _ = writeln!(
             csv,
-            "{},{:.3},{},{},{},{}",
+            "{},{:.3},{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}",
             m.triangles,
             m.build_ms,
             m.depth,
-            m.scene_bytes.map_or(String::new(), |b| b.to_string()),
-            num(m.ns_per_ray.map(|n| n[0])),
-            num(m.ns_per_ray.map(|n| n[1]))
+            m.scene_bytes,
+            m.parts,
+            m.ns_per_ray[0],
+            m.ns_per_ray[1],
+            m.nodes_per_ray[0],
+            m.nodes_per_ray[1],
+            m.tris_per_ray[0],
+            m.tris_per_ray[1]
         );
     }
     md.push_str("\n| image | render ms | ns per pixel | rays | ns per ray | queues MiB |\n|---|---|---|---|---|---|\n");
@@ -197,55 +220,142 @@ pub fn run(args: &ScalingArgs) -> Result<()> {
     Ok(())
 }
 
+/// The closest-hit traversal of lib/bvh.wgsl (nearest child first, the far one stacked)
+/// replayed on the CPU: the inner nodes it fetches and the triangles it tests for `ray`.
+/// Hits come from a plain Moller-Trumbore test; a rounding difference from the device's
+/// watertight test moves a count by a node or two on rare rays, not the mean.
+fn traversal_work(bvh: &FlatBvh, tris: &[Triangle], ray: &Ray) -> (u32, u32) {
+    use glam::Vec3;
+    let (o, d) = (Vec3::from(ray.origin), Vec3::from(ray.dir));
+    let inv = d.map(|x| if x.abs() < 1e-30 { 1e30f32.copysign(x) } else { 1.0 / x });
+    let robust_exit = 1.000_000_4_f32;
+    let slab = |lo: [f32; 3], hi: [f32; 3], tmax: f32| -> Option<f32> {
+        let (t0, t1) = ((Vec3::from(lo) - o) * inv, (Vec3::from(hi) - o) * inv);
+        let near = t0.min(t1).max_element().max(ray.tmin);
+        let far = (t0.max(t1) * robust_exit).min_element().min(tmax);
+        (near <= far).then_some(near)
+    };
+    let mut t_best = ray.tmax;
+    let (mut nodes, mut tested) = (0, 0);
+    let mut stack = Vec::with_capacity(bvh.depth as usize + 1);
+    let mut word = bvh.root;
+    loop {
+        if word & LEAF_BIT != 0 {
+            let first = (word & (MAX_LEAF_FIRST - 1)) as usize;
+            let count = ((word >> LEAF_COUNT_SHIFT) & 15) as usize + 1;
+            for t in &tris[first..first + count] {
+                tested += 1;
+                let (v0, e1, e2) =
+                    (Vec3::from(t.v0), Vec3::from(t.v1) - Vec3::from(t.v0), Vec3::from(t.v2) - Vec3::from(t.v0));
+                let p = d.cross(e2);
+                let det = e1.dot(p);
+                if det.abs() < f32::MIN_POSITIVE {
+                    continue;
+                }
+                let s = (o - v0) / det;
+                let (u, q) = (s.dot(p), s.cross(e1));
+                let (v, hit_t) = (d.dot(q), e2.dot(q));
+                if u >= 0.0 && v >= 0.0 && u + v <= 1.0 && hit_t > ray.tmin && hit_t < t_best {
+                    t_best = hit_t;
+                }
+            }
+        } else {
+            nodes += 1;
+            let n = &bvh.nodes[word as usize];
+            let (l, r) = (slab(n.left_min, n.left_max, t_best), slab(n.right_min, n.right_max, t_best));
+            match (l, r) {
+                (Some(tl), Some(tr)) => {
+                    let (near, far) = if tl <= tr { (n.left, n.right) } else { (n.right, n.left) };
+                    stack.push(far);
+                    word = near;
+                    continue;
+                }
+                (Some(_), None) => {
+                    word = n.left;
+                    continue;
+                }
+                (None, Some(_)) => {
+                    word = n.right;
+                    continue;
+                }
+                (None, None) => {}
+            }
+        }
+        match stack.pop() {
+            Some(w) => word = w,
+            None => return (nodes, tested),
+        }
+    }
+}
+
 /// A tick label: two significant digits, with k and M for large values.
 fn significant(v: f64) -> String {
-    let digits = |x: f64| {
-        let p = 10f64.powf(x.abs().log10().floor() - 1.0);
-        (x / p).round() * p
+    let (scaled, suffix) = match v {
+        v if v >= 1e6 => (v / 1e6, "M"),
+        v if v >= 1e3 => (v / 1e3, "k"),
+        v => (v, ""),
     };
-    match v {
-        v if v >= 1e6 => format!("{}M", digits(v / 1e6)),
-        v if v >= 1e3 => format!("{}k", digits(v / 1e3)),
-        v if v >= 1.0 => format!("{}", digits(v)),
-        v => format!("{:.2}", digits(v)),
+    let decimals = (1 - scaled.abs().max(1e-12).log10().floor() as i32).max(0) as usize;
+    let text = format!("{scaled:.decimals$}");
+    let text = if text.contains('.') { text.trim_end_matches('0').trim_end_matches('.') } else { &text };
+    format!("{text}{suffix}")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn tick_labels_have_two_significant_digits() {
+        let labels: Vec<String> =
+            [6300.000000001, 32.0, 0.316, 7.94, 1.0, 4.6e3, 2.5e6, 1e7].map(super::significant).into();
+        assert_eq!(labels, ["6.3k", "32", "0.32", "7.9", "1", "4.6k", "2.5M", "10M"]);
     }
 }
 
 type Series = (&'static str, plotters::style::RGBColor, Vec<(f64, f64)>);
 
-/// Four log-log panels: BVH build, scene bytes and time per ray against triangles, and
-/// time per pixel against pixels.
+/// Six log-log panels: BVH build, scene bytes, time per ray, traversal work per ray and
+/// time per node visited against triangles, and time per pixel against pixels.
 fn plot(meshes: &[MeshRow], images: &[ImageRow], scene: &std::path::Path) -> Result<Vec<u8>> {
     use plotters::prelude::*;
     crate::tradeoff::register_font();
-    let (w, h) = (1400u32, 1000u32);
+    let (w, h) = (1800u32, 1000u32);
     let mut buffer = vec![0u8; (w * h * 3) as usize];
     let n = |m: &MeshRow| m.triangles as f64;
-    let traced: Vec<&MeshRow> = meshes.iter().filter(|m| m.ns_per_ray.is_some()).collect();
-    let panels: [(&str, &str, &str, Vec<Series>); 4] = [
-        (
-            "BVH build (CPU, one thread)",
-            "triangles",
-            "ms",
-            vec![("build", BLUE, meshes.iter().map(|m| (n(m), m.build_ms)).collect())],
-        ),
+    let series = |name, color, f: &dyn Fn(&MeshRow) -> f64| -> Series {
+        (name, color, meshes.iter().map(|m| (n(m), f(m))).collect())
+    };
+    let panels: [(&str, &str, &str, Vec<Series>); 6] = [
+        ("BVH build (CPU, one thread)", "triangles", "ms", vec![series("build", BLUE, &|m| m.build_ms)]),
         (
             "scene buffers on the GPU",
             "triangles",
             "MiB",
-            vec![(
-                "scene",
-                BLUE,
-                traced.iter().map(|m| (n(m), m.scene_bytes.unwrap_or(0) as f64 / 1048576.0)).collect(),
-            )],
+            vec![series("scene", BLUE, &|m| m.scene_bytes as f64 / 1048576.0)],
         ),
         (
             "closest hit, device time per ray",
             "triangles",
             "ns per ray",
+            vec![series("coherent", BLUE, &|m| m.ns_per_ray[0]), series("incoherent", RED, &|m| m.ns_per_ray[1])],
+        ),
+        (
+            "traversal work per ray (CPU replay)",
+            "triangles",
+            "per ray",
             vec![
-                ("coherent", BLUE, traced.iter().map(|m| (n(m), m.ns_per_ray.expect("traced")[0])).collect()),
-                ("incoherent", RED, traced.iter().map(|m| (n(m), m.ns_per_ray.expect("traced")[1])).collect()),
+                series("nodes, coherent", BLUE, &|m| m.nodes_per_ray[0]),
+                series("nodes, incoherent", RED, &|m| m.nodes_per_ray[1]),
+                series("triangles, coherent", CYAN, &|m| m.tris_per_ray[0]),
+                series("triangles, incoherent", MAGENTA, &|m| m.tris_per_ray[1]),
+            ],
+        ),
+        (
+            "device time per node visited",
+            "triangles",
+            "ns per node",
+            vec![
+                series("coherent", BLUE, &|m| m.ns_per_ray[0] / m.nodes_per_ray[0].max(1.0)),
+                series("incoherent", RED, &|m| m.ns_per_ray[1] / m.nodes_per_ray[1].max(1.0)),
             ],
         ),
         (
@@ -265,7 +375,7 @@ fn plot(meshes: &[MeshRow], images: &[ImageRow], scene: &std::path::Path) -> Res
         root.fill(&WHITE).map_err(|e| err(&e))?;
         let title = format!("raywave scaling: UV spheres; {}", scene.display());
         let root = root.titled(&title, ("sans-serif", 22)).map_err(|e| err(&e))?;
-        for (area, (title, xdesc, ydesc, series)) in root.split_evenly((2, 2)).iter().zip(panels) {
+        for (area, (title, xdesc, ydesc, series)) in root.split_evenly((2, 3)).iter().zip(panels) {
             // Log-log as log10 of both on linear axes, labelled with the values themselves:
             // plotters' log axes label only whole decades, too few over one or two.
             let log = |(x, y): (f64, f64)| (x.log10(), y.log10());
