@@ -73,6 +73,10 @@ struct RenderArgs {
     /// the scene's, else bvh2). Spheres, shapes and instances keep bvh2.
     #[arg(long, value_name = "bvh2|cwbvh")]
     bvh_layout: Option<raywave::scene::BvhLayout>,
+    /// Threads per workgroup of every kernel, a power of two up to 1024 (default: the
+    /// scene's, else 64). Changes speed only, never the image.
+    #[arg(long, value_name = "N", value_parser = workgroup_size)]
+    workgroup_size: Option<u32>,
     /// Tone mapping of PNG output (EXR keeps linear radiance).
     #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
     tonemap: raywave::output::ToneMap,
@@ -115,6 +119,10 @@ struct QueryArgs {
     /// the scene's, else bvh2). Spheres, shapes and instances keep bvh2.
     #[arg(long, value_name = "bvh2|cwbvh")]
     bvh_layout: Option<raywave::scene::BvhLayout>,
+    /// Threads per workgroup of every kernel, a power of two up to 1024 (default: the
+    /// scene's, else 64). Changes speed only, never the image.
+    #[arg(long, value_name = "N", value_parser = workgroup_size)]
+    workgroup_size: Option<u32>,
     /// Device index or part of its name.
     #[arg(long)]
     device: Option<DeviceChoice>,
@@ -143,11 +151,17 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+fn workgroup_size(s: &str) -> std::result::Result<u32, String> {
+    let n = s.parse().map_err(|_| format!("not a whole number: {s:?}"))?;
+    raywave::scene::check_workgroup_size(n)
+}
+
 fn query(args: QueryArgs) -> Result<()> {
     let mut scene = raywave::scene::load_scene(&args.scene)?;
     scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
     scene.settings.precision = args.precision.unwrap_or(scene.settings.precision);
     scene.settings.bvh_layout = args.bvh_layout.unwrap_or(scene.settings.bvh_layout);
+    scene.settings.workgroup_size = args.workgroup_size.unwrap_or(scene.settings.workgroup_size);
     let rays = raywave::rayfile::read_rays(&args.rays)?;
     let targets = args.spawn.as_deref().map(raywave::rayfile::read_spawn_targets).transpose()?;
     if let Some(t) = &targets {
@@ -238,6 +252,7 @@ fn render(args: RenderArgs) -> Result<()> {
     scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
     scene.settings.precision = args.precision.unwrap_or(scene.settings.precision);
     scene.settings.bvh_layout = args.bvh_layout.unwrap_or(scene.settings.bvh_layout);
+    scene.settings.workgroup_size = args.workgroup_size.unwrap_or(scene.settings.workgroup_size);
     let mut options = RenderOptions::from_scene(&scene);
     options.spp = args.spp.unwrap_or(options.spp);
     options.seed = args.seed.unwrap_or(options.seed);

@@ -73,7 +73,7 @@ pub fn source(name: &str) -> Option<&'static str> {
     SOURCES.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
 }
 
-/// Threads per workgroup of every kernel.
+/// Threads per workgroup of every kernel unless the scene sets `workgroup_size`.
 pub const WORKGROUP_SIZE: u32 = 64;
 
 /// A BVH as the traversal template needs it.
@@ -109,7 +109,19 @@ pub struct Features {
     pub f64: bool,                          // triangle, sphere and plane tests in f64 (`real` = f64)
     pub edge_f64: bool, // the device has shaderFloat64: exactly-zero watertight edge functions are redone in f64
     pub splits: Vec<(&'static str, Split)>, // scene arrays split over several bindings (SPLITTABLE)
+    pub workgroup_size: u32, // threads per workgroup (0: WORKGROUP_SIZE)
     pub shading: ShadingFeatures,
+}
+
+impl Features {
+    /// Threads per workgroup of every kernel.
+    pub fn threads_per_group(&self) -> u32 {
+        if self.workgroup_size == 0 {
+            WORKGROUP_SIZE
+        } else {
+            self.workgroup_size
+        }
+    }
 }
 
 /// What the scene's materials, lights and background need from the shade stage.
@@ -424,7 +436,7 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
 }}
 "
     );
-    let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;");
+    let _ = writeln!(header, "const WORKGROUP_SIZE: u32 = {}u;", f.threads_per_group());
     let _ = writeln!(header, "const PI: f32 = 3.14159265358979;");
     let _ = writeln!(header, "const STACK_SIZE: u32 = {stack}u;");
     let _ = writeln!(header, "const LIGHT_COUNT: u32 = {}u;", f.lights);
@@ -1015,6 +1027,7 @@ mod tests {
             f64: true,
             edge_f64: true,
             splits: vec![("tri_prims", Split { parts: 3, shift: 4 }), ("texels", Split { parts: 2, shift: 20 })],
+            workgroup_size: 128,
             shading: ShadingFeatures {
                 lit: true,
                 phong: true,

@@ -152,8 +152,7 @@ pub const KNOBS: &[Knob] = &[
         current: |s| preset_name(s.options.preset),
     },
     Knob {
-        // Pixels per tile of the wavefront (0: as many as the queue budget allows). The
-        // workgroup size is fixed at shaders::WORKGROUP_SIZE (64) and is no knob.
+        // Pixels per tile of the wavefront (0: as many as the queue budget allows).
         name: "tile_pixels",
         reference: "0",
         quick_reference: "0",
@@ -210,6 +209,21 @@ pub const KNOBS: &[Knob] = &[
             Ok(())
         },
         current: |s| s.scene.bvh_layout.to_string(),
+    },
+    Knob {
+        // Threads per workgroup of every kernel: speed only, the image is the same
+        // (tests/workgroup.rs); the reference takes the default.
+        name: "workgroup_size",
+        reference: "64",
+        quick_reference: "64",
+        sweep: &["16", "32", "128", "256"],
+        quick: &["256"],
+        applies: |_| true,
+        apply: |s, v| {
+            s.scene.workgroup_size = crate::scene::check_workgroup_size(parse(v, "workgroup_size")?)?;
+            Ok(())
+        },
+        current: |s| s.scene.workgroup_size.to_string(),
     },
 ];
 

@@ -69,6 +69,7 @@ pub struct DeviceInfo {
     pub max_storage_buffer_range: u32,
     pub max_per_stage_storage_buffers: u32,
     pub max_compute_workgroup_count: [u32; 3],
+    pub max_workgroup_threads: u32, // maxComputeWorkGroupInvocations, capped by maxComputeWorkGroupSize[0]
     pub timestamp_period_ns: f32,
     pub shader_float64: bool,
     pub vendor_id: u32,
@@ -224,6 +225,10 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             max_storage_buffer_range: props.limits.max_storage_buffer_range,
             max_per_stage_storage_buffers: props.limits.max_per_stage_descriptor_storage_buffers,
             max_compute_workgroup_count: props.limits.max_compute_work_group_count,
+            max_workgroup_threads: props
+                .limits
+                .max_compute_work_group_invocations
+                .min(props.limits.max_compute_work_group_size[0]),
             timestamp_period_ns: props.limits.timestamp_period,
             shader_float64: features.shader_float64 == vk::TRUE,
             vendor_id: props.vendor_id,

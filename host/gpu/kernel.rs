@@ -47,6 +47,13 @@ impl Kernel {
         workgroup_size: u32,
     ) -> Result<Kernel> {
         let d = &ctx.inner.device;
+        let threads = ctx.inner.info.max_workgroup_threads;
+        if workgroup_size > threads {
+            return Err(Error::Unsupported(format!(
+                "kernel {name} has workgroups of {workgroup_size} threads, more than the device's \
+                 {threads} (maxComputeWorkGroupInvocations, maxComputeWorkGroupSize x)"
+            )));
+        }
         let most = ctx.inner.info.max_per_stage_storage_buffers;
         if bindings > most {
             return Err(Error::Unsupported(format!(

@@ -179,7 +179,7 @@ impl StageKernels {
                 entry,
                 composition.bindings.len() as u32,
                 size_of::<layout::PassParams>() as u32,
-                shaders::WORKGROUP_SIZE,
+                features.threads_per_group(),
             )?;
             stats.pipeline_create += k.create_time;
             kernels.push(k);

@@ -34,6 +34,7 @@ pub struct SceneData {
     pub moller_trumbore: bool,               // the scene asks for Moller-Trumbore triangles
     pub ray_origin: crate::scene::RayOrigin, // the scene's strategy for spawned rays
     pub precision: crate::scene::Precision,  // arithmetic of the ray-primitive tests
+    pub workgroup_size: u32,                 // threads per workgroup of every kernel
     pub texels: Vec<[f32; 4]>,               // every texture's texels, one after another
     pub texture_infos: Vec<layout::TextureInfo>,
     pub tri_uvs: Vec<layout::TriangleUv>, // (u, v) of the triangles of meshes that have them
@@ -274,6 +275,7 @@ impl SceneData {
             moller_trumbore: scene.settings.triangle_test == crate::scene::TriangleTest::MollerTrumbore,
             ray_origin: scene.settings.ray_origin,
             precision: scene.settings.precision,
+            workgroup_size: scene.settings.workgroup_size,
             texels: scene.textures.iter().flat_map(|t| t.texels.iter().copied()).collect(),
             texture_infos: scene
                 .textures
@@ -321,6 +323,7 @@ impl SceneData {
             f64: self.precision == crate::scene::Precision::F64,
             edge_f64: false,    // a property of the device: GpuScene::upload sets it
             splits: Vec::new(), // a property of the device too
+            workgroup_size: self.workgroup_size,
             shading: self.shading.clone(),
         }
     }

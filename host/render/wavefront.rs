@@ -13,7 +13,7 @@ use crate::gpu::{Bind, Buffer, Context, Recording};
 use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray};
 use crate::output::Image;
 use crate::scene::Scene;
-use crate::shaders::{Stage, WORKGROUP_SIZE};
+use crate::shaders::Stage;
 use std::time::{Duration, Instant};
 
 /// How to render; `from_scene` takes the scene's own settings.
@@ -190,7 +190,8 @@ impl Renderer {
         let child_offset = Buffer::<u32>::new(ctx, if spawns { chunk } else { 0 }, "child_offset")?;
         let child_rays = Buffer::<Ray>::new(ctx, children, "child_rays")?;
         let child_paths = Buffer::<PathState>::new(ctx, children, "child_paths")?;
-        let block_sums = Buffer::<u32>::new(ctx, chunk.div_ceil(WORKGROUP_SIZE as usize), "block_sums")?;
+        let block_sums =
+            Buffer::<u32>::new(ctx, chunk.div_ceil(self.scene.features.threads_per_group() as usize), "block_sums")?;
         let mut queue_count = Buffer::<u32>::new(ctx, 1, "queue_count")?;
         let new_level = |d: usize| -> Result<Level> {
             Ok(Level {
@@ -304,7 +305,7 @@ impl Renderer {
                             &c.kernels[1],
                             &bind_list(&c.composition.bindings, &self.scene, &named),
                             &pc,
-                            WORKGROUP_SIZE,
+                            self.scene.features.threads_per_group(),
                         )?;
                         rec.dispatch(&c.kernels[2], &bind_list(&c.composition.bindings, &self.scene, &named), &pc, m)?;
                     }

@@ -696,6 +696,19 @@ material = "floor"
     }
 
     #[test]
+    fn workgroup_size_is_parsed_and_checked() {
+        let scene = parse(&format!("{CAMERA}[render]\nworkgroup_size = 256\n")).unwrap();
+        assert_eq!(scene.settings.workgroup_size, 256);
+        assert_eq!(parse(CAMERA).unwrap().settings.workgroup_size, crate::shaders::WORKGROUP_SIZE);
+        for bad in ["96", "2048", "0"] {
+            assert_error(
+                &format!("{CAMERA}[render]\nworkgroup_size = {bad}\n"),
+                &format!("6:18: workgroup_size must be a power of two from 1 to 1024, got {bad}"),
+            );
+        }
+    }
+
+    #[test]
     fn syntax_error() {
         assert_error("[camera\neye = [0, 1, 5]\n", "1:8: unclosed table, expected `]`");
         assert_error(&format!("{CAMERA}fov = 30\n"), "5:1: duplicate key");

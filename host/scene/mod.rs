@@ -16,6 +16,7 @@ use std::path::PathBuf;
 
 pub use default_scene::default_scene;
 pub use file::{load_scene, parse_scene};
+pub use shading::{check_workgroup_size, MAX_WORKGROUP_SIZE};
 
 /// A pinhole camera.
 #[derive(Clone, Debug, PartialEq)]
@@ -342,6 +343,7 @@ pub struct RenderSettings {
     pub ray_origin: RayOrigin, // how spawned rays avoid the surface they leave
     pub precision: Precision,  // arithmetic of the ray-primitive tests
     pub bvh_layout: BvhLayout, // node layout of the triangles' BVH
+    pub workgroup_size: u32,   // threads per workgroup of every kernel (a power of two)
 }
 
 /// The floating-point precision of the ray-primitive tests (triangles, spheres, planes):
@@ -487,6 +489,7 @@ impl Default for RenderSettings {
             ray_origin: RayOrigin::ErrorBounds,
             precision: Precision::F32,
             bvh_layout: BvhLayout::Bvh2,
+            workgroup_size: crate::shaders::WORKGROUP_SIZE,
         }
     }
 }

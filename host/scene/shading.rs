@@ -15,6 +15,20 @@ use std::collections::HashMap;
 use std::fmt;
 use toml::Spanned;
 
+/// The largest workgroup a scene may ask for: Vulkan's guaranteed minimum of
+/// maxComputeWorkGroupInvocations is 128, lavapipe's and most GPUs' limit is 1024; a device
+/// below the request is an error when the kernels are made.
+pub const MAX_WORKGROUP_SIZE: u32 = 1024;
+
+/// `n` if it is a workgroup size a scene may ask for, else why not.
+pub fn check_workgroup_size(n: u32) -> std::result::Result<u32, String> {
+    if n.is_power_of_two() && n <= MAX_WORKGROUP_SIZE {
+        Ok(n)
+    } else {
+        Err(format!("workgroup_size must be a power of two from 1 to {MAX_WORKGROUP_SIZE}, got {n}"))
+    }
+}
+
 /// `[render]`.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -32,6 +46,7 @@ pub(super) struct RenderTable {
     ray_origin: Option<Spanned<RayOriginValue>>, // "error-bounds" (default), "epsilon" or { epsilon = d }
     precision: Option<Spanned<String>>,     // "f32" (default) or "f64"
     bvh_layout: Option<Spanned<String>>,    // "bvh2" (default) or "cwbvh"
+    workgroup_size: Option<Spanned<u32>>,   // threads per workgroup, a power of two, default 64
 }
 
 /// `ray_origin = "error-bounds"`, `"epsilon"` or `{ epsilon = d }`.
@@ -315,9 +330,14 @@ pub(super) fn render_settings(
         None => defaults.bvh_layout,
         Some(l) => l.get_ref().parse().map_err(|e| source.error(l.span(), format!("bvh_layout: {e}")))?,
     };
+    let workgroup_size = match &render.workgroup_size {
+        None => defaults.workgroup_size,
+        Some(w) => check_workgroup_size(*w.get_ref()).map_err(|e| source.error(w.span(), e))?,
+    };
     Ok(RenderSettings {
         precision,
         bvh_layout,
+        workgroup_size,
         glass_shadows,
         triangle_test,
         ray_origin,
