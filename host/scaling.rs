@@ -301,16 +301,6 @@ fn significant(v: f64) -> String {
     format!("{text}{suffix}")
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn tick_labels_have_two_significant_digits() {
-        let labels: Vec<String> =
-            [6300.000000001, 32.0, 0.316, 7.94, 1.0, 4.6e3, 2.5e6, 1e7].map(super::significant).into();
-        assert_eq!(labels, ["6.3k", "32", "0.32", "7.9", "1", "4.6k", "2.5M", "10M"]);
-    }
-}
-
 type Series = (&'static str, plotters::style::RGBColor, Vec<(f64, f64)>);
 
 /// Six log-log panels: BVH build, scene bytes, time per ray, traversal work per ray and
@@ -429,4 +419,14 @@ fn plot(meshes: &[MeshRow], images: &[ImageRow], scene: &std::path::Path) -> Res
         root.present().map_err(|e| err(&e))?;
     }
     crate::tradeoff::encode_plot(w, h, buffer)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn tick_labels_have_two_significant_digits() {
+        let labels: Vec<String> =
+            [6300.000000001, 32.0, 0.316, 7.94, 1.0, 4.6e3, 2.5e6, 1e7].map(super::significant).into();
+        assert_eq!(labels, ["6.3k", "32", "0.32", "7.9", "1", "4.6k", "2.5M", "10M"]);
+    }
 }
