@@ -118,6 +118,10 @@ struct WhittedArgs {
     /// each setting renders with each in turn.
     #[arg(long, value_delimiter = ',', default_values_t = [crate::scene::RayOrigin::ErrorBounds])]
     ray_origin: Vec<crate::scene::RayOrigin>,
+    /// Threads per workgroup of every kernel, comma-separated; each setting renders with
+    /// each strategy and size in turn.
+    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = workgroup_size, default_values_t = [crate::shaders::WORKGROUP_SIZE])]
+    workgroup_size: Vec<u32>,
     #[command(flatten)]
     gpu: DeviceArgs,
 }
@@ -131,6 +135,10 @@ struct DeviceArgs {
     /// BVH builder preset.
     #[arg(long, value_enum, default_value_t = BvhPreset::MediumBuild)]
     bvh: BvhPreset,
+    /// Split scene arrays larger than this many MiB into parts, below the device's
+    /// maxStorageBufferRange (what splitting costs, measured on scenes that fit).
+    #[arg(long, value_name = "MIB")]
+    split_mib: Option<u32>,
 }
 
 impl DeviceArgs {
@@ -138,7 +146,7 @@ impl DeviceArgs {
         Context::new(&ContextOptions {
             device: self.device.clone().unwrap_or_default(),
             validation: None,
-            ..Default::default()
+            max_scene_binding_bytes: self.split_mib.map(|m| m.saturating_mul(1 << 20)),
         })
         .context("starting Vulkan")
     }
@@ -169,8 +177,16 @@ struct RaysArgs {
     /// repetitions alternating.
     #[arg(long, value_name = "LAYOUT,...", value_delimiter = ',', default_values_t = [BvhLayout::Bvh2])]
     bvh_layout: Vec<BvhLayout>,
+    /// Threads per workgroup of the intersect kernel, comma-separated: one row per layout
+    /// and size, their repetitions alternating.
+    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = workgroup_size, default_values_t = [crate::shaders::WORKGROUP_SIZE])]
+    workgroup_size: Vec<u32>,
     #[command(flatten)]
     gpu: DeviceArgs,
+}
+
+fn workgroup_size(s: &str) -> std::result::Result<u32, String> {
+    crate::scene::check_workgroup_size(s.parse().map_err(|_| format!("not a whole number: {s:?}"))?)
 }
 
 #[derive(clap::Args, Debug)]
@@ -383,13 +399,16 @@ fn whitted(args: &WhittedArgs) -> Result<()> {
     let scene = crate::scene::load_scene(&args.scene)?;
     let mut renderers = Vec::new();
     for &origin in &args.ray_origin {
-        let mut scene = scene.clone();
-        scene.settings.ray_origin = origin;
-        renderers.push((origin, crate::render::Renderer::new(&ctx, &scene, args.gpu.bvh)?));
+        for &threads in &args.workgroup_size {
+            let mut scene = scene.clone();
+            scene.settings.ray_origin = origin;
+            scene.settings.workgroup_size = threads;
+            renderers.push(((origin, threads), crate::render::Renderer::new(&ctx, &scene, args.gpu.bvh)?));
+        }
     }
     println!("{} at {}x{} on {}", args.scene.display(), args.width, args.height, ctx.info().name);
-    println!("| spp | depth | ray origin | median s | min s | rays | secondary | Mrays/s | queues MiB |");
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("| spp | depth | ray origin | workgroup | median s | min s | rays | secondary | Mrays/s | queues MiB |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for &spp in &args.spp {
         for &depth in &args.depths {
             let mut options = crate::render::RenderOptions::from_scene(&scene);
@@ -407,11 +426,11 @@ fn whitted(args: &WhittedArgs) -> Result<()> {
                     last[k] = Some(stats);
                 }
             }
-            for (k, (origin, _)) in renderers.iter().enumerate() {
+            for (k, ((origin, threads), _)) in renderers.iter().enumerate() {
                 let stats = last[k].expect("at least one rep");
                 let med = median(&times[k]);
                 println!(
-                    "| {spp} | {depth} | {origin} | {med:.3} | {:.3} | {} | {} | {:.2} | {:.1} |",
+                    "| {spp} | {depth} | {origin} | {threads} | {med:.3} | {:.3} | {} | {} | {:.2} | {:.1} |",
                     times[k].iter().cloned().fold(f64::INFINITY, f64::min),
                     stats.rays,
                     stats.secondary_rays,
@@ -852,9 +871,11 @@ fn rays(args: &RaysArgs) -> Result<()> {
     for &requested in &args.tris {
         let (positions, indices) = uv_sphere(requested);
         let mut scene = mesh_scene(positions, indices);
+        let variants: Vec<(BvhLayout, u32)> =
+            args.bvh_layout.iter().flat_map(|&l| args.workgroup_size.iter().map(move |&w| (l, w))).collect();
         let mut tracers = Vec::new();
-        for &layout in &args.bvh_layout {
-            scene.settings.bvh_layout = layout;
+        for &(layout, threads) in &variants {
+            (scene.settings.bvh_layout, scene.settings.workgroup_size) = (layout, threads);
             tracers.push(Tracer::new(&ctx, &scene, args.gpu.bvh)?);
         }
         let exported = args.export.as_deref().map(|dir| export_mesh(dir, requested, &scene)).transpose()?;
@@ -865,10 +886,13 @@ fn rays(args: &RaysArgs) -> Result<()> {
             if let (Some(dir), Some(mesh)) = (&args.export, &exported) {
                 export_set(dir, mesh, *set, rays, &results[0], &ctx, args.gpu.bvh)?;
             }
-            for ((layout, tracer), result) in args.bvh_layout.iter().zip(&tracers).zip(&results) {
+            for (((layout, threads), tracer), result) in variants.iter().zip(&tracers).zip(&results) {
+                let parts = tracer.splits().iter().find(|(n, _)| *n == "tri_prims").map_or(1, |(_, s)| s.parts);
                 let mut row = vec![
                     label.clone(),
                     layout.to_string(),
+                    threads.to_string(),
+                    parts.to_string(),
                     scene.triangle_count().to_string(),
                     tracer.scene_bytes().to_string(),
                 ];
@@ -883,7 +907,9 @@ fn rays(args: &RaysArgs) -> Result<()> {
     print_table(
         &[
             "mesh, rays",
-            "layout", // of the triangles' BVH (--bvh-layout)
+            "layout",    // of the triangles' BVH (--bvh-layout)
+            "workgroup", // threads per workgroup (--workgroup-size)
+            "triangle bindings", // parts of the triangle array (--split-mib)
             "triangles",
             "scene bytes", // Tracer::scene_bytes(): BVH nodes and triangles on the device
             "rays",
