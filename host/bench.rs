@@ -907,8 +907,8 @@ fn rays(args: &RaysArgs) -> Result<()> {
     print_table(
         &[
             "mesh, rays",
-            "layout",    // of the triangles' BVH (--bvh-layout)
-            "workgroup", // threads per workgroup (--workgroup-size)
+            "layout",            // of the triangles' BVH (--bvh-layout)
+            "workgroup",         // threads per workgroup (--workgroup-size)
             "triangle bindings", // parts of the triangle array (--split-mib)
             "triangles",
             "scene bytes", // Tracer::scene_bytes(): BVH nodes and triangles on the device
