@@ -222,20 +222,21 @@ pub fn run(args: &ScalingArgs) -> Result<()> {
 
 /// The closest-hit traversal of lib/bvh.wgsl (nearest child first, the far one stacked)
 /// replayed on the CPU: the inner nodes it fetches and the triangles it tests for `ray`.
-/// Hits come from a plain Moller-Trumbore test; a rounding difference from the device's
-/// watertight test moves a count by a node or two on rare rays, not the mean.
+/// Hits come from obvhs's Moller-Trumbore test; a rounding difference from the device's
+/// watertight test moves a count by a node or two on rare rays, not the mean. The box test
+/// is lib/ray.wgsl's ray_box (its rounded-up exit included) on its inverse direction.
 fn traversal_work(bvh: &FlatBvh, tris: &[Triangle], ray: &Ray) -> (u32, u32) {
-    use glam::Vec3;
-    let (o, d) = (Vec3::from(ray.origin), Vec3::from(ray.dir));
-    let inv = d.map(|x| if x.abs() < 1e-30 { 1e30f32.copysign(x) } else { 1.0 / x });
+    use glam::Vec3A;
+    let mut r = obvhs::ray::Ray::new(ray.origin.into(), ray.dir.into(), ray.tmin, ray.tmax);
+    // lib/ray.wgsl's safe_inverse (obvhs clamps at f32::EPSILON instead).
+    r.inv_direction = r.direction.map(|x| if x.abs() < 1e-30 { 1e30f32.copysign(x) } else { 1.0 / x });
     let robust_exit = 1.000_000_4_f32;
-    let slab = |lo: [f32; 3], hi: [f32; 3], tmax: f32| -> Option<f32> {
-        let (t0, t1) = ((Vec3::from(lo) - o) * inv, (Vec3::from(hi) - o) * inv);
-        let near = t0.min(t1).max_element().max(ray.tmin);
-        let far = (t0.max(t1) * robust_exit).min_element().min(tmax);
+    let slab = |lo: [f32; 3], hi: [f32; 3], r: &obvhs::ray::Ray| -> Option<f32> {
+        let (t0, t1) = ((Vec3A::from(lo) - r.origin) * r.inv_direction, (Vec3A::from(hi) - r.origin) * r.inv_direction);
+        let near = t0.min(t1).max_element().max(r.tmin);
+        let far = (t0.max(t1) * robust_exit).min_element().min(r.tmax);
         (near <= far).then_some(near)
     };
-    let mut t_best = ray.tmax;
     let (mut nodes, mut tested) = (0, 0);
     let mut stack = Vec::with_capacity(bvh.depth as usize + 1);
     let mut word = bvh.root;
@@ -245,25 +246,13 @@ fn traversal_work(bvh: &FlatBvh, tris: &[Triangle], ray: &Ray) -> (u32, u32) {
             let count = ((word >> LEAF_COUNT_SHIFT) & 15) as usize + 1;
             for t in &tris[first..first + count] {
                 tested += 1;
-                let (v0, e1, e2) =
-                    (Vec3::from(t.v0), Vec3::from(t.v1) - Vec3::from(t.v0), Vec3::from(t.v2) - Vec3::from(t.v0));
-                let p = d.cross(e2);
-                let det = e1.dot(p);
-                if det.abs() < f32::MIN_POSITIVE {
-                    continue;
-                }
-                let s = (o - v0) / det;
-                let (u, q) = (s.dot(p), s.cross(e1));
-                let (v, hit_t) = (d.dot(q), e2.dot(q));
-                if u >= 0.0 && v >= 0.0 && u + v <= 1.0 && hit_t > ray.tmin && hit_t < t_best {
-                    t_best = hit_t;
-                }
+                let tri = obvhs::triangle::Triangle { v0: t.v0.into(), v1: t.v1.into(), v2: t.v2.into() };
+                r.tmax = r.tmax.min(tri.intersect(&r));
             }
         } else {
             nodes += 1;
             let n = &bvh.nodes[word as usize];
-            let (l, r) = (slab(n.left_min, n.left_max, t_best), slab(n.right_min, n.right_max, t_best));
-            match (l, r) {
+            match (slab(n.left_min, n.left_max, &r), slab(n.right_min, n.right_max, &r)) {
                 (Some(tl), Some(tr)) => {
                     let (near, far) = if tl <= tr { (n.left, n.right) } else { (n.right, n.left) };
                     stack.push(far);
