@@ -120,7 +120,7 @@ struct WhittedArgs {
     ray_origin: Vec<crate::scene::RayOrigin>,
     /// Threads per workgroup of every kernel, comma-separated; each setting renders with
     /// each strategy and size in turn.
-    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = workgroup_size, default_values_t = [crate::shaders::WORKGROUP_SIZE])]
+    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = crate::scene::parse_workgroup_size, default_values_t = [crate::shaders::WORKGROUP_SIZE])]
     workgroup_size: Vec<u32>,
     #[command(flatten)]
     gpu: DeviceArgs,
@@ -179,14 +179,10 @@ struct RaysArgs {
     bvh_layout: Vec<BvhLayout>,
     /// Threads per workgroup of the intersect kernel, comma-separated: one row per layout
     /// and size, their repetitions alternating.
-    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = workgroup_size, default_values_t = [crate::shaders::WORKGROUP_SIZE])]
+    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = crate::scene::parse_workgroup_size, default_values_t = [crate::shaders::WORKGROUP_SIZE])]
     workgroup_size: Vec<u32>,
     #[command(flatten)]
     gpu: DeviceArgs,
-}
-
-fn workgroup_size(s: &str) -> std::result::Result<u32, String> {
-    crate::scene::check_workgroup_size(s.parse().map_err(|_| format!("not a whole number: {s:?}"))?)
 }
 
 #[derive(clap::Args, Debug)]

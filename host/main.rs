@@ -62,6 +62,23 @@ struct RenderArgs {
     /// (default: the scene's, else 1e-4).
     #[arg(long)]
     min_weight: Option<f32>,
+    #[command(flatten)]
+    settings: SettingOverrides,
+    /// Tone mapping of PNG output (EXR keeps linear radiance).
+    #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
+    tonemap: raywave::output::ToneMap,
+    /// No progress bar or summary.
+    #[arg(short, long)]
+    quiet: bool,
+    /// Neither read nor write the SPIR-V and pipeline caches in ~/.cache/raywave (as
+    /// RAYWAVE_NO_CACHE=1 does).
+    #[arg(long)]
+    no_cache: bool,
+}
+
+/// The scene's render settings that `render` and `query` both override.
+#[derive(clap::Args)]
+struct SettingOverrides {
     /// How rays spawned at hits avoid their surface: error-bounds, epsilon or
     /// epsilon=VALUE (default: the scene's, else error-bounds).
     #[arg(long, value_name = "error-bounds|epsilon[=VALUE]")]
@@ -75,18 +92,17 @@ struct RenderArgs {
     bvh_layout: Option<raywave::scene::BvhLayout>,
     /// Threads per workgroup of every kernel, a power of two up to 1024 (default: the
     /// scene's, else 64). Changes speed only, never the image.
-    #[arg(long, value_name = "N", value_parser = workgroup_size)]
+    #[arg(long, value_name = "N", value_parser = raywave::scene::parse_workgroup_size)]
     workgroup_size: Option<u32>,
-    /// Tone mapping of PNG output (EXR keeps linear radiance).
-    #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
-    tonemap: raywave::output::ToneMap,
-    /// No progress bar or summary.
-    #[arg(short, long)]
-    quiet: bool,
-    /// Neither read nor write the SPIR-V and pipeline caches in ~/.cache/raywave (as
-    /// RAYWAVE_NO_CACHE=1 does).
-    #[arg(long)]
-    no_cache: bool,
+}
+
+impl SettingOverrides {
+    fn apply(&self, s: &mut raywave::scene::RenderSettings) {
+        s.ray_origin = self.ray_origin.unwrap_or(s.ray_origin);
+        s.precision = self.precision.unwrap_or(s.precision);
+        s.bvh_layout = self.bvh_layout.unwrap_or(s.bvh_layout);
+        s.workgroup_size = self.workgroup_size.unwrap_or(s.workgroup_size);
+    }
 }
 
 #[derive(clap::Args)]
@@ -109,20 +125,8 @@ struct QueryArgs {
     /// Where the spawned rays go: a ray file (.csv or binary) that --rays reads back.
     #[arg(long, requires = "spawn")]
     spawned: Option<PathBuf>,
-    /// How spawned rays avoid their surface (default: the scene's, else error-bounds).
-    #[arg(long, value_name = "error-bounds|epsilon[=VALUE]")]
-    ray_origin: Option<raywave::scene::RayOrigin>,
-    /// Arithmetic of the ray-primitive tests: f32 or f64 (default: the scene's, else f32).
-    #[arg(long, value_name = "f32|f64")]
-    precision: Option<raywave::scene::Precision>,
-    /// Layout of the triangles' BVH: bvh2 or cwbvh, the compressed 8-wide BVH (default:
-    /// the scene's, else bvh2). Spheres, shapes and instances keep bvh2.
-    #[arg(long, value_name = "bvh2|cwbvh")]
-    bvh_layout: Option<raywave::scene::BvhLayout>,
-    /// Threads per workgroup of every kernel, a power of two up to 1024 (default: the
-    /// scene's, else 64). Changes speed only, never the image.
-    #[arg(long, value_name = "N", value_parser = workgroup_size)]
-    workgroup_size: Option<u32>,
+    #[command(flatten)]
+    settings: SettingOverrides,
     /// Device index or part of its name.
     #[arg(long)]
     device: Option<DeviceChoice>,
@@ -151,17 +155,9 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-fn workgroup_size(s: &str) -> std::result::Result<u32, String> {
-    let n = s.parse().map_err(|_| format!("not a whole number: {s:?}"))?;
-    raywave::scene::check_workgroup_size(n)
-}
-
 fn query(args: QueryArgs) -> Result<()> {
     let mut scene = raywave::scene::load_scene(&args.scene)?;
-    scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
-    scene.settings.precision = args.precision.unwrap_or(scene.settings.precision);
-    scene.settings.bvh_layout = args.bvh_layout.unwrap_or(scene.settings.bvh_layout);
-    scene.settings.workgroup_size = args.workgroup_size.unwrap_or(scene.settings.workgroup_size);
+    args.settings.apply(&mut scene.settings);
     let rays = raywave::rayfile::read_rays(&args.rays)?;
     let targets = args.spawn.as_deref().map(raywave::rayfile::read_spawn_targets).transpose()?;
     if let Some(t) = &targets {
@@ -249,10 +245,7 @@ fn render(args: RenderArgs) -> Result<()> {
         Some(path) => raywave::scene::load_scene(path)?,
         None => raywave::scene::default_scene(),
     };
-    scene.settings.ray_origin = args.ray_origin.unwrap_or(scene.settings.ray_origin);
-    scene.settings.precision = args.precision.unwrap_or(scene.settings.precision);
-    scene.settings.bvh_layout = args.bvh_layout.unwrap_or(scene.settings.bvh_layout);
-    scene.settings.workgroup_size = args.workgroup_size.unwrap_or(scene.settings.workgroup_size);
+    args.settings.apply(&mut scene.settings);
     let mut options = RenderOptions::from_scene(&scene);
     options.spp = args.spp.unwrap_or(options.spp);
     options.seed = args.seed.unwrap_or(options.seed);

@@ -220,7 +220,7 @@ pub const KNOBS: &[Knob] = &[
         quick: &["256"],
         applies: |_| true,
         apply: |s, v| {
-            s.scene.workgroup_size = crate::scene::check_workgroup_size(parse(v, "workgroup_size")?)?;
+            s.scene.workgroup_size = crate::scene::parse_workgroup_size(v)?;
             Ok(())
         },
         current: |s| s.scene.workgroup_size.to_string(),

@@ -29,6 +29,11 @@ pub fn check_workgroup_size(n: u32) -> std::result::Result<u32, String> {
     }
 }
 
+/// A workgroup size from the command line's text (clap's value parser).
+pub fn parse_workgroup_size(s: &str) -> std::result::Result<u32, String> {
+    check_workgroup_size(s.parse().map_err(|_| format!("workgroup_size: not a whole number: {s:?}"))?)
+}
+
 /// `[render]`.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
