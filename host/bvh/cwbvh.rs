@@ -4,10 +4,9 @@
 //! node's quantization grid is redone here so that each child box, decoded in f32 exactly
 //! as lib/cwbvh.wgsl decodes it, contains the child's contents. Knows nothing of Vulkan.
 
-use super::{Bounded, BvhPreset};
+use super::BvhPreset;
 use crate::layout::CwNode;
 use crate::shaders::BvhShape;
-use obvhs::aabb::Aabb;
 use obvhs::cwbvh::node::CwBvhNode;
 use std::time::{Duration, Instant};
 
@@ -41,10 +40,8 @@ impl FlatCwbvh {
 pub fn build(boxes: &[([f32; 3], [f32; 3])], preset: BvhPreset) -> FlatCwbvh {
     let start = Instant::now();
     assert!(!boxes.is_empty(), "build a BVH only for a kind that is present");
-    let prims: Vec<Bounded> =
-        boxes.iter().map(|(lo, hi)| Bounded(Aabb::new(glam::Vec3A::from(*lo), glam::Vec3A::from(*hi)))).collect();
     // obvhs keeps leaves of at most 3 primitives (the node's 3-bit unary count).
-    let bvh = obvhs::cwbvh::builder::build_cwbvh(&prims, preset.params(), &mut Duration::default());
+    let bvh = obvhs::cwbvh::builder::build_cwbvh(&super::bounded(boxes), preset.params(), &mut Duration::default());
     let slots: Vec<([f32; 3], [f32; 3])> = bvh.primitive_indices.iter().map(|&i| boxes[i as usize]).collect();
     let mut nodes = bvh.nodes;
     requantize(&mut nodes, 0, &slots);

@@ -56,6 +56,11 @@ impl FlatBvh {
 
 struct Bounded(Aabb);
 
+/// The boxes as obvhs's builders take them.
+fn bounded(boxes: &[([f32; 3], [f32; 3])]) -> Vec<Bounded> {
+    boxes.iter().map(|(lo, hi)| Bounded(Aabb::new(glam::Vec3A::from(*lo), glam::Vec3A::from(*hi)))).collect()
+}
+
 impl obvhs::Boundable for Bounded {
     fn aabb(&self) -> Aabb {
         self.0
@@ -72,9 +77,7 @@ fn leaf_word(first: u32, count: u32) -> u32 {
 pub fn build(boxes: &[([f32; 3], [f32; 3])], preset: BvhPreset) -> FlatBvh {
     let start = Instant::now();
     assert!(!boxes.is_empty(), "build a BVH only for a kind that is present");
-    let prims: Vec<Bounded> =
-        boxes.iter().map(|(lo, hi)| Bounded(Aabb::new(glam::Vec3A::from(*lo), glam::Vec3A::from(*hi)))).collect();
-    let bvh = obvhs::bvh2::builder::build_bvh2(&prims, preset.params(), &mut Duration::default());
+    let bvh = obvhs::bvh2::builder::build_bvh2(&bounded(boxes), preset.params(), &mut Duration::default());
     let mut flat = flatten(&bvh);
     flat.build_time = start.elapsed();
     flat
