@@ -4,20 +4,17 @@
 //! [`shaders`] (compose the WGSL the scene needs, naga -> SPIR-V) -> [`gpu`] (the Vulkan
 //! facade, the only `unsafe`) -> [`render`] / [`query`] -> [`output`] (tone map, PNG/EXR).
 
-pub mod bench;
 pub mod bvh;
 pub mod error;
 pub mod gpu;
 pub mod layout;
+pub mod measure;
 pub mod output;
 pub mod query;
 pub mod rayfile;
 pub mod render;
-pub mod scaling;
 pub mod scene;
 pub mod shaders;
-pub mod specialisation;
-pub mod tradeoff;
 
 pub use error::{Error, Result};
 pub use layout::{Hit, Ray, NO_HIT};

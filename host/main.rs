@@ -25,9 +25,9 @@ enum Command {
     /// List the Vulkan devices.
     Devices,
     /// Measure ray throughput, BVH build, memory and cold start (see docs/benchmarks.md).
-    Bench(raywave::bench::BenchArgs),
+    Bench(raywave::measure::BenchArgs),
     /// Sweep the speed-for-accuracy knobs against a converged reference: CSV, table, plot.
-    Tradeoff(raywave::tradeoff::TradeoffArgs),
+    Tradeoff(raywave::measure::TradeoffArgs),
 }
 
 #[derive(clap::Args)]
@@ -150,8 +150,8 @@ fn run(cli: Cli) -> Result<()> {
         Command::Devices => devices(),
         Command::Query(args) => query(args),
         Command::Render(args) => render(args),
-        Command::Bench(args) => raywave::bench::run(&args),
-        Command::Tradeoff(args) => raywave::tradeoff::run(&args),
+        Command::Bench(args) => raywave::measure::bench::run(&args),
+        Command::Tradeoff(args) => raywave::measure::tradeoff::run(&args),
     }
 }
 

@@ -9,11 +9,11 @@
 //! A knob is one entry of [`KNOBS`]: its name, its reference value, the values swept, and
 //! how to set it from the text of a value.
 
-use crate::bvh::BvhPreset;
+use super::workloads::{encode_plot, preset_name, register_font};
 use crate::gpu::{Context, ContextOptions, DeviceChoice};
 use crate::output::Image;
 use crate::render::{RenderOptions, Renderer};
-use crate::scene::{RenderSettings, Scene, TriangleTest};
+use crate::scene::{RenderSettings, Scene};
 use anyhow::{anyhow, bail, ensure, Context as _, Result};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -123,20 +123,10 @@ pub const KNOBS: &[Knob] = &[
         quick: &["moller-trumbore"],
         applies: |s| s.triangle_count() > 0,
         apply: |s, v| {
-            s.scene.triangle_test = match v {
-                "watertight" => TriangleTest::Watertight,
-                "moller-trumbore" => TriangleTest::MollerTrumbore,
-                _ => return Err(format!("triangle_test: {v:?} is not watertight or moller-trumbore")),
-            };
+            s.scene.triangle_test = v.parse().map_err(|e| format!("triangle_test: {e}"))?;
             Ok(())
         },
-        current: |s| {
-            match s.scene.triangle_test {
-                TriangleTest::Watertight => "watertight",
-                TriangleTest::MollerTrumbore => "moller-trumbore",
-            }
-            .into()
-        },
+        current: |s| s.scene.triangle_test.to_string(),
     },
     Knob {
         name: "bvh",
@@ -236,12 +226,6 @@ pub const COMBINED: &[(&str, &[&str])] = &[
     ("cheapest", &["spp=1", "max_depth=1", "min_weight=0.1", "triangle_test=moller-trumbore", "bvh=fastest-build"]),
     ("fast", &["spp=4", "max_depth=3", "min_weight=1e-2", "bvh=fastest-build"]),
 ];
-
-/// A preset as the command line spells it ("medium-build").
-fn preset_name(preset: BvhPreset) -> String {
-    use clap::ValueEnum as _;
-    preset.to_possible_value().map_or_else(|| format!("{preset:?}"), |v| v.get_name().to_string())
-}
 
 fn knob(name: &str) -> Result<&'static Knob> {
     KNOBS.iter().find(|k| k.name == name).ok_or_else(|| {
@@ -689,26 +673,6 @@ pub fn plot(rows: &[Measurement], title: &str) -> Result<Vec<u8>> {
     encode_plot(w, h, buffer)
 }
 
-/// A plot drawn by plotters' bitmap backend (RGB rows) as PNG bytes.
-pub(crate) fn encode_plot(w: u32, h: u32, buffer: Vec<u8>) -> Result<Vec<u8>> {
-    let mut png = Vec::new();
-    image::RgbImage::from_raw(w, h, buffer)
-        .expect("buffer of the plot's size")
-        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
-        .context("encoding the plot")?;
-    Ok(png)
-}
-
-/// plotters draws text through ab_glyph with the fonts registered here: DejaVu Sans,
-/// embedded in the binary, so no system font is needed.
-pub(crate) fn register_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, dejavu::sans::regular())
-            .unwrap_or_else(|_| panic!("the embedded DejaVu Sans font parses"));
-    });
-}
-
 /// What a sweep wrote.
 pub struct Report {
     pub rows: Vec<Measurement>,
@@ -858,6 +822,8 @@ pub fn run_folder(scenes: &Path, args: &TradeoffArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bvh::BvhPreset;
+    use crate::scene::TriangleTest;
 
     fn row(label: &str, total_ms: f64, flip: f64) -> Measurement {
         let scene = crate::scene::default_scene();

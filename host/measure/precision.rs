@@ -2,7 +2,7 @@
 //! by side: throughput of each (repetitions alternate, so both see the same machine
 //! load), hit/miss disagreements, and how far apart their hit points lie.
 
-use super::{make_rays, measure, median, mesh_scene, print_table, uv_sphere, DeviceArgs, RaySet};
+use super::workloads::{make_rays, measure, median, mesh_scene, print_table, uv_sphere, DeviceArgs, RaySet};
 use crate::layout::Hit;
 use crate::scene::{Plane, Precision, Scene, Sphere, TriangleTest};
 use crate::Tracer;

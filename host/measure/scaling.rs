@@ -9,7 +9,7 @@
 //! triangles tested) is replayed on the CPU for a sample of the rays: where time per ray
 //! grows faster than the work, memory is the cause, not the tree.
 
-use crate::bench::{make_rays, median, mesh_scene, uv_sphere, RaySet};
+use super::workloads::{encode_plot, make_rays, median, mesh_scene, register_font, uv_sphere, RaySet};
 use crate::bvh::FlatBvh;
 use crate::gpu::{Context, ContextOptions, DeviceChoice};
 use crate::layout::{Ray, Triangle, LEAF_BIT, LEAF_COUNT_SHIFT, MAX_LEAF_FIRST};
@@ -296,7 +296,7 @@ type Series = (&'static str, plotters::style::RGBColor, Vec<(f64, f64)>);
 /// time per node visited against triangles, and time per pixel against pixels.
 fn plot(meshes: &[MeshRow], images: &[ImageRow], scene: &std::path::Path) -> Result<Vec<u8>> {
     use plotters::prelude::*;
-    crate::tradeoff::register_font();
+    register_font();
     let (w, h) = (1800u32, 1000u32);
     let mut buffer = vec![0u8; (w * h * 3) as usize];
     let n = |m: &MeshRow| m.triangles as f64;
@@ -407,7 +407,7 @@ fn plot(meshes: &[MeshRow], images: &[ImageRow], scene: &std::path::Path) -> Res
         }
         root.present().map_err(|e| err(&e))?;
     }
-    crate::tradeoff::encode_plot(w, h, buffer)
+    encode_plot(w, h, buffer)
 }
 
 #[cfg(test)]

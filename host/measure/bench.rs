@@ -5,9 +5,9 @@
 //! so that `bench/embree_bench.py` traces exactly the same rays with Embree.
 
 use crate::bvh::{self, BvhPreset};
-use crate::gpu::{Context, ContextOptions, DeviceChoice};
-use crate::layout::{Hit, Ray, NO_HIT};
-use crate::scene::{BvhLayout, Camera, Material, Mesh, RenderSettings, Scene};
+use crate::gpu::Context;
+use crate::layout::{Ray, NO_HIT};
+use crate::scene::{BvhLayout, Scene};
 use crate::Tracer;
 use anyhow::{bail, ensure, Context as _, Result};
 use glam::Vec3;
@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
-mod precision;
+use super::workloads::*;
 
 /// Arguments of `raywave bench`.
 #[derive(clap::Args, Debug)]
@@ -42,18 +42,18 @@ enum BenchCommand {
     Shapes(ShapesArgs),
     /// f32 against f64 ray-primitive tests on the same rays: time, disagreements, and the
     /// distribution of hit-point differences.
-    Precision(precision::PrecisionArgs),
+    Precision(super::precision::PrecisionArgs),
     /// 1,000 instances of one UV sphere (a two-level BVH): scene bytes, bytes per
     /// instance, BVH build time and closest-hit throughput.
     Instances(InstancesArgs),
     /// `raywave tradeoff` over every scene of a folder (scenes/ by default), with a summary.
-    Tradeoff(crate::tradeoff::FolderArgs),
+    Tradeoff(super::tradeoff::FolderArgs),
     /// Composed pipelines against everything-enabled ones: SPIR-V size, compile and trace
     /// time; scene bytes per primitive kind.
-    Composition(crate::specialisation::CompositionArgs),
+    Composition(super::specialisation::CompositionArgs),
     /// BVH build, GPU memory and time per ray against triangle count (10^3..10^7), and
     /// time per pixel against image size; tables, CSV and a log-log plot.
-    Scaling(crate::scaling::ScalingArgs),
+    Scaling(super::scaling::ScalingArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -120,36 +120,10 @@ struct WhittedArgs {
     ray_origin: Vec<crate::scene::RayOrigin>,
     /// Threads per workgroup of every kernel, comma-separated; each setting renders with
     /// each strategy and size in turn.
-    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = crate::scene::parse_workgroup_size, default_values_t = [crate::shaders::WORKGROUP_SIZE])]
+    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = crate::scene::parse_workgroup_size, default_values_t = [crate::scene::DEFAULT_WORKGROUP_SIZE])]
     workgroup_size: Vec<u32>,
     #[command(flatten)]
     gpu: DeviceArgs,
-}
-
-/// Options every GPU benchmark takes.
-#[derive(clap::Args, Debug)]
-struct DeviceArgs {
-    /// Device index or part of its name (see `raywave devices`).
-    #[arg(long)]
-    device: Option<DeviceChoice>,
-    /// BVH builder preset.
-    #[arg(long, value_enum, default_value_t = BvhPreset::MediumBuild)]
-    bvh: BvhPreset,
-    /// Split scene arrays larger than this many MiB into parts, below the device's
-    /// maxStorageBufferRange (what splitting costs, measured on scenes that fit).
-    #[arg(long, value_name = "MIB")]
-    split_mib: Option<u32>,
-}
-
-impl DeviceArgs {
-    fn context(&self) -> Result<Context> {
-        Context::new(&ContextOptions {
-            device: self.device.clone().unwrap_or_default(),
-            validation: None,
-            max_scene_binding_bytes: self.split_mib.map(|m| m.saturating_mul(1 << 20)),
-        })
-        .context("starting Vulkan")
-    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -179,7 +153,7 @@ struct RaysArgs {
     bvh_layout: Vec<BvhLayout>,
     /// Threads per workgroup of the intersect kernel, comma-separated: one row per layout
     /// and size, their repetitions alternating.
-    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = crate::scene::parse_workgroup_size, default_values_t = [crate::shaders::WORKGROUP_SIZE])]
+    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = crate::scene::parse_workgroup_size, default_values_t = [crate::scene::DEFAULT_WORKGROUP_SIZE])]
     workgroup_size: Vec<u32>,
     #[command(flatten)]
     gpu: DeviceArgs,
@@ -223,24 +197,6 @@ struct ColdStartArgs {
     device: Option<String>,
 }
 
-/// Which rays a set holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub(crate) enum RaySet {
-    /// A pinhole camera's pixel-centre rays, in row order, most of them hitting the sphere.
-    Coherent,
-    /// Random origins on a sphere around the mesh aimed at random points of its bounds.
-    Incoherent,
-}
-
-impl RaySet {
-    fn name(self) -> &'static str {
-        match self {
-            RaySet::Coherent => "coherent",
-            RaySet::Incoherent => "incoherent",
-        }
-    }
-}
-
 pub fn run(args: &BenchArgs) -> Result<()> {
     match &args.command {
         BenchCommand::Rays(a) => rays(a),
@@ -250,10 +206,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Whitted(a) => whitted(a),
         BenchCommand::Instances(a) => instances(a),
         BenchCommand::Shapes(a) => shapes(a),
-        BenchCommand::Precision(a) => precision::precision(a),
-        BenchCommand::Tradeoff(a) => crate::tradeoff::bench(a),
-        BenchCommand::Composition(a) => crate::specialisation::run(a),
-        BenchCommand::Scaling(a) => crate::scaling::run(a),
+        BenchCommand::Precision(a) => super::precision::precision(a),
+        BenchCommand::Tradeoff(a) => super::tradeoff::bench(a),
+        BenchCommand::Composition(a) => super::specialisation::run(a),
+        BenchCommand::Scaling(a) => super::scaling::run(a),
     }
 }
 
@@ -452,197 +408,7 @@ fn whitted(args: &WhittedArgs) -> Result<()> {
 }
 
 // ---------------------------------------------------------------------------------------
-// Workload: meshes and rays
-
-/// Radius of the benchmark spheres (centred at the origin).
-const SPHERE_RADIUS: f32 = 1.0;
-/// Distance of the camera and of the incoherent rays' origins from the centre.
-const VIEW_DISTANCE: f32 = 3.0;
-/// tan(vfov / 2) of the coherent camera: the sphere's silhouette (tan 19.5 deg = 0.354)
-/// covers about 90% of the square image.
-const CAMERA_HALF_TAN: f32 = 0.3;
-
-/// A UV sphere of radius `SPHERE_RADIUS` at the origin with about `triangles` triangles:
-/// `stacks` bands of latitude and `slices` of longitude, one vertex at each pole; closed,
-/// counter-clockwise seen from outside. Has `2 slices (stacks - 1)` triangles.
-pub(crate) fn uv_sphere(triangles: usize) -> (Vec<Vec3>, Vec<[u32; 3]>) {
-    let stacks = ((triangles as f64 / 4.0).sqrt().round() as usize).max(2);
-    let slices = ((triangles as f64 / (2.0 * (stacks - 1) as f64)).round() as usize).max(3);
-    let mut positions = vec![Vec3::Y * SPHERE_RADIUS];
-    for k in 1..stacks {
-        let theta = std::f64::consts::PI * k as f64 / stacks as f64;
-        for j in 0..slices {
-            let phi = std::f64::consts::TAU * j as f64 / slices as f64;
-            let p = [theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin()];
-            positions.push(Vec3::from(p.map(|c| c as f32)) * SPHERE_RADIUS);
-        }
-    }
-    positions.push(-Vec3::Y * SPHERE_RADIUS);
-    let south = (positions.len() - 1) as u32;
-    // Vertex j of ring k (1..stacks), wrapping around the seam.
-    let ring = |k: usize, j: usize| (1 + (k - 1) * slices + j % slices) as u32;
-    let mut indices = Vec::with_capacity(2 * slices * (stacks - 1));
-    for j in 0..slices {
-        indices.push([0, ring(1, j + 1), ring(1, j)]);
-    }
-    for k in 1..stacks - 1 {
-        for j in 0..slices {
-            indices.push([ring(k, j), ring(k + 1, j + 1), ring(k + 1, j)]);
-            indices.push([ring(k, j), ring(k, j + 1), ring(k + 1, j + 1)]);
-        }
-    }
-    for j in 0..slices {
-        indices.push([ring(stacks - 1, j), ring(stacks - 1, j + 1), south]);
-    }
-    (positions, indices)
-}
-
-/// A scene holding one mesh and nothing else (no lights): what the tracer needs.
-pub(crate) fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene {
-    Scene {
-        camera: Camera {
-            eye: Vec3::Z * VIEW_DISTANCE,
-            look_at: Vec3::ZERO,
-            up: Vec3::Y,
-            vfov_degrees: (2.0 * CAMERA_HALF_TAN.atan()).to_degrees(),
-            width: 1000,
-            height: 1000,
-            jitter: false,
-        },
-        lights: vec![],
-        materials: vec![Material::diffuse("grey", Vec3::splat(0.5))],
-        spheres: vec![],
-        planes: vec![],
-        meshes: vec![Mesh::new("uv sphere", positions, indices, 0)],
-        shapes: Vec::new(),
-        csgs: Vec::new(),
-        blobs: Vec::new(),
-        implicits: Vec::new(),
-        instance_meshes: Vec::new(),
-        instances: Vec::new(),
-        textures: Vec::new(),
-        settings: RenderSettings::default(),
-    }
-}
-
-/// splitmix64 (Steele, Lea, Flood 2014): a small seeded generator for the random rays.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn next_f32(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
-    }
-
-    /// Uniform on the unit sphere (Archimedes: z uniform in [-1, 1]).
-    fn on_sphere(&mut self) -> Vec3 {
-        let z = 1.0 - 2.0 * self.next_f32();
-        let phi = std::f32::consts::TAU * self.next_f32();
-        let r = (1.0 - z * z).max(0.0).sqrt();
-        Vec3::new(r * phi.cos(), r * phi.sin(), z)
-    }
-}
-
-/// `side * side` rays, unit directions, t in [0, inf).
-pub(crate) fn make_rays(set: RaySet, side: usize, seed: u64) -> Vec<Ray> {
-    let ray = |origin: Vec3, dir: Vec3| Ray {
-        origin: origin.to_array(),
-        tmin: 0.0,
-        dir: dir.normalize().to_array(),
-        tmax: f32::INFINITY,
-    };
-    match set {
-        RaySet::Coherent => {
-            // Camera on +z looking at the centre; pixel centres, row by row from the top.
-            let eye = Vec3::Z * VIEW_DISTANCE;
-            let (forward, right, up) = (-Vec3::Z, Vec3::X * CAMERA_HALF_TAN, Vec3::Y * CAMERA_HALF_TAN);
-            let mut rays = Vec::with_capacity(side * side);
-            for y in 0..side {
-                for x in 0..side {
-                    let sx = 2.0 * (x as f32 + 0.5) / side as f32 - 1.0;
-                    let sy = 2.0 * (y as f32 + 0.5) / side as f32 - 1.0;
-                    rays.push(ray(eye, forward + sx * right - sy * up));
-                }
-            }
-            rays
-        }
-        RaySet::Incoherent => {
-            // Origins on the sphere of radius VIEW_DISTANCE, targets uniform in the mesh's bounds.
-            let mut rng = SplitMix64(seed);
-            (0..side * side)
-                .map(|_| {
-                    let origin = rng.on_sphere() * VIEW_DISTANCE;
-                    let target = Vec3::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * 2.0 - 1.0;
-                    ray(origin, target * SPHERE_RADIUS - origin)
-                })
-                .collect()
-        }
-    }
-}
-
-/// "100k", "1M", "1234": a short label of a requested triangle count.
-fn count_label(n: usize) -> String {
-    if n >= 1_000_000 && n.is_multiple_of(1_000_000) {
-        format!("{}M", n / 1_000_000)
-    } else if n >= 1000 && n.is_multiple_of(1000) {
-        format!("{}k", n / 1000)
-    } else {
-        n.to_string()
-    }
-}
-
-// ---------------------------------------------------------------------------------------
-// Statistics and output
-
-pub(crate) fn median(values: &[f64]) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
-}
-
-fn min(values: &[f64]) -> f64 {
-    values.iter().copied().fold(f64::INFINITY, f64::min)
-}
-
-fn max(values: &[f64]) -> f64 {
-    values.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-}
-
-fn ms(seconds: f64) -> String {
-    format!("{:.1}", seconds * 1e3)
-}
-
-/// Print a Markdown table.
-fn print_table(header: &[&str], rows: &[Vec<String>]) {
-    println!("| {} |", header.join(" | "));
-    println!("|{}", "---|".repeat(header.len()));
-    for row in rows {
-        println!("| {} |", row.join(" | "));
-    }
-}
-
-/// A preset as the command line spells it ("medium-build").
-fn preset_name(preset: BvhPreset) -> String {
-    use clap::ValueEnum as _;
-    preset.to_possible_value().map_or_else(|| format!("{preset:?}"), |v| v.get_name().to_string())
-}
-
-fn device_line(ctx: &Context) -> String {
-    let info = ctx.info();
-    format!("{} ({}, Vulkan {}, {})", info.name, info.type_name(), info.api_version_string(), info.driver)
-}
+// bench rays: the export's files (a JSON header per ray set, raw little-endian arrays)
 
 /// A JSON string literal.
 fn json_str(s: &str) -> String {
@@ -678,69 +444,6 @@ fn f32_le(values: impl IntoIterator<Item = f32>) -> Vec<u8> {
 
 fn u32_le(values: impl IntoIterator<Item = u32>) -> Vec<u8> {
     values.into_iter().flat_map(u32::to_le_bytes).collect()
-}
-
-// ---------------------------------------------------------------------------------------
-// bench rays
-
-/// What tracing one ray set `reps` times measured.
-struct Throughput {
-    rays: usize,
-    hits: Vec<Hit>,      // closest hits of the last repetition
-    first_dispatch: f64, // seconds: a 1024-ray trace before timing, where lavapipe JIT-compiles
-    device: Vec<f64>,    // seconds per repetition: device time of the intersect dispatch alone
-    wall: Vec<f64>,      // seconds per repetition: trace_timed's wall time (upload, dispatch, readback)
-}
-
-impl Throughput {
-    fn hit_count(&self) -> usize {
-        self.hits.iter().filter(|h| h.is_hit()).count()
-    }
-
-    fn mrays(&self, seconds: f64) -> f64 {
-        self.rays as f64 / seconds / 1e6
-    }
-
-    /// Table cells: rays, hit fraction, device Mrays/s median, max and min, wall Mrays/s
-    /// median, first dispatch.
-    fn cells(&self) -> Vec<String> {
-        let (device, wall) = (&self.device, &self.wall);
-        vec![
-            self.rays.to_string(),
-            format!("{:.3}", self.hit_count() as f64 / self.rays as f64),
-            format!("{:.2}", self.mrays(median(device))),
-            format!("{:.2}", self.mrays(max(device))),
-            format!("{:.2}", self.mrays(min(device))),
-            format!("{:.2}", self.mrays(median(wall))),
-            ms(self.first_dispatch),
-        ]
-    }
-}
-
-fn measure(tracer: &Tracer, rays: &[Ray], reps: usize) -> Result<Throughput> {
-    Ok(measure_alternating(&[tracer], rays, reps)?.remove(0))
-}
-
-/// `measure` for several tracers of the same rays, their repetitions taken in turn so
-/// that the machine's drift falls on all of them alike.
-fn measure_alternating(tracers: &[&Tracer], rays: &[Ray], reps: usize) -> Result<Vec<Throughput>> {
-    let mut out = Vec::new();
-    for tracer in tracers {
-        let start = Instant::now();
-        tracer.trace_timed(&rays[..rays.len().min(1024)])?;
-        let first_dispatch = start.elapsed().as_secs_f64();
-        out.push(Throughput { rays: rays.len(), hits: vec![], first_dispatch, device: vec![], wall: vec![] });
-    }
-    for _ in 0..reps {
-        for (tracer, t) in tracers.iter().zip(&mut out) {
-            let start = Instant::now();
-            let (h, time) = tracer.trace_timed(rays)?;
-            t.wall.push(start.elapsed().as_secs_f64());
-            t.device.push(time.as_secs_f64());
-            t.hits = h;
-        }
-    }
-    Ok(out)
 }
 
 /// The triangles and vertices of a mesh as exported.
@@ -1252,71 +955,10 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::collections::HashMap;
 
     #[test]
-    fn uv_sphere_is_closed_and_outward() {
-        for target in [8, 100, 1000, 100_000] {
-            let (positions, indices) = uv_sphere(target);
-            assert!((indices.len() as f64 / target as f64 - 1.0).abs() < 0.2, "{target}: {}", indices.len());
-            // Closed and consistently oriented: each directed edge once, and its reverse once.
-            let mut edges = HashMap::new();
-            for t in &indices {
-                for k in 0..3 {
-                    *edges.entry((t[k], t[(k + 1) % 3])).or_insert(0) += 1;
-                }
-            }
-            assert!(edges.iter().all(|(&(a, b), &n)| n == 1 && edges.get(&(b, a)) == Some(&1)));
-            // Outward: positive signed volume, close to the sphere's.
-            let volume: f64 = indices
-                .iter()
-                .map(|t| {
-                    let [a, b, c] = t.map(|i| positions[i as usize].as_dvec3());
-                    a.dot(b.cross(c)) / 6.0
-                })
-                .sum();
-            assert!(volume > 0.0);
-            if target >= 1000 {
-                assert!((volume / (4.0 / 3.0 * std::f64::consts::PI) - 1.0).abs() < 0.05);
-            }
-        }
-    }
-
-    #[test]
-    fn coherent_rays_mostly_hit_the_sphere() {
-        let rays = make_rays(RaySet::Coherent, 100, 0);
-        assert_eq!(rays.len(), 10_000);
-        let hits = rays
-            .iter()
-            .filter(|r| {
-                // Distance of the centre from the ray's line below the radius.
-                let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
-                (o - d * o.dot(d)).length() < SPHERE_RADIUS
-            })
-            .count();
-        assert!((0.85..0.95).contains(&(hits as f64 / 1e4)), "{hits}");
-    }
-
-    #[test]
-    fn incoherent_rays_are_seeded_and_aim_inside_the_bounds() {
-        let a = make_rays(RaySet::Incoherent, 30, 7);
-        assert_eq!(a, make_rays(RaySet::Incoherent, 30, 7));
-        assert_ne!(a, make_rays(RaySet::Incoherent, 30, 8));
-        for r in &a {
-            let (o, d) = (Vec3::from(r.origin), Vec3::from(r.dir));
-            assert!((o.length() - VIEW_DISTANCE).abs() < 1e-4);
-            assert!((d.length() - 1.0).abs() < 1e-5);
-            assert!(o.dot(d) < 0.0, "aimed inwards");
-        }
-    }
-
-    #[test]
-    fn medians_and_labels() {
-        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
-        assert_eq!(count_label(100_000), "100k");
-        assert_eq!(count_label(1_000_000), "1M");
-        assert_eq!(count_label(1234), "1234");
+    fn json_literals() {
         assert_eq!(json_str("a\"b\\c\n"), r#""a\"b\\c\u000a""#);
+        assert_eq!(json_nums(&[1.5, f64::INFINITY]), "[1.5e0, null]");
     }
 }

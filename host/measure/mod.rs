@@ -1,0 +1,20 @@
+//! Measurement: everything behind `raywave bench` and `raywave tradeoff`. These modules may
+//! import every part of the renderer; no part of the renderer imports them.
+//!
+//! - [`bench`]: the `raywave bench` command line and its ray-throughput, BVH-build, memory,
+//!   cold-start, Whitted, instancing and shape benchmarks;
+//! - `precision`, `scaling`, `specialisation`: the `bench precision`, `bench scaling` and
+//!   `bench composition` studies;
+//! - [`tradeoff`]: the speed-for-accuracy sweep (`raywave tradeoff`, `bench tradeoff`);
+//! - `workloads`: what they share (UV spheres, ray sets, timing a tracer, medians, tables,
+//!   plots). It imports none of the others.
+
+pub mod bench;
+mod precision;
+mod scaling;
+mod specialisation;
+pub mod tradeoff;
+mod workloads;
+
+pub use bench::BenchArgs;
+pub use tradeoff::TradeoffArgs;
