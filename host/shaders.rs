@@ -73,9 +73,6 @@ pub fn source(name: &str) -> Option<&'static str> {
     SOURCES.iter().find(|(n, _)| *n == name).map(|(_, s)| *s)
 }
 
-/// Threads per workgroup of every kernel unless the scene sets `workgroup_size`.
-pub const WORKGROUP_SIZE: u32 = 64;
-
 /// A BVH as the traversal template needs it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct BvhShape {
@@ -109,7 +106,7 @@ pub struct Features {
     pub f64: bool,                          // triangle, sphere and plane tests in f64 (`real` = f64)
     pub edge_f64: bool, // the device has shaderFloat64: exactly-zero watertight edge functions are redone in f64
     pub splits: Vec<(&'static str, Split)>, // scene arrays split over several bindings (SPLITTABLE)
-    pub workgroup_size: u32, // threads per workgroup (0: WORKGROUP_SIZE)
+    pub workgroup_size: u32, // threads per workgroup (0: scene::DEFAULT_WORKGROUP_SIZE)
     pub shading: ShadingFeatures,
 }
 
@@ -117,7 +114,7 @@ impl Features {
     /// Threads per workgroup of every kernel.
     pub fn threads_per_group(&self) -> u32 {
         if self.workgroup_size == 0 {
-            WORKGROUP_SIZE
+            crate::scene::DEFAULT_WORKGROUP_SIZE
         } else {
             self.workgroup_size
         }

@@ -4,8 +4,8 @@
 //! subtree. Trees whose worst case needs more than [`CSG_MAX_SPANS`] ray-interval spans
 //! in some node are an error at that node's `op`. Also `[[blob]]` tables (metaballs).
 
-use super::file::{number, vec3, Number, Source, Vector};
 use super::geometry::{transform, TransformList};
+use super::syntax::{number, vec3, Number, Source, Vector};
 use super::{Ball, Blob, Csg, CsgNode, CsgOp, ShapeKind, CSG_MAX_SPANS};
 use crate::error::Result;
 use glam::{DAffine3, DQuat, DVec3};

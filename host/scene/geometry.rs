@@ -6,7 +6,7 @@
 //! linear part, a projective last row, or a matrix (or its inverse) beyond the range of
 //! 32-bit floats is an error at the offending value.
 
-use super::file::{number, vec3, Number, Source, Vector};
+use super::syntax::{number, vec3, Number, Source, Vector};
 use super::{Shape, ShapeKind};
 use crate::error::Result;
 use glam::{DAffine3, DMat3, DVec3, Vec3};
@@ -71,7 +71,7 @@ impl<'de> Visitor<'de> for ScaleVisitor {
 
     fn visit_f64<E: de::Error>(self, v: f64) -> Result<ScaleValue, E> {
         // Through Finite's checks (NaN, infinities, beyond f32), with its messages.
-        let finite = super::file::Finite::deserialize(de::value::F64Deserializer::<E>::new(v))?;
+        let finite = super::syntax::Finite::deserialize(de::value::F64Deserializer::<E>::new(v))?;
         Ok(ScaleValue::Uniform(finite.0))
     }
 

@@ -20,8 +20,8 @@
 //! real power of max(base, 0). `sqrt` also takes max(argument, 0): every function is
 //! defined everywhere, except division by 0.
 
-use super::file::{number, vec3, Number, Source, Vector};
 use super::geometry::{point_in_range, transform, TransformList};
+use super::syntax::{number, vec3, Number, Source, Vector};
 use super::Implicit;
 use crate::error::Result;
 use glam::{DVec3, Vec3};

@@ -4,19 +4,49 @@
 //! `bvh` and `render` modules turn into GPU buffers. Parsing and validation of the TOML
 //! file live in [`file`]; the built-in default scene in [`default_scene`].
 
+/// `Display` and `FromStr` for a setting's enum, each variant spelled as the scene file and
+/// the command line write it; `FromStr`'s error lists the spellings ("expected f32 or f64").
+macro_rules! spelled {
+    ($ty:ident { $($variant:ident => $name:literal),+ $(,)? }) => {
+        impl std::fmt::Display for $ty {
+            fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(match self {
+                    $($ty::$variant => $name,)+
+                })
+            }
+        }
+
+        impl std::str::FromStr for $ty {
+            type Err = String;
+
+            fn from_str(s: &str) -> Result<$ty, String> {
+                match s {
+                    $($name => Ok($ty::$variant),)+
+                    _ => {
+                        let names = [$($name),+];
+                        let (last, rest) = names.split_last().expect("at least one spelling");
+                        Err(format!("expected {} or {last}, got \"{s}\"", rest.join(", ")))
+                    }
+                }
+            }
+        }
+    };
+}
+
 mod csg;
 pub mod default_scene;
 pub mod file;
 mod geometry;
 pub mod implicit;
 mod shading;
+mod syntax;
 
 use glam::{DAffine3, Vec3};
 use std::path::PathBuf;
 
 pub use default_scene::default_scene;
 pub use file::{load_scene, parse_scene};
-pub use shading::{check_workgroup_size, parse_workgroup_size, MAX_WORKGROUP_SIZE};
+pub use shading::{check_workgroup_size, parse_workgroup_size, DEFAULT_WORKGROUP_SIZE, MAX_WORKGROUP_SIZE};
 
 /// A pinhole camera.
 #[derive(Clone, Debug, PartialEq)]
@@ -356,26 +386,7 @@ pub enum Precision {
     F64,
 }
 
-impl std::fmt::Display for Precision {
-    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str(match self {
-            Precision::F32 => "f32",
-            Precision::F64 => "f64",
-        })
-    }
-}
-
-impl std::str::FromStr for Precision {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Precision, String> {
-        match s {
-            "f32" => Ok(Precision::F32),
-            "f64" => Ok(Precision::F64),
-            _ => Err(format!("expected f32 or f64, got \"{s}\"")),
-        }
-    }
-}
+spelled!(Precision { F32 => "f32", F64 => "f64" });
 
 /// The layout of the triangles' BVH: obvhs's binary BVH flattened two children per node
 /// (lib/bvh.wgsl), or its compressed 8-wide BVH (host/bvh/cwbvh.rs, lib/cwbvh.wgsl).
@@ -387,26 +398,7 @@ pub enum BvhLayout {
     Cwbvh,
 }
 
-impl std::fmt::Display for BvhLayout {
-    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-        f.write_str(match self {
-            BvhLayout::Bvh2 => "bvh2",
-            BvhLayout::Cwbvh => "cwbvh",
-        })
-    }
-}
-
-impl std::str::FromStr for BvhLayout {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<BvhLayout, String> {
-        match s {
-            "bvh2" => Ok(BvhLayout::Bvh2),
-            "cwbvh" => Ok(BvhLayout::Cwbvh),
-            _ => Err(format!("expected bvh2 or cwbvh, got \"{s}\"")),
-        }
-    }
-}
+spelled!(BvhLayout { Bvh2 => "bvh2", Cwbvh => "cwbvh" });
 
 /// How rays spawned at a hit point (shadow, mirror and glass rays) avoid re-hitting the
 /// surface they leave. Written as `error-bounds`, `epsilon` or `epsilon=VALUE`
@@ -464,6 +456,8 @@ pub enum TriangleTest {
     MollerTrumbore,
 }
 
+spelled!(TriangleTest { Watertight => "watertight", MollerTrumbore => "moller-trumbore" });
+
 /// How glass shadows light.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum GlassShadows {
@@ -474,6 +468,8 @@ pub enum GlassShadows {
     /// surface and by its absorption (light is not refracted on its way).
     Transmit,
 }
+
+spelled!(GlassShadows { Opaque => "opaque", Transmit => "transmit" });
 
 impl Default for RenderSettings {
     fn default() -> Self {
@@ -489,7 +485,7 @@ impl Default for RenderSettings {
             ray_origin: RayOrigin::ErrorBounds,
             precision: Precision::F32,
             bvh_layout: BvhLayout::Bvh2,
-            workgroup_size: crate::shaders::WORKGROUP_SIZE,
+            workgroup_size: DEFAULT_WORKGROUP_SIZE,
         }
     }
 }

@@ -2,11 +2,8 @@
 //! tables, validated into [`RenderSettings`], [`Material`] and [`Light`] with errors at
 //! the offending value (see `file.rs` for the machinery: spans, [`Finite`] numbers).
 
-use super::file::{check_components, line_col, number, vec3, Intensity, Number, Source, Vector};
-use super::{
-    Background, Checker, Glass, GlassShadows, Light, LightKind, Material, RayOrigin, RenderSettings, Texture,
-    TextureSpace,
-};
+use super::syntax::{check_components, line_col, number, vec3, Intensity, Number, Source, Vector};
+use super::{Background, Checker, Glass, Light, LightKind, Material, RayOrigin, RenderSettings, Texture, TextureSpace};
 use crate::error::Result;
 use glam::Vec3;
 use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
@@ -14,6 +11,9 @@ use serde::Deserialize;
 use std::collections::HashMap;
 use std::fmt;
 use toml::Spanned;
+
+/// Threads per workgroup of every kernel unless the scene sets `workgroup_size`.
+pub const DEFAULT_WORKGROUP_SIZE: u32 = 64;
 
 /// The largest workgroup a scene may ask for: Vulkan's guaranteed minimum of
 /// maxComputeWorkGroupInvocations is 128, lavapipe's and most GPUs' limit is 1024; a device
@@ -237,6 +237,20 @@ pub fn srgb_to_linear(v: f32) -> f32 {
     }
 }
 
+/// A setting written as one of its enum's spellings (`spelled!`), or `default` when absent;
+/// the error names the setting and lists the spellings, at the value.
+fn spelled<T: std::str::FromStr<Err = String>>(
+    value: &Option<Spanned<String>>,
+    name: &str,
+    default: T,
+    source: &Source,
+) -> Result<T> {
+    match value {
+        None => Ok(default),
+        Some(v) => v.get_ref().parse().map_err(|e| source.error(v.span(), format!("{name}: {e}"))),
+    }
+}
+
 pub(super) fn render_settings(
     render: &RenderTable,
     source: &Source,
@@ -295,22 +309,8 @@ pub(super) fn render_settings(
         Some(w) => number(w),
         None => defaults.min_weight,
     };
-    let glass_shadows = match render.glass_shadows.as_ref().map(|s| (s.get_ref().as_str(), s.span())) {
-        None | Some(("opaque", _)) => GlassShadows::Opaque,
-        Some(("transmit", _)) => GlassShadows::Transmit,
-        Some((other, span)) => {
-            let msg = format!("glass_shadows must be \"opaque\" or \"transmit\", got \"{other}\"");
-            return Err(source.error(span, msg));
-        }
-    };
-    let triangle_test = match render.triangle_test.as_ref().map(|s| (s.get_ref().as_str(), s.span())) {
-        None | Some(("watertight", _)) => super::TriangleTest::Watertight,
-        Some(("moller-trumbore", _)) => super::TriangleTest::MollerTrumbore,
-        Some((other, span)) => {
-            let msg = format!("triangle_test must be \"watertight\" or \"moller-trumbore\", got \"{other}\"");
-            return Err(source.error(span, msg));
-        }
-    };
+    let glass_shadows = spelled(&render.glass_shadows, "glass_shadows", defaults.glass_shadows, source)?;
+    let triangle_test = spelled(&render.triangle_test, "triangle_test", defaults.triangle_test, source)?;
     let ray_origin = match render.ray_origin.as_ref().map(|v| (v.get_ref(), v.span())) {
         None => defaults.ray_origin,
         Some((RayOriginValue::Name(name), span)) => match name.as_str() {
@@ -327,14 +327,8 @@ pub(super) fn render_settings(
             return Err(source.error(e.span(), format!("epsilon must be > 0, got {}", number(e))));
         }
     };
-    let precision = match render.precision.as_ref() {
-        None => defaults.precision,
-        Some(p) => p.get_ref().parse().map_err(|e| source.error(p.span(), format!("precision: {e}")))?,
-    };
-    let bvh_layout = match render.bvh_layout.as_ref() {
-        None => defaults.bvh_layout,
-        Some(l) => l.get_ref().parse().map_err(|e| source.error(l.span(), format!("bvh_layout: {e}")))?,
-    };
+    let precision = spelled(&render.precision, "precision", defaults.precision, source)?;
+    let bvh_layout = spelled(&render.bvh_layout, "bvh_layout", defaults.bvh_layout, source)?;
     let workgroup_size = match &render.workgroup_size {
         None => defaults.workgroup_size,
         Some(w) => check_workgroup_size(*w.get_ref()).map_err(|e| source.error(w.span(), e))?,
