@@ -76,18 +76,8 @@ struct InstancesArgs {
     /// Instances, on a cubic grid filling the benchmark bounds [-1, 1]^3.
     #[arg(long, default_value_t = 1000)]
     instances: usize,
-    /// Rays per set, rounded to a square image.
-    #[arg(long, default_value_t = 1_000_000)]
-    rays: usize,
-    /// Ray sets to trace, comma-separated.
-    #[arg(long, value_name = "SET,...", value_enum, value_delimiter = ',', default_values_t = [RaySet::Coherent, RaySet::Incoherent])]
-    sets: Vec<RaySet>,
-    /// Timed repetitions per set (after one untimed warm-up dispatch).
-    #[arg(long, default_value_t = 5)]
-    reps: usize,
-    /// Seed of the incoherent rays and of the instances' rotations.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    sets: RaySetArgs,
     #[command(flatten)]
     gpu: DeviceArgs,
 }
@@ -131,18 +121,8 @@ struct RaysArgs {
     /// Triangle counts of the UV spheres, comma-separated (each rounded to a UV sphere's count).
     #[arg(long, value_name = "N,...", value_delimiter = ',', default_values_t = [100_000, 1_000_000])]
     tris: Vec<usize>,
-    /// Rays per set, rounded to a square image: the pinhole camera has sqrt(rays)^2 pixels.
-    #[arg(long, default_value_t = 1_000_000)]
-    rays: usize,
-    /// Ray sets to trace, comma-separated.
-    #[arg(long, value_name = "SET,...", value_enum, value_delimiter = ',', default_values_t = [RaySet::Coherent, RaySet::Incoherent])]
-    sets: Vec<RaySet>,
-    /// Timed repetitions of each (mesh, ray set).
-    #[arg(long, default_value_t = 5)]
-    reps: usize,
-    /// Seed of the incoherent rays.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    #[command(flatten)]
+    sets: RaySetArgs,
     /// Write meshes, rays, raywave's hits and figures to this folder (for bench/embree_bench.py);
     /// the figures of the first --bvh-layout.
     #[arg(long, value_name = "DIR")]
@@ -555,16 +535,13 @@ fn export_set(
 }
 
 fn rays(args: &RaysArgs) -> Result<()> {
-    ensure!(args.reps >= 1, "--reps must be at least 1");
     ensure!(!args.tris.is_empty() && args.tris.iter().all(|&n| n >= 8), "--tris: each count must be at least 8");
-    let side = (args.rays as f64).sqrt().round() as usize;
-    ensure!(side >= 1, "--rays must be at least 1");
+    let ray_sets = args.sets.make()?;
     if let Some(dir) = &args.export {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let ctx = args.gpu.context()?;
     println!("device: {}", device_line(&ctx));
-    let ray_sets: Vec<(RaySet, Vec<Ray>)> = args.sets.iter().map(|&s| (s, make_rays(s, side, args.seed))).collect();
     ensure!(!args.bvh_layout.is_empty(), "--bvh-layout: name one layout at least");
     let mut rows = Vec::new();
     for &requested in &args.tris {
@@ -580,7 +557,7 @@ fn rays(args: &RaysArgs) -> Result<()> {
         let exported = args.export.as_deref().map(|dir| export_mesh(dir, requested, &scene)).transpose()?;
         for (set, rays) in &ray_sets {
             eprintln!("tracing {} rays ({}) at {} triangles", rays.len(), set.name(), scene.triangle_count());
-            let results = measure_alternating(&tracers.iter().collect::<Vec<_>>(), rays, args.reps)?;
+            let results = measure_alternating(&tracers.iter().collect::<Vec<_>>(), rays, args.sets.reps)?;
             let label = format!("{} tris, {}", count_label(requested), set.name());
             if let (Some(dir), Some(mesh)) = (&args.export, &exported) {
                 export_set(dir, mesh, *set, rays, &results[0], &ctx, args.gpu.bvh)?;
@@ -601,7 +578,7 @@ fn rays(args: &RaysArgs) -> Result<()> {
         }
     }
     println!();
-    println!("Closest-hit throughput, {} timed reps per set, BVH {}", args.reps, preset_name(args.gpu.bvh));
+    println!("Closest-hit throughput, {} timed reps per set, BVH {}", args.sets.reps, preset_name(args.gpu.bvh));
     println!();
     print_table(
         &[
@@ -703,18 +680,16 @@ fn instance_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>, count: usize, se
 }
 
 fn instances(args: &InstancesArgs) -> Result<()> {
-    ensure!(args.reps >= 1, "--reps must be at least 1");
     ensure!(args.tris >= 8, "--tris must be at least 8");
     ensure!(args.instances >= 1, "--instances must be at least 1");
-    let side = (args.rays as f64).sqrt().round() as usize;
-    ensure!(side >= 1, "--rays must be at least 1");
+    let ray_sets = args.sets.make()?;
     let ctx = args.gpu.context()?;
     println!("device: {}", device_line(&ctx));
     let (positions, indices) = uv_sphere(args.tris);
     let one = Tracer::new(&ctx, &mesh_scene(positions.clone(), indices.clone()), args.gpu.bvh)?;
     let one_mesh = one.scene_bytes();
     drop(one);
-    let scene = instance_scene(positions, indices, args.instances, args.seed);
+    let scene = instance_scene(positions, indices, args.instances, args.sets.seed);
     let start = Instant::now();
     let tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
     let setup = start.elapsed().as_secs_f64();
@@ -743,16 +718,15 @@ fn instances(args: &InstancesArgs) -> Result<()> {
     println!("  BVH build (every BLAS and the TLAS): {} ms", ms(tracer.bvh_build.as_secs_f64()));
     println!("  tracer setup (build, upload, compile): {} ms", ms(setup));
     let mut rows = Vec::new();
-    for &set in &args.sets {
-        let rays = make_rays(set, side, args.seed);
+    for (set, rays) in &ray_sets {
         eprintln!("tracing {} rays ({})", rays.len(), set.name());
-        let result = measure(&tracer, &rays, args.reps)?;
+        let result = measure(&tracer, rays, args.sets.reps)?;
         let mut row = vec![set.name().to_string()];
         row.extend(result.cells());
         rows.push(row);
     }
     println!();
-    println!("Closest-hit throughput, {} timed reps per set", args.reps);
+    println!("Closest-hit throughput, {} timed reps per set", args.sets.reps);
     println!();
     print_table(
         &[

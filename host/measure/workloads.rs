@@ -38,6 +38,33 @@ impl DeviceArgs {
     }
 }
 
+/// The ray sets a throughput benchmark traces (`bench rays`, `bench instances`).
+#[derive(clap::Args, Debug)]
+pub(crate) struct RaySetArgs {
+    /// Rays per set, rounded to a square image: the pinhole camera has sqrt(rays)^2 pixels.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub(crate) rays: usize,
+    /// Ray sets to trace, comma-separated.
+    #[arg(long, value_name = "SET,...", value_enum, value_delimiter = ',', default_values_t = [RaySet::Coherent, RaySet::Incoherent])]
+    pub(crate) sets: Vec<RaySet>,
+    /// Timed repetitions of each set (after one untimed warm-up dispatch).
+    #[arg(long, default_value_t = 5)]
+    pub(crate) reps: usize,
+    /// Seed of the incoherent rays (and of `bench instances`' rotations).
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
+}
+
+impl RaySetArgs {
+    /// Each set's rays, after checking the counts.
+    pub(crate) fn make(&self) -> Result<Vec<(RaySet, Vec<Ray>)>> {
+        anyhow::ensure!(self.reps >= 1, "--reps must be at least 1");
+        let side = (self.rays as f64).sqrt().round() as usize;
+        anyhow::ensure!(side >= 1, "--rays must be at least 1");
+        Ok(self.sets.iter().map(|&s| (s, make_rays(s, side, self.seed))).collect())
+    }
+}
+
 /// Which rays a set holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub(crate) enum RaySet {
