@@ -17,7 +17,7 @@ mod common;
 
 use glam::{DAffine3, DQuat, DVec3, Vec3};
 use raywave::bvh::BvhPreset;
-use raywave::scene::{Csg, CsgNode, CsgOp, ShapeKind};
+use raywave::scene::{transformed_bounds, Csg, CsgNode, CsgOp, ShapeKind};
 use raywave::{Ray, Tracer};
 
 use common::{empty_scene, Rng};
@@ -141,25 +141,9 @@ fn prim_spans(kind: ShapeKind, o: DVec3, d: DVec3, code: u32) -> Vec<Boundary> {
             }
         }
         ShapeKind::Torus { major_radius, minor_radius } => {
-            let (big, small) = (major_radius as f64, minor_radius as f64);
-            let dl = d.length();
-            let dn = d / dl;
-            let p = o - o.dot(dn) * dn;
-            let t0 = -o.dot(dn) / dl;
-            let bound = 1.05 * (big + small);
-            if p.length_squared() < bound * bound {
-                let h = (bound * bound - p.length_squared()).sqrt();
-                let m = p.dot(dn);
-                let e = p.length_squared() + big * big - small * small;
-                let a2 = dn.x * dn.x + dn.z * dn.z;
-                let a1 = 2.0 * (p.x * dn.x + p.z * dn.z);
-                let a0 = p.x * p.x + p.z * p.z;
-                let r2 = 4.0 * big * big;
-                let c = [e * e - r2 * a0, 4.0 * m * e - r2 * a1, 4.0 * m * m + 2.0 * e - r2 * a2, 4.0 * m, 1.0];
-                let roots: Vec<f64> = common::poly_roots(&c, -h, h).iter().map(|s| t0 + s / dl).collect();
-                for pair in roots.chunks_exact(2) {
-                    push(pair[0], 0, pair[1], 0);
-                }
+            let roots = common::torus_line_roots(o, d, major_radius as f64, minor_radius as f64);
+            for pair in roots.chunks_exact(2) {
+                push(pair[0], 0, pair[1], 0);
             }
         }
         ShapeKind::Disk => unreachable!("not closed"),
@@ -288,16 +272,8 @@ fn world_size(root: &CsgNode) -> (DVec3, f64) {
         match n {
             CsgNode::Shape { kind, transform } => {
                 let (lo, hi) = kind.bounds();
-                for corner in 0..8 {
-                    let c = DVec3::new(
-                        if corner & 1 == 0 { lo[0] } else { hi[0] },
-                        if corner & 2 == 0 { lo[1] } else { hi[1] },
-                        if corner & 4 == 0 { lo[2] } else { hi[2] },
-                    );
-                    let w = transform.transform_point3(c);
-                    wlo = wlo.min(w);
-                    whi = whi.max(w);
-                }
+                let (a, b) = transformed_bounds(transform, DVec3::from(lo), DVec3::from(hi));
+                (wlo, whi) = (wlo.min(a), whi.max(b));
             }
             CsgNode::Op { left, right, .. } => {
                 stack.push(left);
@@ -635,16 +611,9 @@ impl BlobRef {
 fn blob_size(blob: &Blob) -> (DVec3, f64) {
     let (mut lo, mut hi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
     for b in &blob.balls {
-        for corner in 0..8 {
-            let s = DVec3::new(
-                if corner & 1 == 0 { -1.0 } else { 1.0 },
-                if corner & 2 == 0 { -1.0 } else { 1.0 },
-                if corner & 4 == 0 { -1.0 } else { 1.0 },
-            );
-            let w = blob.transform.transform_point3(b.center.as_dvec3() + s * b.radius as f64);
-            lo = lo.min(w);
-            hi = hi.max(w);
-        }
+        let r = DVec3::splat(b.radius as f64);
+        let (a, z) = transformed_bounds(&blob.transform, b.center.as_dvec3() - r, b.center.as_dvec3() + r);
+        (lo, hi) = (lo.min(a), hi.max(z));
     }
     ((lo + hi) * 0.5, (hi - lo).length() * 0.5)
 }

@@ -17,7 +17,7 @@ mod common;
 use glam::{DAffine3, DMat3, DQuat, DVec3, Vec3};
 use raywave::bvh::BvhPreset;
 use raywave::render::SceneData;
-use raywave::scene::{Shape, ShapeKind, Sphere};
+use raywave::scene::{transformed_bounds, Shape, ShapeKind, Sphere};
 use raywave::shaders::{compose, Stage};
 use raywave::{Ray, Tracer};
 
@@ -157,27 +157,11 @@ fn reference(kind: ShapeKind, o: DVec3, d: DVec3) -> Option<RefHit> {
         }
         ShapeKind::Torus { major_radius, minor_radius } => {
             let (big, small) = (major_radius as f64, minor_radius as f64);
-            // From the closest approach to the centre, along the unit direction.
-            let dl = d.length();
-            let dn = d / dl;
-            let p = o - o.dot(dn) * dn;
-            let t0 = -o.dot(dn) / dl;
-            let bound = 1.05 * (big + small); // strictly outside the outer equator
-            if p.length_squared() < bound * bound {
-                let h = (bound * bound - p.length_squared()).sqrt();
-                let m = p.dot(dn);
-                let e = p.length_squared() + big * big - small * small;
-                let a2 = dn.x * dn.x + dn.z * dn.z;
-                let a1 = 2.0 * (p.x * dn.x + p.z * dn.z);
-                let a0 = p.x * p.x + p.z * p.z;
-                let r2 = 4.0 * big * big;
-                let c = [e * e - r2 * a0, 4.0 * m * e - r2 * a1, 4.0 * m * m + 2.0 * e - r2 * a2, 4.0 * m, 1.0];
-                for s in common::poly_roots(&c, -h, h) {
-                    let q = p + s * dn;
-                    let radial = (q.x * q.x + q.z * q.z).sqrt();
-                    let k = 1.0 - big / radial;
-                    nearer(&mut best, t0 + s / dl, DVec3::new(q.x * k, q.y, q.z * k), 0);
-                }
+            for t in common::torus_line_roots(o, d, big, small) {
+                let q = o + t * d;
+                let radial = (q.x * q.x + q.z * q.z).sqrt();
+                let k = 1.0 - big / radial;
+                nearer(&mut best, t, DVec3::new(q.x * k, q.y, q.z * k), 0);
             }
         }
     }
@@ -187,18 +171,7 @@ fn reference(kind: ShapeKind, o: DVec3, d: DVec3) -> Option<RefHit> {
 /// The world-space size of a shape: half the diagonal of its transformed bounding box.
 fn world_size(shape: &Shape) -> (DVec3, f64) {
     let (lo, hi) = shape.kind.bounds();
-    let (lo, hi) = (DVec3::from(lo), DVec3::from(hi));
-    let (mut wlo, mut whi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
-    for corner in 0..8 {
-        let c = DVec3::new(
-            if corner & 1 == 0 { lo.x } else { hi.x },
-            if corner & 2 == 0 { lo.y } else { hi.y },
-            if corner & 4 == 0 { lo.z } else { hi.z },
-        );
-        let w = shape.transform.transform_point3(c);
-        wlo = wlo.min(w);
-        whi = whi.max(w);
-    }
+    let (wlo, whi) = transformed_bounds(&shape.transform, DVec3::from(lo), DVec3::from(hi));
     ((wlo + whi) * 0.5, (whi - wlo).length() * 0.5)
 }
 

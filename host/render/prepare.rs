@@ -3,8 +3,8 @@
 
 use crate::bvh::{self, cwbvh::FlatCwbvh, BvhPreset, FlatBvh};
 use crate::layout;
+use crate::scene::{transformed_bounds, Blob, CsgNode, CsgOp, ObjectRef, Scene, Shape, ShapeKind};
 use crate::scene::{Background, BvhLayout, GlassShadows, LightKind, TextureSpace};
-use crate::scene::{Blob, CsgNode, CsgOp, ObjectRef, Scene, Shape, ShapeKind};
 use crate::shaders::{Features, ImplicitSurface, InstanceShape, ShadingFeatures};
 use glam::{DAffine3, DVec3, Vec3};
 use std::time::Duration;
@@ -90,13 +90,7 @@ fn to_world_rows(m: &DAffine3) -> [[f32; 4]; 3] {
 /// in f64), padded outwards by 1e-4 of its size so that neither rounding to f32 nor the
 /// rounding of the ray's move into object space can cut into the geometry.
 fn world_bounds(m: &DAffine3, lo: DVec3, hi: DVec3) -> ([f32; 3], [f32; 3]) {
-    let (mut wlo, mut whi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
-    for c in 0..8 {
-        let corner = DVec3::select(glam::BVec3::new(c & 1 != 0, c & 2 != 0, c & 4 != 0), hi, lo);
-        let p = m.transform_point3(corner);
-        wlo = wlo.min(p);
-        whi = whi.max(p);
-    }
+    let (wlo, whi) = transformed_bounds(m, lo, hi);
     let pad = (whi - wlo).max_element() * 1e-4 + whi.abs().max(wlo.abs()).max_element() * 1e-6;
     (((wlo - pad).as_vec3()).to_array(), ((whi + pad).as_vec3()).to_array())
 }
@@ -367,17 +361,7 @@ pub fn shape_record(shape: &Shape, object: u32) -> (layout::Shape, ([f32; 3], [f
             (DVec3::from(lo), DVec3::from(hi))
         }
     };
-    let (mut wlo, mut whi) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
-    for corner in 0..8 {
-        let c = DVec3::new(
-            if corner & 1 == 0 { lo.x } else { hi.x },
-            if corner & 2 == 0 { lo.y } else { hi.y },
-            if corner & 4 == 0 { lo.z } else { hi.z },
-        );
-        let w = m.transform_point3(c);
-        wlo = wlo.min(w);
-        whi = whi.max(w);
-    }
+    let (wlo, whi) = transformed_bounds(&m, lo, hi);
     let pad = (whi - wlo).max_element() * 1e-5 + wlo.abs().max(whi.abs()) * 1e-6;
     let bounds = ((wlo - pad).as_vec3().to_array(), (whi + pad).as_vec3().to_array());
     (placed_shape(&m, kind, object, shape.material, param), bounds)

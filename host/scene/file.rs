@@ -577,7 +577,7 @@ material = "floor"
         assert_error(&format!("{CAMERA}width = -5\n"), "5:9: invalid value: integer `-5`, expected u32");
         assert_error(&format!("{CAMERA}width = 640.0\n"), "5:9: invalid type: floating point `640.0`, expected u32");
         assert_error(&format!("{CAMERA}jitter = 1\n"), "5:10: invalid type: integer `1`, expected a boolean");
-        let msg = "invalid type: string \"bright\", expected a number or an [r, g, b] array of numbers";
+        let msg = "invalid type: string \"bright\", expected a number or an array of 3 numbers";
         assert_error(
             &format!("{CAMERA}[[light]]\nposition = [0, 1, 0]\nintensity = \"bright\"\n"),
             &format!("7:13: {msg}"),

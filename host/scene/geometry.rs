@@ -6,13 +6,11 @@
 //! linear part, a projective last row, or a matrix (or its inverse) beyond the range of
 //! 32-bit floats is an error at the offending value.
 
-use super::syntax::{number, vec3, Number, Source, Vector};
+use super::syntax::{number, vec3, Number, OneOrThree, Source, Vector};
 use super::{Shape, ShapeKind};
 use crate::error::Result;
 use glam::{DAffine3, DMat3, DVec3, Vec3};
-use serde::de::{self, Deserializer, IgnoredAny, SeqAccess, Visitor};
 use serde::Deserialize;
-use std::fmt;
 use toml::Spanned;
 
 /// A `transform` value: a list of steps applied in order (the first one first).
@@ -27,7 +25,7 @@ pub(super) enum TransformStep {
     /// `{ rotate = { axis = [x, y, z], degrees = a } }` or `{ rotate = { euler_degrees = [x, y, z] } }`
     Rotate(Spanned<RotateTable>),
     /// `{ scale = s }` or `{ scale = [x, y, z] }`
-    Scale(Spanned<ScaleValue>),
+    Scale(Spanned<OneOrThree>), // uniform, or per axis
     /// `{ matrix = [[m00, m01, m02, m03], ..., [0, 0, 0, 1]] }`: row-major, acting on
     /// column vectors (p' = M p), so the translation is the last column. Boxed: it is
     /// much larger than the other steps.
@@ -43,54 +41,6 @@ pub(super) struct RotateTable {
     axis: Option<Vector>,
     degrees: Option<Number>,
     euler_degrees: Option<Vector>,
-}
-
-/// A `scale`: one number for all three axes, or `[x, y, z]`.
-#[derive(Debug)]
-pub(super) enum ScaleValue {
-    Uniform(f32),
-    PerAxis([Number; 3]),
-}
-
-struct ScaleVisitor;
-
-impl<'de> Visitor<'de> for ScaleVisitor {
-    type Value = ScaleValue;
-
-    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-        f.write_str("a number or an [x, y, z] array of numbers")
-    }
-
-    fn visit_i64<E: de::Error>(self, v: i64) -> Result<ScaleValue, E> {
-        Ok(ScaleValue::Uniform(v as f32))
-    }
-
-    fn visit_u64<E: de::Error>(self, v: u64) -> Result<ScaleValue, E> {
-        Ok(ScaleValue::Uniform(v as f32))
-    }
-
-    fn visit_f64<E: de::Error>(self, v: f64) -> Result<ScaleValue, E> {
-        // Through Finite's checks (NaN, infinities, beyond f32), with its messages.
-        let finite = super::syntax::Finite::deserialize(de::value::F64Deserializer::<E>::new(v))?;
-        Ok(ScaleValue::Uniform(finite.0))
-    }
-
-    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<ScaleValue, A::Error> {
-        let mut next = |i: usize| {
-            seq.next_element::<Number>()?.ok_or_else(|| de::Error::invalid_length(i, &"an array of length 3"))
-        };
-        let xyz = [next(0)?, next(1)?, next(2)?];
-        if seq.next_element::<IgnoredAny>()?.is_some() {
-            return Err(de::Error::custom("expected an array of length 3, found more elements"));
-        }
-        Ok(ScaleValue::PerAxis(xyz))
-    }
-}
-
-impl<'de> Deserialize<'de> for ScaleValue {
-    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        deserializer.deserialize_any(ScaleVisitor)
-    }
 }
 
 /// Columns of a linear map that are (nearly) linearly dependent: |det| below this times
@@ -144,13 +94,13 @@ fn step(step: &Spanned<TransformStep>, source: &Source) -> Result<DAffine3> {
             }
         }
         TransformStep::Scale(scale) => match scale.get_ref() {
-            ScaleValue::Uniform(s) => {
+            OneOrThree::One(s) => {
                 if *s == 0.0 {
                     return Err(source.error(scale.span(), "scale must be non-zero, got 0"));
                 }
                 DAffine3::from_scale(DVec3::splat(*s as f64))
             }
-            ScaleValue::PerAxis(xyz) => {
+            OneOrThree::Three(xyz) => {
                 if let Some(zero) = xyz.iter().find(|c| number(c) == 0.0) {
                     return Err(source.error(zero.span(), "scale components must be non-zero, got 0"));
                 }

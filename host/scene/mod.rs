@@ -41,7 +41,7 @@ pub mod implicit;
 mod shading;
 mod syntax;
 
-use glam::{DAffine3, Vec3};
+use glam::{DAffine3, DVec3, Vec3};
 use std::path::PathBuf;
 
 pub use default_scene::default_scene;
@@ -258,6 +258,15 @@ impl ShapeKind {
             _ => ([-1.0; 3], [1.0; 3]),
         }
     }
+}
+
+/// The box (lo, hi) moved by `m`: the bounds of its eight corners' images.
+pub fn transformed_bounds(m: &DAffine3, lo: DVec3, hi: DVec3) -> (DVec3, DVec3) {
+    (0..8).fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(wlo, whi), corner| {
+        let c = DVec3::select(glam::BVec3::new(corner & 1 != 0, corner & 2 != 0, corner & 4 != 0), hi, lo);
+        let w = m.transform_point3(c);
+        (wlo.min(w), whi.max(w))
+    })
 }
 
 /// The most ray-interval spans the GPU keeps per CSG node (per ray). A tree whose

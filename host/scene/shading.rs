@@ -2,7 +2,7 @@
 //! tables, validated into [`RenderSettings`], [`Material`] and [`Light`] with errors at
 //! the offending value (see `file.rs` for the machinery: spans, [`Finite`] numbers).
 
-use super::syntax::{check_components, line_col, number, vec3, Intensity, Number, Source, Vector};
+use super::syntax::{check_components, line_col, number, vec3, Number, OneOrThree, Source, Vector};
 use super::{Background, Checker, Glass, Light, LightKind, Material, RayOrigin, RenderSettings, Texture, TextureSpace};
 use crate::error::Result;
 use glam::Vec3;
@@ -164,11 +164,11 @@ struct CheckerTable {
 pub(super) struct LightTable {
     #[serde(rename = "type")]
     kind: Option<Spanned<String>>, // "point" (default), "directional" or "spot"
-    position: Option<Vector>,      // point and spot
-    direction: Option<Vector>,     // directional and spot: where the light travels
-    intensity: Spanned<Intensity>, // W/sr (point, spot) or W/m^2 (directional)
-    inner_angle: Option<Number>,   // spot: full intensity within, degrees
-    outer_angle: Option<Number>,   // spot: no light beyond, degrees
+    position: Option<Vector>,       // point and spot
+    direction: Option<Vector>,      // directional and spot: where the light travels
+    intensity: Spanned<OneOrThree>, // grey or [r, g, b]; W/sr (point, spot) or W/m^2 (directional)
+    inner_angle: Option<Number>,    // spot: full intensity within, degrees
+    outer_angle: Option<Number>,    // spot: no light beyond, degrees
 }
 
 fn non_negative(source: &Source, v: &Vector, what: &str) -> Result<Vec3> {
@@ -472,13 +472,13 @@ pub(super) fn materials<'a>(
 
 fn intensity(light: &LightTable, source: &Source) -> Result<Vec3> {
     match light.intensity.get_ref() {
-        Intensity::Grey(grey) => {
+        OneOrThree::One(grey) => {
             if *grey < 0.0 {
                 return Err(source.error(light.intensity.span(), format!("intensity must be >= 0, got {grey}")));
             }
             Ok(Vec3::splat(*grey))
         }
-        Intensity::Rgb(rgb) => non_negative(source, &spanned_rgb(light.intensity.span(), rgb), "intensity"),
+        OneOrThree::Three(rgb) => non_negative(source, &spanned_rgb(light.intensity.span(), rgb), "intensity"),
     }
 }
 

@@ -1,7 +1,7 @@
 //! The scene file's building blocks, shared by every table module: byte spans turned into
 //! 1-based line:col errors ([`Source`]), numbers read as finite `f32` with their position
 //! ([`Number`], [`Finite`]: NaN, infinities and values outside `f32` range are rejected where
-//! they are read), 3-vectors ([`Vector`]) and light intensities ([`Intensity`]). It imports
+//! they are read), 3-vectors ([`Vector`]) and one-or-three numbers ([`OneOrThree`]). It imports
 //! nothing else of the scene module.
 
 use crate::error::{Error, Result};
@@ -123,49 +123,50 @@ pub(super) fn check_components(source: &Source, v: &Vector, ok: impl Fn(f32) -> 
     }
 }
 
-/// A light's intensity: one number for a grey light, or an `[r, g, b]` array.
+/// One number for all three components, or an `[x, y, z]` / `[r, g, b]` array: a light's
+/// intensity (grey or coloured), a `scale` (uniform or per axis).
 #[derive(Debug)]
-pub(super) enum Intensity {
-    Grey(f32),
-    Rgb([Number; 3]),
+pub(super) enum OneOrThree {
+    One(f32),
+    Three([Number; 3]),
 }
 
-struct IntensityVisitor;
+struct OneOrThreeVisitor;
 
-impl<'de> Visitor<'de> for IntensityVisitor {
-    type Value = Intensity;
+impl<'de> Visitor<'de> for OneOrThreeVisitor {
+    type Value = OneOrThree;
 
     fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
-        f.write_str("a number or an [r, g, b] array of numbers")
+        f.write_str("a number or an array of 3 numbers")
     }
 
-    fn visit_i64<E: de::Error>(self, v: i64) -> Result<Intensity, E> {
-        FiniteVisitor.visit_i64(v).map(Intensity::Grey)
+    fn visit_i64<E: de::Error>(self, v: i64) -> Result<OneOrThree, E> {
+        FiniteVisitor.visit_i64(v).map(OneOrThree::One)
     }
 
-    fn visit_u64<E: de::Error>(self, v: u64) -> Result<Intensity, E> {
-        FiniteVisitor.visit_u64(v).map(Intensity::Grey)
+    fn visit_u64<E: de::Error>(self, v: u64) -> Result<OneOrThree, E> {
+        FiniteVisitor.visit_u64(v).map(OneOrThree::One)
     }
 
-    fn visit_f64<E: de::Error>(self, v: f64) -> Result<Intensity, E> {
-        FiniteVisitor.visit_f64(v).map(Intensity::Grey)
+    fn visit_f64<E: de::Error>(self, v: f64) -> Result<OneOrThree, E> {
+        FiniteVisitor.visit_f64(v).map(OneOrThree::One)
     }
 
-    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Intensity, A::Error> {
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<OneOrThree, A::Error> {
         let mut next = |i: usize| {
             seq.next_element::<Number>()?.ok_or_else(|| de::Error::invalid_length(i, &"an array of length 3"))
         };
-        let rgb = [next(0)?, next(1)?, next(2)?];
+        let three = [next(0)?, next(1)?, next(2)?];
         if seq.next_element::<IgnoredAny>()?.is_some() {
             return Err(de::Error::custom("expected an array of length 3, found more elements"));
         }
-        Ok(Intensity::Rgb(rgb))
+        Ok(OneOrThree::Three(three))
     }
 }
 
-impl<'de> Deserialize<'de> for Intensity {
+impl<'de> Deserialize<'de> for OneOrThree {
     fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        deserializer.deserialize_any(IntensityVisitor)
+        deserializer.deserialize_any(OneOrThreeVisitor)
     }
 }
 

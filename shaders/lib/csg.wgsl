@@ -41,10 +41,8 @@ fn csg_sphere_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
     if !(disc >= 0.0) {
         return;
     }
-    let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
-    let t0 = q / a;
-    let t1 = select(c / q, t0, q == 0.0);
-    csg_push(level, min(t0, t1), code, max(t0, t1), code);
+    let t = shape_quadratic_roots(a, b, c, disc);
+    csg_push(level, min(t.x, t.y), code, max(t.x, t.y), code);
 }
 
 // The slab interval of one axis of [-1, 1] (lo, hi) and the ray's sense along it; an
@@ -92,11 +90,9 @@ fn csg_cylinder_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
         if !(disc >= 0.0) {
             return;
         }
-        let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
-        let t0 = q / a;
-        let t1 = select(c / q, t0, q == 0.0);
-        b0 = min(t0, t1);
-        b1 = max(t0, t1);
+        let t = shape_quadratic_roots(a, b, c, disc);
+        b0 = min(t.x, t.y);
+        b1 = max(t.x, t.y);
     } else if o.x * o.x + o.z * o.z > 1.0 {
         return;
     }
@@ -137,11 +133,9 @@ fn csg_cone_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
             hi[0] = 3.0e38;
         }
     } else if disc >= 0.0 {
-        let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
-        let s0 = q / a;
-        let s1 = select(c / q, s0, q == 0.0);
-        let r0 = ts + min(s0, s1);
-        let r1 = ts + max(s0, s1);
+        let s = shape_quadratic_roots(a, b, c, disc);
+        let r0 = ts + min(s.x, s.y);
+        let r1 = ts + max(s.x, s.y);
         if a > 0.0 {
             lo[0] = r0;
             hi[0] = r1;

@@ -14,14 +14,12 @@ fn cylinder_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f
         let l = o.xz - (b / a) * d.xz;
         let disc = a * (1.0 - dot(l, l));
         if disc >= 0.0 {
-            let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
-            let t0 = q / a;
-            let t1 = select(c / q, t0, q == 0.0);
-            if abs(o.y + t0 * d.y) <= 1.0 {
-                best = shape_nearer(best, t0, 0u, tmin, tmax);
+            let t = shape_quadratic_roots(a, b, c, disc);
+            if abs(o.y + t.x * d.y) <= 1.0 {
+                best = shape_nearer(best, t.x, 0u, tmin, tmax);
             }
-            if abs(o.y + t1 * d.y) <= 1.0 {
-                best = shape_nearer(best, t1, 0u, tmin, tmax);
+            if abs(o.y + t.y * d.y) <= 1.0 {
+                best = shape_nearer(best, t.y, 0u, tmin, tmax);
             }
         }
     }

@@ -28,6 +28,16 @@ struct ShapeSurface {
 const SHAPE_NO_PART: u32 = 0xffffffffu;
 const TAU: f32 = 6.28318530717959;
 
+// The two roots (t0, t1) of a t^2 + 2 b t + c = 0, unordered, given its discriminant
+// disc = b^2 - a c >= 0 as the caller computes it (a (1 - |l|^2) for the quadrics, which
+// keeps its precision far from the surface): t0 = q / a and t1 = c / q with
+// q = -(b + sign(b) sqrt(disc)), so neither root cancels; t1 = t0 for a double root at q = 0.
+fn shape_quadratic_roots(a: f32, b: f32, c: f32, disc: f32) -> vec2<f32> {
+    let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
+    let t0 = q / a;
+    return vec2<f32>(t0, select(c / q, t0, q == 0.0));
+}
+
 fn shape_miss() -> ShapeHit {
     return ShapeHit(0.0, SHAPE_NO_PART);
 }

@@ -12,10 +12,8 @@ fn unit_sphere_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param
     if !(disc >= 0.0) {
         return shape_miss();
     }
-    let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
-    let t0 = q / a;
-    let t1 = select(c / q, t0, q == 0.0);
-    return shape_nearer(shape_nearer(shape_miss(), t0, 0u, tmin, tmax), t1, 0u, tmin, tmax);
+    let t = shape_quadratic_roots(a, b, c, disc);
+    return shape_nearer(shape_nearer(shape_miss(), t.x, 0u, tmin, tmax), t.y, 0u, tmin, tmax);
 }
 
 // Re-projected onto the sphere, p / |p| is within gamma(5) of itself of it (pbrt-v4 6.8.5).

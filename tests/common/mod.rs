@@ -163,6 +163,30 @@ pub fn no_nan(hit: &Hit) -> bool {
     [h.t, h.u, h.v].iter().chain(&h.point).chain(&h.normal).all(|x| !x.is_nan())
 }
 
+/// Where the line o + t d meets the torus of radii (big, small) about the y axis: its
+/// t values in increasing order (in entry and exit pairs), from the quartic in the
+/// distance s along the unit direction from the closest approach to the centre, solved
+/// in f64 by `poly_roots`.
+pub fn torus_line_roots(o: DVec3, d: DVec3, big: f64, small: f64) -> Vec<f64> {
+    let dl = d.length();
+    let dn = d / dl;
+    let p = o - o.dot(dn) * dn;
+    let t0 = -o.dot(dn) / dl;
+    let bound = 1.05 * (big + small); // strictly outside the outer equator
+    if p.length_squared() >= bound * bound {
+        return vec![];
+    }
+    let h = (bound * bound - p.length_squared()).sqrt();
+    let m = p.dot(dn);
+    let e = p.length_squared() + big * big - small * small;
+    let a2 = dn.x * dn.x + dn.z * dn.z;
+    let a1 = 2.0 * (p.x * dn.x + p.z * dn.z);
+    let a0 = p.x * p.x + p.z * p.z;
+    let r2 = 4.0 * big * big;
+    let c = [e * e - r2 * a0, 4.0 * m * e - r2 * a1, 4.0 * m * m + 2.0 * e - r2 * a2, 4.0 * m, 1.0];
+    poly_roots(&c, -h, h).iter().map(|s| t0 + s / dl).collect()
+}
+
 /// Real roots in [lo, hi] of the polynomial with coefficients `c` (c[i] of s^i), by
 /// isolation through the derivative's roots (monotone pieces) and bisection in f64.
 pub fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
