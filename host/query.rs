@@ -106,14 +106,7 @@ impl Tracer {
 
     /// Closest hits and the device time of the intersect dispatches alone.
     pub fn trace_timed(&self, rays: &[Ray]) -> Result<(Vec<Hit>, Duration)> {
-        let mut hits = Vec::with_capacity(rays.len());
-        let mut time = Duration::ZERO;
-        for chunk in rays.chunks(CHUNK) {
-            let (h, _, t) = self.run(chunk, Query::Closest)?;
-            hits.extend(h);
-            time += t;
-        }
-        Ok((hits, time))
+        self.chunked(rays, Query::Closest, |hits, _| hits)
     }
 
     /// Whether anything blocks each ray within (tmin, tmax).
@@ -122,11 +115,22 @@ impl Tracer {
     }
 
     pub fn occluded_timed(&self, rays: &[Ray]) -> Result<(Vec<bool>, Duration)> {
+        self.chunked(rays, Query::Any, |_, occluded| occluded.into_iter().map(|w| w != 0).collect())
+    }
+
+    /// `query` over `rays` in submissions of at most `CHUNK`, each one's results taken by
+    /// `pick` (from its hits and occlusion words), with the dispatches' summed device time.
+    fn chunked<T>(
+        &self,
+        rays: &[Ray],
+        query: Query,
+        pick: impl Fn(Vec<Hit>, Vec<u32>) -> Vec<T>,
+    ) -> Result<(Vec<T>, Duration)> {
         let mut out = Vec::with_capacity(rays.len());
         let mut time = Duration::ZERO;
         for chunk in rays.chunks(CHUNK) {
-            let (_, o, t) = self.run(chunk, Query::Any)?;
-            out.extend(o.into_iter().map(|w| w != 0));
+            let (hits, occluded, t) = self.run(chunk, query)?;
+            out.extend(pick(hits, occluded));
             time += t;
         }
         Ok((out, time))
