@@ -19,6 +19,11 @@
 //! repeated product (so even powers of negative numbers are positive), any other is a
 //! real power of max(base, 0). `sqrt` also takes max(argument, 0): every function is
 //! defined everywhere, except division by 0.
+//!
+//! The parser refuses what no later pass could handle, each at the offending token: an
+//! expression deeper than [`MAX_DEPTH`] or of more than [`MAX_NODES`] nodes, and a
+//! constant part that folds to NaN or an infinity, or leaves a constant in the tree
+//! that f32 cannot hold.
 
 use super::file::{number, vec3, Number, Source, Vector};
 use super::geometry::{point_in_range, transform, TransformList};
@@ -30,6 +35,17 @@ use toml::Spanned;
 
 /// Largest |n| of an integer exponent.
 pub const MAX_INT_EXPONENT: i32 = 64;
+
+/// Deepest an expression may nest: a number or variable is 1 deep, and each operation,
+/// call, sign and pair of parentheses adds 1 to the deepest of its operands (so the
+/// chain `x + x + ... + x` of n terms is n deep). Every recursive pass over a tree
+/// (the parser, the folder, the WGSL emitters, the f64 evaluators, drop) recurses at
+/// most this deep, well within a thread's stack.
+pub const MAX_DEPTH: usize = 128;
+
+/// Most numbers, variables, operations and calls an expression may hold: the shader
+/// compiler's time grows with them (docs/scene-format.md).
+pub const MAX_NODES: usize = 1024;
 
 /// A function of one argument.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -87,7 +103,18 @@ struct Parser<'a> {
     pos: usize,       // byte offset of the next unread character
     token: Token<'a>, // the current token
     start: usize,     // its byte offset
+    end: usize,       // the byte offset just past the last token read before it
     open: Vec<usize>, // offsets of the "(" not yet closed
+    nesting: usize,   // parentheses, calls, signs and exponents being parsed around the token
+    nodes: usize,     // numbers, variables, operations and calls read so far
+}
+
+/// A parsed sub-expression: its tree (constants folded), its depth as [`MAX_DEPTH`]
+/// counts it, and the bytes of the text it was read from.
+struct Parsed {
+    expr: Expr,
+    depth: usize,
+    span: std::ops::Range<usize>,
 }
 
 impl<'a> Parser<'a> {
@@ -97,6 +124,7 @@ impl<'a> Parser<'a> {
 
     /// Reads the next token into `token`.
     fn advance(&mut self) -> Result<(), ParseError> {
+        self.end = self.pos;
         let bytes = self.text.as_bytes();
         while self.pos < bytes.len() && bytes[self.pos].is_ascii_whitespace() {
             self.pos += 1;
@@ -166,74 +194,181 @@ impl<'a> Parser<'a> {
         }
     }
 
-    fn expr(&mut self) -> Result<Expr, ParseError> {
+    fn too_deep<T>(&self, offset: usize) -> Result<T, ParseError> {
+        self.error(offset, format!("the expression is nested more than {MAX_DEPTH} levels deep"))
+    }
+
+    /// Enters a parenthesis, call, sign or exponent at byte `at`. Each adds a
+    /// level to the depth of what it encloses, so `nesting` levels around a leaf make
+    /// at least `nesting + 1`: refused here, before the parser recurses any deeper.
+    fn enter(&mut self, at: usize) -> Result<(), ParseError> {
+        self.nesting += 1;
+        if self.nesting >= MAX_DEPTH {
+            return self.too_deep(at);
+        }
+        Ok(())
+    }
+
+    /// Counts one more number, variable, operation or call, at byte `at`.
+    fn count(&mut self, at: usize) -> Result<(), ParseError> {
+        self.nodes += 1;
+        if self.nodes > MAX_NODES {
+            let msg = format!("the expression has more than {MAX_NODES} numbers, variables, operations and calls");
+            return self.error(at, msg);
+        }
+        Ok(())
+    }
+
+    /// A constant that stays in the tree (an operand of an operation on x, y or z, or
+    /// the whole expression) must be a finite 32-bit float: the shaders compute in f32.
+    fn in_range(&self, p: &Parsed) -> Result<(), ParseError> {
+        match p.expr {
+            Expr::Const(c) if !(c as f32).is_finite() => {
+                let msg = format!("{} evaluates to {}, outside the range of a 32-bit float", self.quote(p), short(c));
+                self.error(p.span.start, msg)
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// The text of a sub-expression, in backquotes (shortened if long).
+    fn quote(&self, p: &Parsed) -> String {
+        let text = self.text[p.span.clone()].trim();
+        match text.char_indices().nth(40) {
+            Some((cut, _)) => format!("`{}...`", &text[..cut]),
+            None => format!("`{text}`"),
+        }
+    }
+
+    /// The node `build` makes of `operands`, for the operation at byte `at`: within
+    /// the limits, folded to a constant if every operand is one.
+    fn node(
+        &mut self,
+        at: usize,
+        operands: Vec<Parsed>,
+        build: impl FnOnce(Vec<Expr>) -> Expr,
+    ) -> Result<Parsed, ParseError> {
+        let depth = 1 + operands.iter().map(|p| p.depth).max().unwrap_or(0);
+        if depth > MAX_DEPTH {
+            return self.too_deep(at);
+        }
+        self.count(at)?;
+        let constant = operands.iter().all(|p| matches!(p.expr, Expr::Const(_)));
+        if !constant {
+            for p in &operands {
+                self.in_range(p)?;
+            }
+        }
+        let span = operands.iter().map(|p| p.span.start).chain([at]).min().unwrap_or(at)..self.end;
+        let expr = build(operands.into_iter().map(|p| p.expr).collect());
+        let parsed = Parsed { expr, depth, span };
+        if !constant {
+            return Ok(parsed);
+        }
+        let value = parsed.expr.eval(DVec3::ZERO);
+        if !value.is_finite() {
+            let named = if value.is_nan() { "NaN".to_string() } else { format!("{value}") };
+            return self.error(parsed.span.start, format!("{} evaluates to {named}", self.quote(&parsed)));
+        }
+        Ok(Parsed { expr: Expr::Const(value), ..parsed })
+    }
+
+    fn unary_node(&mut self, at: usize, op: Unary, a: Parsed) -> Result<Parsed, ParseError> {
+        self.node(at, vec![a], |mut e| Expr::Unary(op, Box::new(e.remove(0))))
+    }
+
+    fn binary_node(&mut self, at: usize, op: Binary, a: Parsed, b: Parsed) -> Result<Parsed, ParseError> {
+        self.node(at, vec![a, b], |mut e| {
+            let b = e.pop().expect("two operands");
+            Expr::Binary(op, Box::new(e.pop().expect("two operands")), Box::new(b))
+        })
+    }
+
+    /// A number or variable read from byte `at` up to the current token.
+    fn leaf(&mut self, at: usize, expr: Expr) -> Result<Parsed, ParseError> {
+        self.count(at)?;
+        Ok(Parsed { expr, depth: 1, span: at..self.end })
+    }
+
+    fn expr(&mut self) -> Result<Parsed, ParseError> {
         let mut left = self.term()?;
         while let Token::Op(op @ (b'+' | b'-')) = self.token {
+            let at = self.start;
             self.advance()?;
             let right = self.term()?;
-            left = binary(if op == b'+' { Binary::Add } else { Binary::Sub }, left, right);
+            left = self.binary_node(at, if op == b'+' { Binary::Add } else { Binary::Sub }, left, right)?;
         }
         Ok(left)
     }
 
-    fn term(&mut self) -> Result<Expr, ParseError> {
+    fn term(&mut self) -> Result<Parsed, ParseError> {
         let mut left = self.unary()?;
         while let Token::Op(op @ (b'*' | b'/')) = self.token {
+            let at = self.start;
             self.advance()?;
             let right = self.unary()?;
-            left = binary(if op == b'*' { Binary::Mul } else { Binary::Div }, left, right);
+            left = self.binary_node(at, if op == b'*' { Binary::Mul } else { Binary::Div }, left, right)?;
         }
         Ok(left)
     }
 
-    fn unary(&mut self) -> Result<Expr, ParseError> {
+    fn unary(&mut self) -> Result<Parsed, ParseError> {
+        let at = self.start;
         match self.token {
-            Token::Op(b'-') => {
+            Token::Op(sign @ (b'-' | b'+')) => {
+                self.enter(at)?;
                 self.advance()?;
-                Ok(unary(Unary::Neg, self.unary()?))
-            }
-            Token::Op(b'+') => {
-                self.advance()?;
-                self.unary()
+                let operand = self.unary()?;
+                self.nesting -= 1;
+                if sign == b'-' {
+                    self.unary_node(at, Unary::Neg, operand)
+                } else {
+                    Ok(Parsed { depth: operand.depth + 1, span: at..self.end, ..operand })
+                }
             }
             _ => self.power(),
         }
     }
 
-    fn power(&mut self) -> Result<Expr, ParseError> {
+    fn power(&mut self) -> Result<Parsed, ParseError> {
         let base = self.primary()?;
         if self.token != Token::Op(b'^') {
             return Ok(base);
         }
+        let caret = self.start;
+        self.enter(caret)?;
         self.advance()?;
         let at = self.start;
         let exponent = self.unary()?;
-        let Expr::Const(e) = exponent else {
+        self.nesting -= 1;
+        let Expr::Const(e) = exponent.expr else {
             return self.error(at, "the exponent must be a constant (an expression without x, y or z)");
         };
         if e == e.round() {
             if e.abs() > MAX_INT_EXPONENT as f64 {
                 return self.error(at, format!("integer exponents must be within ±{MAX_INT_EXPONENT}, got {e}"));
             }
-            Ok(fold(Expr::PowInt(Box::new(base), e as i32)))
+            self.node(caret, vec![base, exponent], |mut b| Expr::PowInt(Box::new(b.remove(0)), e as i32))
         } else {
-            Ok(fold(Expr::PowReal(Box::new(base), e)))
+            self.node(caret, vec![base, exponent], |mut b| Expr::PowReal(Box::new(b.remove(0)), e))
         }
     }
 
-    fn primary(&mut self) -> Result<Expr, ParseError> {
+    fn primary(&mut self) -> Result<Parsed, ParseError> {
         let at = self.start;
         match self.token {
             Token::Number(v) => {
                 self.advance()?;
-                Ok(Expr::Const(v))
+                self.leaf(at, Expr::Const(v))
             }
             Token::Op(b'(') => {
+                self.enter(at)?;
                 self.open.push(at);
                 self.advance()?;
                 let inner = self.expr()?;
                 self.close()?;
-                Ok(inner)
+                self.nesting -= 1;
+                Ok(Parsed { depth: inner.depth + 1, span: at..self.end, ..inner })
             }
             Token::Name(name) => {
                 self.advance()?;
@@ -249,7 +384,7 @@ impl<'a> Parser<'a> {
                     if called {
                         return self.error(at, format!("{name} is not a function"));
                     }
-                    return Ok(v);
+                    return self.leaf(at, v);
                 }
                 let arity = match name {
                     "sqrt" | "abs" | "sin" | "cos" => 1,
@@ -262,6 +397,7 @@ impl<'a> Parser<'a> {
                 if !called {
                     return self.error(at, format!("{name} is a function: write {name}(...)"));
                 }
+                self.enter(at)?;
                 self.open.push(self.start);
                 self.advance()?;
                 let mut args = vec![self.expr()?];
@@ -270,6 +406,7 @@ impl<'a> Parser<'a> {
                     args.push(self.expr()?);
                 }
                 self.close()?;
+                self.nesting -= 1;
                 let ok = if arity == 1 { args.len() == 1 } else { args.len() >= 2 };
                 if !ok {
                     let wanted = if arity == 1 { "exactly 1 argument" } else { "at least 2 arguments" };
@@ -277,14 +414,17 @@ impl<'a> Parser<'a> {
                 }
                 let mut args = args.into_iter();
                 let first = args.next().expect("one argument");
-                Ok(match name {
-                    "sqrt" => unary(Unary::Sqrt, first),
-                    "abs" => unary(Unary::Abs, first),
-                    "sin" => unary(Unary::Sin, first),
-                    "cos" => unary(Unary::Cos, first),
-                    "min" => args.fold(first, |a, b| binary(Binary::Min, a, b)),
-                    _ => args.fold(first, |a, b| binary(Binary::Max, a, b)),
-                })
+                let op = match name {
+                    "sqrt" => Unary::Sqrt,
+                    "abs" => Unary::Abs,
+                    "sin" => Unary::Sin,
+                    "cos" => Unary::Cos,
+                    _ => {
+                        let op = if name == "min" { Binary::Min } else { Binary::Max };
+                        return args.try_fold(first, |a, b| self.binary_node(at, op, a, b));
+                    }
+                };
+                self.unary_node(at, op, first)
             }
             Token::Op(b')') if self.open.is_empty() => self.error(at, "unmatched ')'"),
             Token::End if self.text.trim().is_empty() => self.error(at, "the expression is empty"),
@@ -303,35 +443,27 @@ impl<'a> Parser<'a> {
     }
 }
 
-fn unary(op: Unary, a: Expr) -> Expr {
-    fold(Expr::Unary(op, Box::new(a)))
-}
-
-fn binary(op: Binary, a: Expr, b: Expr) -> Expr {
-    fold(Expr::Binary(op, Box::new(a), Box::new(b)))
-}
-
-/// Folds a node whose operands are all constants into a constant.
-fn fold(e: Expr) -> Expr {
-    let constant = match &e {
-        Expr::Unary(_, a) | Expr::PowInt(a, _) | Expr::PowReal(a, _) => matches!(**a, Expr::Const(_)),
-        Expr::Binary(_, a, b) => matches!((&**a, &**b), (Expr::Const(_), Expr::Const(_))),
-        _ => false,
-    };
-    if constant {
-        Expr::Const(e.eval(DVec3::ZERO))
-    } else {
-        e
+/// `c` to 7 significant digits, without trailing zeros: `1e60`, `1.5e39`.
+fn short(c: f64) -> String {
+    let s = format!("{c:.6e}");
+    match s.split_once('e') {
+        Some((mantissa, exponent)) if mantissa.contains('.') => {
+            format!("{}e{exponent}", mantissa.trim_end_matches('0').trim_end_matches('.'))
+        }
+        _ => s,
     }
 }
 
 /// Parses the expression `text`.
 pub fn parse(text: &str) -> Result<Expr, ParseError> {
-    let mut p = Parser { text, pos: 0, token: Token::End, start: 0, open: vec![] };
+    let mut p = Parser { text, pos: 0, token: Token::End, start: 0, end: 0, open: vec![], nesting: 0, nodes: 0 };
     p.advance()?;
     let e = p.expr()?;
     match p.token {
-        Token::End => Ok(e),
+        Token::End => {
+            p.in_range(&e)?;
+            Ok(e.expr)
+        }
         Token::Op(b')') => p.error(p.start, "unmatched ')'"),
         _ => p.error(p.start, format!("expected an operator, found {}", p.describe())),
     }
@@ -376,6 +508,23 @@ fn sin_range(lo: f64, hi: f64, turn_offset: f64, f: fn(f64) -> f64) -> (f64, f64
 }
 
 impl Expr {
+    /// The tree's depth (a leaf: 1) and its count of nodes, found without recursion, so
+    /// also for a tree built by hand rather than by [`parse`].
+    pub fn size(&self) -> (usize, usize) {
+        let (mut depth, mut nodes) = (0, 0);
+        let mut stack = vec![(self, 1)];
+        while let Some((e, d)) = stack.pop() {
+            depth = depth.max(d);
+            nodes += 1;
+            match e {
+                Expr::Const(_) | Expr::Var(_) => {}
+                Expr::Unary(_, a) | Expr::PowInt(a, _) | Expr::PowReal(a, _) => stack.push((&**a, d + 1)),
+                Expr::Binary(_, a, b) => stack.extend([(&**a, d + 1), (&**b, d + 1)]),
+            }
+        }
+        (depth, nodes)
+    }
+
     /// f at p, in f64.
     pub fn eval(&self, p: DVec3) -> f64 {
         match self {
@@ -706,6 +855,95 @@ mod tests {
         assert_eq!(err("min(x, )"), (7, "expected a number, a variable, a function or '(', found ')'".into()));
         assert_eq!(err("(x + 1"), (0, "this '(' is never closed".into()));
         assert_eq!(err("(x 1)"), (3, "expected ')' or an operator, found '1'".into()));
+    }
+
+    /// An expression `depth` deep (as MAX_DEPTH counts) of each kind that nests.
+    fn nested(kind: &str, depth: usize) -> String {
+        let n = depth - 1;
+        match kind {
+            "parentheses" => format!("{}x{}", "(".repeat(n), ")".repeat(n)),
+            "calls" => format!("{}x{}", "sin(".repeat(n), ")".repeat(n)),
+            "signs" => format!("{}x", "-".repeat(n)),
+            "exponents" => format!("x{}", "^1".repeat(n)),
+            _ => vec!["x"; depth].join("+"), // a chain: left-leaning, n operators deep
+        }
+    }
+
+    #[test]
+    fn nesting_beyond_the_limit_is_an_error_at_the_token_that_passes_it() {
+        let deep = format!("the expression is nested more than {MAX_DEPTH} levels deep");
+        // The reported ones, far beyond the limit: the parser stops at the limit.
+        assert_eq!(err(&format!("{}x{}", "(".repeat(9000), ")".repeat(9000))), (MAX_DEPTH - 1, deep.clone()));
+        assert_eq!(err(&format!("{}x{}", "sin(".repeat(8600), ")".repeat(8600))), (4 * (MAX_DEPTH - 1), deep.clone()));
+        // A chain is deep too: the operator that makes it MAX_DEPTH + 1 deep.
+        assert_eq!(err(&vec!["x"; 10_000].join("+")), (2 * MAX_DEPTH - 1, deep.clone()));
+        assert_eq!(err(&"-".repeat(100_000)), (MAX_DEPTH - 1, deep.clone()));
+        assert_eq!(err(&format!("2{}", "^1".repeat(100_000))), (2 * MAX_DEPTH - 1, deep.clone()));
+        // Nested calls of two arguments, folded constants: depth counts what was written.
+        assert_eq!(err(&format!("{}1{}", "min(1, ".repeat(MAX_DEPTH), ")".repeat(MAX_DEPTH))).1, deep);
+        for kind in ["parentheses", "calls", "signs", "exponents", "chain"] {
+            let at = nested(kind, MAX_DEPTH);
+            assert!(parse(&at).is_ok(), "{kind} {MAX_DEPTH} deep: {:?}", parse(&at));
+            let beyond = nested(kind, MAX_DEPTH + 2);
+            assert_eq!(err(&beyond).1, deep, "{kind}");
+        }
+    }
+
+    #[test]
+    fn an_expression_of_too_many_nodes_is_an_error() {
+        // A balanced product of `leaves` variables: 2 leaves - 1 nodes, log2 deep.
+        fn balanced(leaves: usize) -> String {
+            match leaves {
+                1 => "x".to_string(),
+                _ => format!("({})*({})", balanced(leaves / 2), balanced(leaves - leaves / 2)),
+            }
+        }
+        let fits = parse(&balanced(MAX_NODES / 2)).unwrap();
+        assert_eq!(fits.size().1, MAX_NODES - 1);
+        let text = balanced(MAX_NODES / 2 + 1);
+        let (at, msg) = err(&text);
+        assert_eq!(msg, format!("the expression has more than {MAX_NODES} numbers, variables, operations and calls"));
+        // The root's operator, counted once every leaf and every other operator is.
+        assert_eq!(at, balanced(MAX_NODES / 4).len() + 2);
+    }
+
+    /// Every recursive pass over the deepest trees allowed fits in a small stack: a
+    /// quarter of a test thread's 2 MiB (each level takes about 2 KiB in a debug build).
+    #[test]
+    fn every_pass_over_the_deepest_trees_fits_a_small_stack() {
+        let run = || {
+            for kind in ["parentheses", "calls", "signs", "exponents", "chain"] {
+                let e = parse(&nested(kind, MAX_DEPTH)).unwrap();
+                let p = DVec3::new(0.3, 0.2, 0.1);
+                assert!(e.eval(p).is_finite() && e.gradient(p).0.is_finite(), "{kind}");
+                let _ = e.interval(p, p + 0.1);
+                assert_eq!(e.clone(), e);
+                assert!(!format!("{e:?}").is_empty());
+                assert!(e.size().0 <= MAX_DEPTH);
+            }
+        };
+        std::thread::Builder::new().stack_size(512 << 10).spawn(run).unwrap().join().unwrap();
+    }
+
+    #[test]
+    fn constants_that_fold_to_nan_or_inf_are_errors_at_their_subexpression() {
+        let f32_range = "outside the range of a 32-bit float";
+        assert_eq!(err("0/0 + x"), (0, "`0/0` evaluates to NaN".into()));
+        assert_eq!(err("x + 1/0"), (4, "`1/0` evaluates to inf".into()));
+        assert_eq!(err("x - -1/0"), (4, "`-1/0` evaluates to -inf".into()));
+        assert_eq!(err("x^(0/0)"), (3, "`0/0` evaluates to NaN".into()));
+        assert_eq!(err("min(x, 0/0)"), (7, "`0/0` evaluates to NaN".into()));
+        assert_eq!(err("x + 0^-1"), (4, "`0^-1` evaluates to inf".into()));
+        assert_eq!(err("sqrt(x) * 1e38^9"), (10, "`1e38^9` evaluates to inf".into()));
+        assert_eq!(err("x*(1e30*1e30)"), (2, format!("`(1e30*1e30)` evaluates to 1e60, {f32_range}")));
+        assert_eq!(err("1e30 * 1e30"), (0, format!("`1e30 * 1e30` evaluates to 1e60, {f32_range}")));
+        assert_eq!(err("1e39 + x"), (0, format!("number 1e39 is {f32_range}")));
+        // Folded in f64: only a constant left in the tree must fit in f32.
+        assert_eq!(parse("x * (2^60 * 2^60 * 2^60 / 2^64 / 2^64)").unwrap(), parse("x * 2^52").unwrap());
+        // A long sub-expression is shortened in the message.
+        let long = format!("x + ({}1) / 0", "1 + ".repeat(30));
+        let quoted: String = long[4..].chars().take(40).collect();
+        assert_eq!(err(&long), (4, format!("`{quoted}...` evaluates to inf")));
     }
 
     /// Random boxes: the interval of f holds f at random points of the box, and is exact
