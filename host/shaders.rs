@@ -390,8 +390,10 @@ fn float(x: f32) -> String {
     }
 }
 
-/// Compose the WGSL of `stage` for a scene with features `f`.
-pub fn compose(stage: Stage, f: &Features) -> Composition {
+/// Compose the WGSL of `stage` for a scene with features `f`; an error where a part
+/// generated from the scene cannot be written (an implicit surface's constant that f32
+/// cannot hold, or a tree beyond the expression limits).
+pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
     let bindings = bindings(stage, f);
     let mut header = String::new();
     // Each traversal has its own stack; nested ones (an instance's BLAS inside the TLAS)
@@ -540,7 +542,7 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
                     modules.push(lib(k.file));
                 }
                 if f.shape_kinds & (1 << crate::layout::SHAPE_IMPLICIT) != 0 {
-                    modules.extend(implicit::modules(&f.implicits));
+                    modules.extend(implicit::modules(&f.implicits)?);
                 }
                 let csg = f.shape_kinds & (1 << crate::layout::SHAPE_CSG) != 0;
                 if csg {
@@ -681,7 +683,7 @@ pub fn compose(stage: Stage, f: &Features) -> Composition {
             source.push('\n');
         }
     }
-    Composition { stage, source, modules: names, bindings, line_map }
+    Ok(Composition { stage, source, modules: names, bindings, line_map })
 }
 
 /// An analytic shape kind's WGSL module: `{prefix}_intersect(o, d, tmin, tmax, param)
@@ -1076,14 +1078,14 @@ mod tests {
     #[test]
     fn split_arrays_bind_each_part_and_read_through_one_accessor() {
         let f = Features { splits: vec![("tri_prims", Split { parts: 3, shift: 4 })], ..all_features() };
-        let c = compose(Stage::Intersect, &f);
+        let c = compose(Stage::Intersect, &f).unwrap();
         let vars: Vec<String> = c.bindings.iter().filter(|b| b.name == "tri_prims").map(|b| b.var()).collect();
         assert_eq!(vars, ["tri_prims_0", "tri_prims_1", "tri_prims_2"]);
         assert!(c.source.contains("let part = i >> 4u;") && c.source.contains("let j = i & 15u;"));
         assert!(c.source.contains("fn tri_nodes_at(i: u32) -> BvhNode {\n    return tri_nodes[i];"), "unsplit");
         // Outside the accessors no kernel indexes a splittable array directly.
         for stage in [Stage::Intersect, Stage::Shade] {
-            let plain = compose(stage, &all_features());
+            let plain = compose(stage, &all_features()).unwrap();
             for name in SPLITTABLE {
                 let direct = format!("{name}[");
                 for line in plain.source.lines().filter(|l| l.contains(&direct) && !l.trim_start().starts_with("//")) {
@@ -1182,7 +1184,7 @@ mod tests {
         let mixes: Vec<Features> = mixes.into_iter().chain(shape_mixes).chain([csg]).collect();
         for f in &mixes {
             for stage in ALL_STAGES {
-                let c = compose(stage, f);
+                let c = compose(stage, f).unwrap();
                 compile(&c).unwrap_or_else(|e| panic!("{stage:?} with {f:?}: {e}"));
             }
         }
@@ -1194,12 +1196,12 @@ mod tests {
     #[test]
     fn no_glass_no_refraction_code() {
         let mut f = all_features();
-        let with = compose(Stage::Shade, &f);
+        let with = compose(Stage::Shade, &f).unwrap();
         assert!(with.modules.iter().any(|m| m == "lib/glass.wgsl"));
         assert!(with.source.contains("fn fresnel_dielectric"));
         f.shading.glass = false;
         f.shading.phong = false;
-        let without = compose(Stage::Shade, &f);
+        let without = compose(Stage::Shade, &f).unwrap();
         assert!(
             !without.modules.iter().any(|m| m == "lib/glass.wgsl" || m == "lib/phong.wgsl"),
             "{:?}",
@@ -1211,12 +1213,12 @@ mod tests {
     #[test]
     fn absent_kinds_bring_no_code_and_no_buffers() {
         let f = Features { spheres: Some(BvhShape { root: 0, depth: 3 }), lights: 1, ..Default::default() };
-        let c = compose(Stage::Intersect, &f);
+        let c = compose(Stage::Intersect, &f).unwrap();
         assert!(c.modules.iter().any(|m| m == "lib/sphere.wgsl"));
         assert!(!c.modules.iter().any(|m| m.contains("triangle") || m.contains("plane")), "{:?}", c.modules);
         assert!(!c.source.contains("tri_prims") && !c.source.contains("fn tri_leaf"));
         assert!(c.bindings.iter().all(|b| !b.name.starts_with("tri_") && !b.name.starts_with("plane_")));
-        let all = compose(Stage::Intersect, &all_features());
+        let all = compose(Stage::Intersect, &all_features()).unwrap();
         assert!(all.modules.iter().any(|m| m == "lib/triangle.wgsl"));
         assert!(all.modules.iter().any(|m| m == "lib/plane.wgsl"));
     }
@@ -1227,13 +1229,13 @@ mod tests {
         let mut f = all_features();
         f.instances = None;
         for stage in ALL_STAGES {
-            let c = compose(stage, &f);
+            let c = compose(stage, &f).unwrap();
             assert!(!c.modules.iter().any(|m| m.contains("instance") || m.contains("[blas]") || m.contains("[inst]")));
             assert!(!c.source.contains("KIND_INST") && !c.source.contains("blas_") && !c.source.contains("inst_"));
             assert!(c.bindings.iter().all(|b| !b.name.starts_with("inst_") && !b.name.starts_with("blas_")));
         }
         // With instances: the TLAS and BLAS traversals, the BLAS triangle test, four buffers.
-        let with = compose(Stage::Intersect, &all_features());
+        let with = compose(Stage::Intersect, &all_features()).unwrap();
         for m in ["lib/instance.wgsl", "lib/bvh.wgsl[inst]", "lib/bvh.wgsl[blas]", "lib/triangle_watertight.wgsl[blas]"]
         {
             assert!(with.modules.iter().any(|n| n == m), "{m} missing from {:?}", with.modules);
@@ -1248,20 +1250,23 @@ mod tests {
             moller_trumbore: true,
             ..Default::default()
         };
-        let c = compose(Stage::Intersect, &alone);
+        let c = compose(Stage::Intersect, &alone).unwrap();
         assert!(c.modules.iter().any(|m| m == "lib/triangle_mt.wgsl[blas]"), "{:?}", c.modules);
         assert!(!c.modules.iter().any(|m| m == "lib/triangle.wgsl" || m == "lib/bvh.wgsl[tri]"));
         assert!(c.bindings.iter().all(|b| !b.name.starts_with("tri_")));
         // Other stages are untouched by instancing.
         for stage in [Stage::Generate, Stage::Shade, Stage::Accumulate, Stage::Compact] {
-            assert_eq!(compose(stage, &alone).bindings, compose(stage, &Features::default()).bindings);
+            assert_eq!(
+                compose(stage, &alone).unwrap().bindings,
+                compose(stage, &Features::default()).unwrap().bindings
+            );
         }
     }
 
     #[test]
     fn bvh_layout_brings_only_its_traversal_and_buffer() {
         let tri = Some(BvhShape { root: 0, depth: 5 });
-        let bvh2 = compose(Stage::Intersect, &Features { triangles: tri, ..Default::default() });
+        let bvh2 = compose(Stage::Intersect, &Features { triangles: tri, ..Default::default() }).unwrap();
         assert!(bvh2.modules.iter().any(|m| m == "lib/bvh.wgsl[tri]"));
         assert!(
             !bvh2.source.contains("_cw_") && !bvh2.source.contains("traverse_tri_cw"),
@@ -1269,7 +1274,7 @@ mod tests {
         );
         assert!(!bvh2.source.contains("tri_cwnodes") && !bvh2.source.contains("CW_STACK_SIZE"));
         let f = Features { triangles: tri, tri_layout: BvhLayout::Cwbvh, ..Default::default() };
-        let cw = compose(Stage::Intersect, &f);
+        let cw = compose(Stage::Intersect, &f).unwrap();
         assert!(cw.modules.iter().any(|m| m == "lib/cwbvh.wgsl[tri]"), "{:?}", cw.modules);
         assert!(!cw.modules.iter().any(|m| m == "lib/bvh.wgsl[tri]"));
         assert!(cw.source.contains("const CW_STACK_SIZE: u32 = 5u;") && cw.source.contains("traverse_tri_cw(ray"));
@@ -1277,7 +1282,7 @@ mod tests {
         let names: Vec<_> = cw.bindings.iter().map(|b| b.name).filter(|n| n.starts_with("tri_")).collect();
         assert_eq!(names, ["tri_cwnodes", "tri_prims"]);
         // Spheres keep their BVH2 beside a CWBVH of triangles.
-        let both = compose(Stage::Intersect, &Features { spheres: tri, ..f });
+        let both = compose(Stage::Intersect, &Features { spheres: tri, ..f }).unwrap();
         assert!(both.modules.iter().any(|m| m == "lib/bvh.wgsl[sphere]"));
         assert!(both.source.contains("const STACK_SIZE: u32 = 5u;"));
         compile(&both).unwrap();
@@ -1287,7 +1292,7 @@ mod tests {
     fn precision_and_the_watertight_edge_fallback_compose_f64_only_where_asked() {
         let tri = Some(BvhShape { root: 0, depth: 5 });
         let plain = Features { triangles: tri, ..Default::default() };
-        let source = |f: &Features| compose(Stage::Intersect, f).source;
+        let source = |f: &Features| compose(Stage::Intersect, f).unwrap().source;
         // A device without shaderFloat64: no f64 anywhere, the fallback off.
         let s = source(&plain);
         assert!(!s.contains("enable wgpu_f64") && !s.contains("f64("), "no f64 without the device feature");
@@ -1311,28 +1316,28 @@ mod tests {
         let mut f = all_features();
         for stage in [Stage::Shade, Stage::Spawn, Stage::Intersect] {
             f.ray_origin = RayOrigin::Epsilon(0.5);
-            let eps = compose(stage, &f);
+            let eps = compose(stage, &f).unwrap();
             assert!(eps.modules.iter().any(|m| m == "lib/spawn_epsilon.wgsl"), "{stage:?}: {:?}", eps.modules);
             assert!(eps.source.contains("const RAY_EPSILON: f32 = 0.5;"));
             f.ray_origin = RayOrigin::ErrorBounds;
-            let eb = compose(stage, &f);
+            let eb = compose(stage, &f).unwrap();
             assert!(eb.modules.iter().any(|m| m == "lib/spawn_error_bounds.wgsl"), "{stage:?}");
             assert!(!eb.modules.iter().any(|m| m == "lib/spawn_epsilon.wgsl") && !eb.source.contains("RAY_EPSILON"));
         }
         // Without glass shadows the intersect stage spawns nothing.
         f.shading.transmit_shadows = false;
-        assert!(!compose(Stage::Intersect, &f).modules.iter().any(|m| m.starts_with("lib/spawn_")));
+        assert!(!compose(Stage::Intersect, &f).unwrap().modules.iter().any(|m| m.starts_with("lib/spawn_")));
     }
 
     #[test]
     fn no_csg_no_csg_code() {
         let mut f = all_features();
-        let with = compose(Stage::Intersect, &f);
+        let with = compose(Stage::Intersect, &f).unwrap();
         assert!(with.modules.iter().any(|m| m == "lib/csg.wgsl") && with.source.contains("fn csg_combine"));
         assert!(with.modules.iter().any(|m| m == "lib/csg_torus.wgsl"));
         f.shape_kinds &= !(1 << crate::layout::SHAPE_CSG);
         f.csg_stack = 0;
-        let without = compose(Stage::Intersect, &f);
+        let without = compose(Stage::Intersect, &f).unwrap();
         assert!(!without.modules.iter().any(|m| m.contains("csg")), "{:?}", without.modules);
         let at = without.source.find("csg_").map(|i| &without.source[i.saturating_sub(80)..i + 40]);
         assert!(at.is_none() && !without.source.contains("case SHAPE_CSG"), "{at:?}");
@@ -1341,7 +1346,7 @@ mod tests {
     #[test]
     fn implicit_surfaces_bring_their_code_only_when_present() {
         let mut f = all_features();
-        let with = compose(Stage::Intersect, &f);
+        let with = compose(Stage::Intersect, &f).unwrap();
         for m in
             ["lib/implicit.wgsl", "lib/implicit_interval.wgsl[implicit_0]", "lib/implicit_lipschitz.wgsl[implicit_1]"]
         {
@@ -1350,7 +1355,7 @@ mod tests {
         assert!(with.source.contains("fn implicit_1_value(") && with.source.contains("case SHAPE_IMPLICIT"));
         f.shape_kinds &= !(1 << crate::layout::SHAPE_IMPLICIT);
         f.implicits.clear();
-        let without = compose(Stage::Intersect, &f);
+        let without = compose(Stage::Intersect, &f).unwrap();
         assert!(!without.modules.iter().any(|m| m.contains("implicit")), "{:?}", without.modules);
         assert!(!without.source.contains("implicit_") && !without.source.contains("fn iv_"));
         // Only the scene's own functions: one surface, one root finder.
@@ -1360,7 +1365,7 @@ mod tests {
             implicits: sample_implicits()[1..].to_vec(),
             ..Default::default()
         };
-        let c = compose(Stage::Intersect, &one);
+        let c = compose(Stage::Intersect, &one).unwrap();
         assert!(c.source.contains("fn implicit_0_value(") && !c.source.contains("implicit_1"));
         assert!(!c.modules.iter().any(|m| m.starts_with("lib/implicit_interval.wgsl")), "{:?}", c.modules);
         compile(&c).unwrap();
@@ -1368,7 +1373,7 @@ mod tests {
 
     #[test]
     fn errors_name_the_module_and_line() {
-        let mut c = compose(Stage::Generate, &Features::default());
+        let mut c = compose(Stage::Generate, &Features::default()).unwrap();
         let (start, _) = c.line_map.iter().find(|(_, n)| n == "generate.wgsl").unwrap().clone();
         // Break the entry file's fourth line.
         let mut lines: Vec<String> = c.source.lines().map(String::from).collect();
@@ -1380,7 +1385,7 @@ mod tests {
 
     #[test]
     fn array_initializers_are_dropped() {
-        let c = compose(Stage::Intersect, &all_features());
+        let c = compose(Stage::Intersect, &all_features()).unwrap();
         let words = compile(&c).unwrap();
         // Every local array variable (the BVH stacks) is left without an initializer.
         let mut i = 5;

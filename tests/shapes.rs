@@ -597,14 +597,14 @@ fn absent_shape_kinds_bring_no_code_and_no_buffer() {
     scene.spheres.push(Sphere { center: Vec3::ZERO, radius: 1.0, material: 0 });
     let data = SceneData::new(&scene, BvhPreset::default());
     assert!(data.shapes.is_none());
-    let c = compose(Stage::Intersect, &data.features());
+    let c = compose(Stage::Intersect, &data.features()).unwrap();
     assert!(c.bindings.iter().all(|b| !b.name.starts_with("shape_")), "{:?}", c.bindings);
     assert!(!c.modules.iter().any(|m| m.contains("shape") || m.contains("cylinder")), "{:?}", c.modules);
 
     scene.shapes.push(Shape { kind: ShapeKind::Box, transform: DAffine3::IDENTITY, material: 0 });
     scene.shapes.push(Shape { kind: TORUS, transform: DAffine3::IDENTITY, material: 0 });
     let data = SceneData::new(&scene, BvhPreset::default());
-    let c = compose(Stage::Intersect, &data.features());
+    let c = compose(Stage::Intersect, &data.features()).unwrap();
     for present in ["lib/shape.wgsl", "lib/box.wgsl", "lib/torus.wgsl"] {
         assert!(c.modules.iter().any(|m| m == present), "{present} in {:?}", c.modules);
     }

@@ -141,7 +141,7 @@ mod tests {
         scene.planes.clear();
         let data = SceneData::new(&scene, Default::default());
         let everything = everything_enabled(&data);
-        let modules = |d: &SceneData, stage| compose(stage, &d.features()).modules;
+        let modules = |d: &SceneData, stage| compose(stage, &d.features()).unwrap().modules;
         let few = modules(&data, Stage::Intersect);
         let all = modules(&everything, Stage::Intersect);
         assert!(!few.iter().any(|m| m.contains("triangle") || m.contains("torus") || m.contains("instance")));

@@ -165,7 +165,7 @@ impl StageKernels {
         stats: &mut CompileStats,
     ) -> Result<StageKernels> {
         let start = Instant::now();
-        let composition = shaders::compose(stage, features);
+        let composition = shaders::compose(stage, features)?;
         let (spirv, outcome) = shaders::compile_cached(&composition)?;
         stats.compose_and_translate += start.elapsed();
         stats.spirv_bytes += spirv.len() * 4;

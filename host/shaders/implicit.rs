@@ -5,7 +5,8 @@
 //! surfaces that `shape_leaf` and `shape_finalize` call. See shaders/lib/implicit.wgsl.
 
 use super::{float, source};
-use crate::scene::implicit::{Binary, Expr, Unary};
+use crate::error::{Error, Result};
+use crate::scene::implicit::{Binary, Expr, Unary, MAX_DEPTH, MAX_NODES};
 use std::fmt::Write as _;
 
 /// What the shaders need of one implicit surface.
@@ -40,13 +41,24 @@ enum Mode {
     Dual,  // vec4<f32> (value, d/dx, d/dy, d/dz)
 }
 
-fn literal(c: f64) -> String {
-    let s = float(c as f32);
-    if s.starts_with('-') {
-        format!("({s})")
+/// A constant that f32 cannot hold (NaN, an infinity or beyond its range), which WGSL
+/// cannot write as a literal.
+#[derive(Debug)]
+struct NonFinite(f64);
+
+/// The WGSL literal of `c`; never NaN or inf.
+fn finite(c: f32) -> Result<String, NonFinite> {
+    if c.is_finite() {
+        Ok(float(c))
     } else {
-        s
+        Err(NonFinite(c as f64))
     }
+}
+
+/// The WGSL literal of `c` rounded to f32, parenthesised when negative; never NaN or inf.
+fn literal(c: f64) -> Result<String, NonFinite> {
+    let s = finite(c as f32).map_err(|_| NonFinite(c))?;
+    Ok(if s.starts_with('-') { format!("({s})") } else { s })
 }
 
 impl Emitter {
@@ -75,12 +87,12 @@ impl Emitter {
         }
     }
 
-    fn emit(&mut self, e: &Expr, mode: Mode) -> String {
+    fn emit(&mut self, e: &Expr, mode: Mode) -> Result<String, NonFinite> {
         use Mode::*;
-        match e {
+        Ok(match e {
             Expr::Const(c) => match mode {
-                Value => literal(*c),
-                Dual => format!("vec4<f32>({}, 0.0, 0.0, 0.0)", literal(*c)),
+                Value => literal(*c)?,
+                Dual => format!("vec4<f32>({}, 0.0, 0.0, 0.0)", literal(*c)?),
             },
             Expr::Var(i) => {
                 let axis = ["x", "y", "z"][*i];
@@ -90,7 +102,7 @@ impl Emitter {
                 }
             }
             Expr::Unary(op, a) => {
-                let a = self.emit(a, mode);
+                let a = self.emit(a, mode)?;
                 let call = match (op, mode) {
                     (Unary::Neg, _) => format!("-{a}"),
                     (Unary::Sqrt, Value) => format!("sqrt(max({a}, 0.0))"),
@@ -105,7 +117,7 @@ impl Emitter {
                 self.tmp(call)
             }
             Expr::Binary(op, a, b) => {
-                let (a, b) = (self.emit(a, mode), self.emit(b, mode));
+                let (a, b) = (self.emit(a, mode)?, self.emit(b, mode)?);
                 let call = match (op, mode) {
                     (Binary::Add, _) => format!("{a} + {b}"),
                     (Binary::Sub, _) => format!("{a} - {b}"),
@@ -122,7 +134,7 @@ impl Emitter {
             }
             Expr::PowInt(a, n) => {
                 let m = n.unsigned_abs();
-                let a = self.emit(a, mode);
+                let a = self.emit(a, mode)?;
                 let positive = match (m, mode) {
                     (0, Value) => "1.0".to_string(),
                     (0, Dual) => "vec4<f32>(1.0, 0.0, 0.0, 0.0)".to_string(),
@@ -131,11 +143,11 @@ impl Emitter {
                     (_, Dual) => {
                         let value = format!("{a}.x");
                         let below = self.chain(&value, m - 1);
-                        self.tmp(format!("dual_powi({a}, {below}, {})", literal(m as f64)))
+                        self.tmp(format!("dual_powi({a}, {below}, {})", literal(m as f64)?))
                     }
                 };
                 if *n >= 0 {
-                    return positive;
+                    return Ok(positive);
                 }
                 self.tmp(match mode {
                     Value => format!("1.0 / {positive}"),
@@ -143,44 +155,44 @@ impl Emitter {
                 })
             }
             Expr::PowReal(a, r) => {
-                let a = self.emit(a, mode);
-                let r = literal(*r);
+                let a = self.emit(a, mode)?;
+                let r = literal(*r)?;
                 self.tmp(match mode {
                     Value => format!("implicit_pow({a}, {r})"),
                     Dual => format!("dual_powr({a}, {r})"),
                 })
             }
-        }
+        })
     }
 
     /// The interval powers of `v`: a^n from its bounds' powers (repeated squaring rounds
     /// at most n - 1 times: n ulp, at least 4, covers it).
-    fn iv_pow(&mut self, v: &str, n: u32) -> String {
-        match n {
+    fn iv_pow(&mut self, v: &str, n: u32) -> Result<String, NonFinite> {
+        Ok(match n {
             0 => "vec2<f32>(1.0)".to_string(),
             1 => v.to_string(),
             2 => self.tmp(format!("iv_sqr({v})")),
             _ => {
                 let p = self.chain(v, n);
-                let rel = literal((n as f64 * 2f64.powi(-23)).max(2f64.powi(-21)));
+                let rel = literal((n as f64 * 2f64.powi(-23)).max(2f64.powi(-21)))?;
                 self.tmp(format!("iv_powi({v}, {p}, {}, {rel})", n % 2 == 1))
             }
-        }
+        })
     }
 
     /// Intervals holding f and df/dt over the cell (names or WGSL expressions of
     /// vec2<f32>): the natural interval extension and its derivative along the ray by
     /// the chain rule, each step through the outward-rounded iv_* helpers.
-    fn slope(&mut self, e: &Expr) -> (String, String) {
+    fn slope(&mut self, e: &Expr) -> Result<(String, String), NonFinite> {
         let zero = "vec2<f32>(0.0)".to_string();
-        match e {
-            Expr::Const(c) => (format!("vec2<f32>({})", literal(*c)), zero),
+        Ok(match e {
+            Expr::Const(c) => (format!("vec2<f32>({})", literal(*c)?), zero),
             Expr::Var(i) => {
                 let axis = ["x", "y", "z"][*i];
                 (format!("i{axis}"), format!("vec2<f32>(d.{axis})"))
             }
             Expr::Unary(op, a) => {
-                let (v, s) = self.slope(a);
+                let (v, s) = self.slope(a)?;
                 match op {
                     Unary::Neg => (self.tmp(format!("iv_neg({v})")), self.tmp(format!("iv_neg({s})"))),
                     Unary::Sqrt => {
@@ -197,7 +209,7 @@ impl Emitter {
             Expr::Binary(op, a, b) => {
                 let same = a == b;
                 let (a_const, b_const) = (matches!(**a, Expr::Const(_)), matches!(**b, Expr::Const(_)));
-                let ((va, sa), (vb, sb)) = (self.slope(a), self.slope(b));
+                let ((va, sa), (vb, sb)) = (self.slope(a)?, self.slope(b)?);
                 let v = self.tmp(match op {
                     Binary::Add => format!("iv_add({va}, {vb})"),
                     Binary::Sub => format!("iv_sub({va}, {vb})"),
@@ -222,46 +234,46 @@ impl Emitter {
                 (v, s)
             }
             Expr::PowInt(a, n) => {
-                let (v, s) = self.slope(a);
+                let (v, s) = self.slope(a)?;
                 let m = n.unsigned_abs();
                 if m == 0 {
-                    return ("vec2<f32>(1.0)".to_string(), zero);
+                    return Ok(("vec2<f32>(1.0)".to_string(), zero));
                 }
-                let power = self.iv_pow(&v, m);
-                let below = self.iv_pow(&v, m - 1);
-                let slope = self.tmp(format!("iv_mul(iv_mul(vec2<f32>({}), {below}), {s})", literal(m as f64)));
+                let power = self.iv_pow(&v, m)?;
+                let below = self.iv_pow(&v, m - 1)?;
+                let slope = self.tmp(format!("iv_mul(iv_mul(vec2<f32>({}), {below}), {s})", literal(m as f64)?));
                 if *n > 0 {
-                    return (power, slope);
+                    return Ok((power, slope));
                 }
                 // 1 / a^m: (1 / p, -p' / p^2).
                 let value = self.tmp(format!("iv_div(vec2<f32>(1.0), {power})"));
                 (value, self.tmp(format!("iv_neg(iv_div({slope}, iv_sqr({power})))")))
             }
             Expr::PowReal(a, r) => {
-                let (v, s) = self.slope(a);
-                let value = self.tmp(format!("iv_powr({v}, {})", literal(*r)));
+                let (v, s) = self.slope(a)?;
+                let value = self.tmp(format!("iv_powr({v}, {})", literal(*r)?));
                 let slope = self.tmp(format!(
                     "iv_mul(iv_mul(vec2<f32>({}), iv_powr({v}, {})), {s})",
-                    literal(*r),
-                    literal(*r - 1.0)
+                    literal(*r)?,
+                    literal(*r - 1.0)?
                 ));
                 (value, slope)
             }
-        }
+        })
     }
 }
 
 /// `fn PREFIX_slope(lo, hi, d) -> vec4<f32>`'s body: f's interval in xy, df/dt's in zw.
-fn slope_function(e: &Expr) -> String {
+fn slope_function(e: &Expr) -> Result<String, NonFinite> {
     let mut em = Emitter { body: String::new(), next: 0 };
     em.body.push_str("    let ix = vec2<f32>(lo.x, hi.x);\n    let iy = vec2<f32>(lo.y, hi.y);\n");
     em.body.push_str("    let iz = vec2<f32>(lo.z, hi.z);\n");
-    let (v, s) = em.slope(e);
+    let (v, s) = em.slope(e)?;
     let _ = writeln!(em.body, "    return vec4<f32>({v}, {s});");
-    em.body
+    Ok(em.body)
 }
 
-fn function(e: &Expr, mode: Mode) -> String {
+fn function(e: &Expr, mode: Mode) -> Result<String, NonFinite> {
     let mut em = Emitter { body: String::new(), next: 0 };
     match mode {
         Mode::Value => {}
@@ -271,39 +283,59 @@ fn function(e: &Expr, mode: Mode) -> String {
             em.body.push_str("    let dz = vec4<f32>(p.z, 0.0, 0.0, 1.0);\n");
         }
     }
-    let result = em.emit(e, mode);
+    let result = em.emit(e, mode)?;
     let _ = writeln!(em.body, "    return {result};");
-    em.body
+    Ok(em.body)
+}
+
+/// Surface `i`'s constants and functions (named with `prefix`), or why they cannot be
+/// written: a tree beyond the parser's limits, or a constant f32 cannot hold.
+fn surface_code(i: usize, prefix: &str, s: &ImplicitSurface) -> Result<String> {
+    let name = format!("implicit surface {i} (generated)");
+    let (depth, nodes) = s.expr.size();
+    if depth > MAX_DEPTH || nodes > MAX_NODES {
+        let msg =
+            format!("{name}: the expression is {depth} deep with {nodes} nodes, beyond {MAX_DEPTH} and {MAX_NODES}");
+        return Err(Error::Unsupported(msg));
+    }
+    let written = |code: Result<String, NonFinite>| {
+        code.map_err(|NonFinite(c)| Error::Shader {
+            file: name.clone(),
+            msg: format!("the constant {c:e} is not a finite 32-bit float and cannot be written in WGSL"),
+        })
+    };
+    let vec3 = |v: [f32; 3]| -> Result<String> {
+        let [x, y, z] = v.map(finite);
+        Ok(format!("vec3<f32>({}, {}, {})", written(x)?, written(y)?, written(z)?))
+    };
+    let mut code = String::new();
+    let _ = writeln!(code, "// f = the scene's implicit surface {i}, compiled by host/shaders/implicit.rs.");
+    let _ = writeln!(code, "const {prefix}_LO: vec3<f32> = {};", vec3(s.lo)?);
+    let _ = writeln!(code, "const {prefix}_HI: vec3<f32> = {};", vec3(s.hi)?);
+    if let Some(l) = s.lipschitz {
+        let _ = writeln!(code, "const {prefix}_LIPSCHITZ: f32 = {};", written(finite(l))?);
+    }
+    let value = written(function(&s.expr, Mode::Value))?;
+    let _ = write!(code, "fn {prefix}_value(p: vec3<f32>) -> f32 {{\n{value}}}\n");
+    let slope = written(slope_function(&s.expr))?;
+    let _ = write!(code, "fn {prefix}_slope(lo: vec3<f32>, hi: vec3<f32>, d: vec3<f32>) -> vec4<f32> {{\n{slope}}}\n");
+    let _ = write!(
+        code,
+        "fn {prefix}_dual(p: vec3<f32>) -> vec4<f32> {{\n{}}}\nfn {prefix}_gradient(p: vec3<f32>) -> vec3<f32> {{\n    return {prefix}_dual(p).yzw;\n}}\n",
+        written(function(&s.expr, Mode::Dual))?
+    );
+    Ok(code)
 }
 
 /// The modules for a scene's implicit surfaces, in order: (name, WGSL) per surface (its
 /// functions and constants, then its root finder), then the dispatch.
-pub fn modules(surfaces: &[ImplicitSurface]) -> Vec<(String, String)> {
+pub fn modules(surfaces: &[ImplicitSurface]) -> Result<Vec<(String, String)>> {
     let mut out = Vec::new();
-    let vec3 = |v: [f32; 3]| format!("vec3<f32>({}, {}, {})", float(v[0]), float(v[1]), float(v[2]));
     let mut intersect = String::new();
     let mut surface = String::new();
     for (i, s) in surfaces.iter().enumerate() {
         let prefix = format!("implicit_{i}");
-        let mut code = String::new();
-        let _ = writeln!(code, "// f = the scene's implicit surface {i}, compiled by host/shaders/implicit.rs.");
-        let _ = writeln!(code, "const {prefix}_LO: vec3<f32> = {};", vec3(s.lo));
-        let _ = writeln!(code, "const {prefix}_HI: vec3<f32> = {};", vec3(s.hi));
-        if let Some(l) = s.lipschitz {
-            let _ = writeln!(code, "const {prefix}_LIPSCHITZ: f32 = {};", float(l));
-        }
-        let _ = write!(code, "fn {prefix}_value(p: vec3<f32>) -> f32 {{\n{}}}\n", function(&s.expr, Mode::Value));
-        let _ = write!(
-            code,
-            "fn {prefix}_slope(lo: vec3<f32>, hi: vec3<f32>, d: vec3<f32>) -> vec4<f32> {{\n{}}}\n",
-            slope_function(&s.expr)
-        );
-        let _ = write!(
-            code,
-            "fn {prefix}_dual(p: vec3<f32>) -> vec4<f32> {{\n{}}}\nfn {prefix}_gradient(p: vec3<f32>) -> vec3<f32> {{\n    return {prefix}_dual(p).yzw;\n}}\n",
-            function(&s.expr, Mode::Dual)
-        );
-        out.push((format!("implicit surface {i} (generated)"), code));
+        out.push((format!("implicit surface {i} (generated)"), surface_code(i, &prefix, s)?));
         let template = if s.lipschitz.is_some() { "lib/implicit_lipschitz.wgsl" } else { "lib/implicit_interval.wgsl" };
         let search = source(template).expect("embedded").replace("IMPL", &prefix);
         out.push((format!("{template}[{prefix}]"), search));
@@ -344,7 +376,7 @@ fn implicit_surface(p: vec3<f32>, part: u32, param: f32) -> ShapeSurface {{
         float(ROOT_MIN_STEP),
     );
     out.push(("implicit dispatch (generated)".to_string(), dispatch));
-    out
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -355,20 +387,80 @@ mod tests {
     #[test]
     fn generated_code_reads_as_expected() {
         let e = parse("x^4 - 2*y + min(z, -1.5)").unwrap();
-        let value = function(&e, Mode::Value);
+        let value = function(&e, Mode::Value).unwrap();
         assert!(value.contains("let v0 = p.x * p.x;\n    let v1 = v0 * v0;"), "{value}");
         assert!(value.contains("min(p.z, (-1.5))"), "{value}");
-        let slope = slope_function(&e);
+        let slope = slope_function(&e).unwrap();
         assert!(slope.contains("let v2 = iv_powi(ix, v1, false, "), "{slope}");
         assert!(slope.contains("iv_mul(vec2<f32>(2.0), iy)"), "{slope}");
         assert!(slope.contains("let v8 = iv_mul(vec2<f32>(2.0), vec2<f32>(d.y));"), "{slope}");
         // d/dt x^4 = 4 x^3 dx/dt, with dx/dt = d.x.
         assert!(slope.contains("iv_mul(iv_mul(vec2<f32>(4.0), v5), vec2<f32>(d.x))"), "{slope}");
-        let dual = function(&parse("x^3").unwrap(), Mode::Dual);
+        let dual = function(&parse("x^3").unwrap(), Mode::Dual).unwrap();
         assert!(dual.contains("let v0 = dx.x * dx.x;\n    let v1 = dual_powi(dx, v0, 3.0);"), "{dual}");
         // x * x is a square (never negative), x^-2 a quotient.
-        assert!(slope_function(&parse("x * x").unwrap()).contains("iv_sqr(ix)"));
-        assert!(slope_function(&parse("x^-2").unwrap()).contains("iv_div(vec2<f32>(1.0), v0)"));
+        assert!(slope_function(&parse("x * x").unwrap()).unwrap().contains("iv_sqr(ix)"));
+        assert!(slope_function(&parse("x^-2").unwrap()).unwrap().contains("iv_div(vec2<f32>(1.0), v0)"));
+    }
+
+    fn features(surfaces: Vec<ImplicitSurface>) -> crate::shaders::Features {
+        crate::shaders::Features {
+            shapes: Some(crate::shaders::BvhShape { root: crate::layout::LEAF_BIT, depth: 0 }),
+            shape_kinds: 1 << crate::layout::SHAPE_IMPLICIT,
+            implicits: surfaces,
+            ..Default::default()
+        }
+    }
+
+    fn surface(expr: Expr) -> ImplicitSurface {
+        ImplicitSurface { expr, lo: [-1.0; 3], hi: [1.0; 3], lipschitz: None }
+    }
+
+    /// The deepest expression and the one of the most nodes the parser allows compile
+    /// and pass naga's validation.
+    #[test]
+    fn expressions_at_the_limits_compile() {
+        let deepest = vec!["x"; MAX_DEPTH].join("+");
+        // A sum of MAX_NODES / 8 products of four variables (7 nodes each), in groups of
+        // 8 so as not to be deep: MAX_NODES - 1 nodes.
+        let group = format!("({})", ["x*y*z*x", "y*z*x*y"].repeat(4).join(" + "));
+        let largest = vec![group; MAX_NODES / 64].join(" + ");
+        let exprs = [parse(&deepest).unwrap(), parse(&largest).unwrap()];
+        assert_eq!(exprs[0].size().0, MAX_DEPTH);
+        assert_eq!(exprs[1].size().1, MAX_NODES - 1);
+        let c =
+            crate::shaders::compose(crate::shaders::Stage::Intersect, &features(exprs.map(surface).to_vec())).unwrap();
+        crate::shaders::compile(&c).unwrap_or_else(|e| panic!("{e}"));
+    }
+
+    /// No tree reaches the emitters with a constant f32 cannot hold, or beyond the limits:
+    /// a tree built by hand rather than parsed is refused with an error, not a panic.
+    #[test]
+    fn constants_f32_cannot_hold_and_trees_beyond_the_limits_are_errors() {
+        use crate::error::Error;
+        let x = || Box::new(Expr::Var(0));
+        for c in [f64::NAN, f64::INFINITY, -1e60] {
+            let e = Expr::Binary(Binary::Add, x(), Box::new(Expr::Const(c)));
+            let f = features(vec![surface(e)]);
+            match crate::shaders::compose(crate::shaders::Stage::Intersect, &f) {
+                Err(Error::Shader { file, msg }) => {
+                    assert_eq!(file, "implicit surface 0 (generated)");
+                    assert!(msg.contains("is not a finite 32-bit float"), "{msg}");
+                }
+                other => panic!("{c}: {:?}", other.map(|c| c.modules)),
+            }
+        }
+        let exponent = Expr::PowReal(x(), f64::NAN);
+        assert!(matches!(modules(&[surface(exponent)]), Err(Error::Shader { .. })));
+        let bounds = ImplicitSurface { lo: [f32::NEG_INFINITY, 0.0, 0.0], ..surface(Expr::Var(0)) };
+        assert!(matches!(modules(&[bounds]), Err(Error::Shader { .. })));
+        let lipschitz = ImplicitSurface { lipschitz: Some(f32::NAN), ..surface(Expr::Var(0)) };
+        assert!(matches!(modules(&[lipschitz]), Err(Error::Shader { .. })));
+        let deep = (0..MAX_DEPTH).fold(Expr::Var(0), |e, _| Expr::Unary(Unary::Sin, Box::new(e)));
+        match modules(&[surface(deep)]) {
+            Err(Error::Unsupported(msg)) => assert!(msg.contains(&format!("{} deep", MAX_DEPTH + 1)), "{msg}"),
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]
@@ -379,7 +471,8 @@ mod tests {
             hi: [1.0; 3],
             lipschitz,
         };
-        let m = modules(&[surface("x^2 + y^2 + z^2 - 1", None), surface("sqrt(x^2 + y^2 + z^2) - 1", Some(1.0))]);
+        let m =
+            modules(&[surface("x^2 + y^2 + z^2 - 1", None), surface("sqrt(x^2 + y^2 + z^2) - 1", Some(1.0))]).unwrap();
         let names: Vec<&str> = m.iter().map(|(n, _)| n.as_str()).collect();
         assert_eq!(
             names,
