@@ -495,9 +495,11 @@ fn csg_nodes(node: &CsgNode, out: &mut Vec<layout::Shape>) -> ([f32; 3], [f32; 3
 /// The camera as the generate kernel reads it, for an image of `width` x `height`.
 pub fn camera_params(scene: &Scene, width: u32, height: u32) -> layout::CameraParams {
     let c = &scene.camera;
-    let forward = (c.look_at - c.eye).normalize();
-    let right_dir = forward.cross(c.up).normalize();
-    let up_dir = right_dir.cross(forward);
+    // In f64, where the lengths of any f32 vectors (eye 1e20 away, up 1e-30 long)
+    // neither overflow nor underflow; the unit results are then exact enough in f32.
+    let forward = (c.look_at.as_dvec3() - c.eye.as_dvec3()).normalize();
+    let right = forward.cross(c.up.as_dvec3()).normalize();
+    let (forward, right_dir, up_dir) = (forward.as_vec3(), right.as_vec3(), right.cross(forward).as_vec3());
     let half_h = (c.vfov_degrees.to_radians() * 0.5).tan();
     let half_w = half_h * width as f32 / height as f32;
     layout::CameraParams {

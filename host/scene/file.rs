@@ -311,10 +311,11 @@ impl SceneFile {
             .plane
             .iter()
             .map(|plane| {
-                let normal = vec3(&plane.normal).normalize_or_zero();
-                if normal == Vec3::ZERO {
+                // Normalised in f64, where no f32 vector's length overflows or underflows.
+                let Some(normal) = vec3(&plane.normal).as_dvec3().try_normalize() else {
                     return Err(source.error(plane.normal.span(), "normal must be non-zero"));
-                }
+                };
+                let normal = normal.as_vec3();
                 let plane_value =
                     Plane { point: vec3(&plane.point), normal, material: by_name.resolve(&plane.material, source)? };
                 geometry::transformed_plane(plane_value, &plane.transform, source)
@@ -394,19 +395,20 @@ fn camera(table: &Spanned<CameraTable>, source: &Source) -> Result<Camera> {
     let camera = table.get_ref();
     let eye = vec3(&camera.eye);
     let look_at = vec3(&camera.look_at);
-    let view = (look_at - eye).normalize_or_zero();
-    if view == Vec3::ZERO {
+    // Directions in f64, where the difference, length and normalisation of any f32 vectors
+    // neither overflow nor underflow (so the tests are relative to their magnitude): eye
+    // and look_at differ exactly when their f64 difference is non-zero.
+    let Some(view) = (look_at.as_dvec3() - eye.as_dvec3()).try_normalize() else {
         let msg = "look_at must differ from eye (the view direction is zero)";
         return Err(source.error(camera.look_at.span(), msg));
-    }
+    };
     let (up, up_span) = match &camera.up {
         Some(up) => (vec3(up), up.span()),
         None => (Vec3::Y, table.span()),
     };
-    let up_unit = up.normalize_or_zero();
-    if up_unit == Vec3::ZERO {
+    let Some(up_unit) = up.as_dvec3().try_normalize() else {
         return Err(source.error(up_span, "up must be non-zero"));
-    }
+    };
     // sin of the angle between up and the view direction.
     if view.cross(up_unit).length() < 1e-5 {
         let msg = "up is parallel to the view direction (look_at - eye)";
@@ -804,6 +806,52 @@ material = "floor"
     fn zero_normal() {
         let src = with_material("[[plane]]\npoint = [0, 0, 0]\nnormal = [0, 0.0, 0]\nmaterial = \"a\"\n");
         assert_error(&src, "10:10: normal must be non-zero");
+    }
+
+    /// A unit vector within 1e-6 of `expected`, in every component.
+    fn assert_unit(v: Vec3, expected: Vec3) {
+        assert!(v.is_finite() && (v - expected).abs().max_element() < 1e-6, "{v} vs {expected}");
+    }
+
+    /// Vectors are zero, parallel or equal by tests relative to their magnitude, and
+    /// normalise to finite unit vectors however large or small (within f32).
+    #[test]
+    fn huge_and_tiny_vectors_are_not_zero() {
+        let camera = |eye: &str, look_at: &str, up: &str| {
+            format!("[camera]\neye = {eye}\nlook_at = {look_at}\nfov = 45\nup = {up}\n")
+        };
+        for (eye, look_at, up, forward) in [
+            ("[1e20, 0, 0]", "[0, 0, 0]", "[0, 1, 0]", -Vec3::X),
+            ("[3e38, 0, 0]", "[-3e38, 0, 0]", "[0, 1, 0]", -Vec3::X),
+            ("[0, 0, 1e-30]", "[0, 0, -1e-30]", "[0, 1, 0]", -Vec3::Z),
+            ("[0, 0, 5]", "[0, 0, 0]", "[1e-30, 1e-30, 0]", -Vec3::Z),
+            ("[0, 0, 5]", "[0, 0, 0]", "[0, 3e38, 0]", -Vec3::Z),
+        ] {
+            let scene = parse(&camera(eye, look_at, up)).unwrap_or_else(|e| panic!("{eye} {look_at} {up}: {e}"));
+            let c = crate::render::camera_params(&scene, 4, 4);
+            assert_unit(Vec3::from(c.forward), forward);
+            let half = (22.5f32).to_radians().tan();
+            assert_unit(Vec3::from(c.right) / half, Vec3::from(c.forward).cross(Vec3::from(c.up)).normalize());
+            assert!((Vec3::from(c.up).length() - half).abs() < 1e-6, "{up}: {:?}", c.up);
+        }
+        let equal = "look_at must differ from eye (the view direction is zero)";
+        assert_error(&camera("[1e20, 0, 0]", "[1e20, 0, 0]", "[0, 1, 0]"), &format!("3:11: {equal}"));
+        let parallel = "up is parallel to the view direction (look_at - eye)";
+        assert_error(&camera("[0, 0, 5]", "[0, 0, 0]", "[0, 0, 1e-30]"), &format!("5:6: {parallel}"));
+        assert_error(
+            &camera("[0, 0, 1e39]", "[0, 0, 0]", "[0, 1, 0]"),
+            "2:14: number 1e39 is outside the range of a 32-bit float",
+        );
+        let plane = |normal: &str| {
+            with_material(&format!("[[plane]]\npoint = [0, 0, 0]\nnormal = {normal}\nmaterial = \"a\"\n"))
+        };
+        let diagonal = Vec3::new(1.0, 1.0, 0.0).normalize();
+        for (normal, expected) in
+            [("[1e-30, 1e-30, 0]", diagonal), ("[3e38, 3e38, 0]", diagonal), ("[0, 1e-45, 0]", Vec3::Y)]
+        {
+            assert_unit(parse(&plane(normal)).unwrap().planes[0].normal, expected);
+        }
+        assert_error(&plane("[0, 1e39, 0]"), "10:14: number 1e39 is outside the range of a 32-bit float");
     }
 
     #[test]

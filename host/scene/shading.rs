@@ -498,11 +498,11 @@ pub(super) fn light(table: &LightTable, source: &Source) -> Result<Light> {
         v.as_ref().map(vec3).ok_or_else(|| source.error(kind_span.clone(), format!("a {kind} light needs `{key}`")))
     };
     let direction = |v: &Option<Vector>| -> Result<Vec3> {
-        let d = required(v, "direction")?.normalize_or_zero();
-        if d == Vec3::ZERO {
-            return Err(source.error(v.as_ref().expect("checked").span(), "direction must be non-zero"));
+        // Normalised in f64, where no f32 vector's length overflows or underflows.
+        match required(v, "direction")?.as_dvec3().try_normalize() {
+            Some(d) => Ok(d.as_vec3()),
+            None => Err(source.error(v.as_ref().expect("checked").span(), "direction must be non-zero")),
         }
-        Ok(d)
     };
     let forbidden = |present: bool, key: &str, span: Option<std::ops::Range<usize>>| -> Result<()> {
         match (present, span) {
@@ -626,6 +626,31 @@ mod tests {
             error(&l("type = \"spot\"\nposition = [0,1,0]\ndirection = [0,-1,0]\ninner_angle = 30\nouter_angle = 20")),
             "s.toml:11:15: outer_angle must be > 0 and >= inner_angle (30)"
         );
+    }
+
+    #[test]
+    fn light_directions_normalise_at_any_magnitude() {
+        let diagonal = Vec3::new(1.0, 1.0, 0.0).normalize();
+        for (direction, expected) in
+            [("[1e-30, 1e-30, 0]", diagonal), ("[3e38, 3e38, 0]", diagonal), ("[0, -1e-45, 0]", -Vec3::Y)]
+        {
+            for kind in ["directional", "spot"] {
+                let src = format!(
+                    "{CAMERA}[[light]]\ntype = \"{kind}\"\nposition = [0, 5, 0]\ndirection = {direction}\nintensity = 1\n{}",
+                    if kind == "spot" { "inner_angle = 10\nouter_angle = 20\n" } else { "" }
+                );
+                let src = if kind == "directional" { src.replace("position = [0, 5, 0]\n", "") } else { src };
+                let light =
+                    parse_scene(&src, Path::new("s.toml")).unwrap_or_else(|e| panic!("{kind} {direction}: {e}"));
+                let d = match light.lights[0].kind {
+                    LightKind::Directional { direction } | LightKind::Spot { direction, .. } => direction,
+                    _ => unreachable!(),
+                };
+                assert!((d - expected).abs().max_element() < 1e-6, "{kind} {direction}: {d}");
+            }
+        }
+        let src = format!("{CAMERA}[[light]]\ntype = \"directional\"\ndirection = [0, 0, 0]\nintensity = 1\n");
+        assert_eq!(error(&src), "s.toml:7:13: direction must be non-zero");
     }
 
     #[test]
