@@ -348,7 +348,12 @@ impl<'a> Parser<'a> {
             if e.abs() > MAX_INT_EXPONENT as f64 {
                 return self.error(at, format!("integer exponents must be within ±{MAX_INT_EXPONENT}, got {e}"));
             }
-            self.node(caret, vec![base, exponent], |mut b| Expr::PowInt(Box::new(b.remove(0)), e as i32))
+            // a^0 is 1 everywhere: folded, so that no node of constants is left for the
+            // shader compiler to evaluate (y^0 / 0 must be an error here, not in naga).
+            self.node(caret, vec![base, exponent], |mut b| match e as i32 {
+                0 => Expr::Const(1.0),
+                n => Expr::PowInt(Box::new(b.remove(0)), n),
+            })
         } else {
             self.node(caret, vec![base, exponent], |mut b| Expr::PowReal(Box::new(b.remove(0)), e))
         }
@@ -934,6 +939,9 @@ mod tests {
         assert_eq!(err("x^(0/0)"), (3, "`0/0` evaluates to NaN".into()));
         assert_eq!(err("min(x, 0/0)"), (7, "`0/0` evaluates to NaN".into()));
         assert_eq!(err("x + 0^-1"), (4, "`0^-1` evaluates to inf".into()));
+        // a^0 is the constant 1 whatever a is, and folds on.
+        assert_eq!(parse("y^0").unwrap(), Expr::Const(1.0));
+        assert_eq!(err("x^2 + y^0/0"), (6, "`y^0/0` evaluates to inf".into()));
         assert_eq!(err("sqrt(x) * 1e38^9"), (10, "`1e38^9` evaluates to inf".into()));
         assert_eq!(err("x*(1e30*1e30)"), (2, format!("`(1e30*1e30)` evaluates to 1e60, {f32_range}")));
         assert_eq!(err("1e30 * 1e30"), (0, format!("`1e30 * 1e30` evaluates to 1e60, {f32_range}")));
