@@ -423,7 +423,7 @@ fn fuzz(seed: u64, cases: u64, seconds: Option<f64>) {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("fuzz");
     std::fs::create_dir_all(&dir).unwrap();
     // The input of the case running now, for one that aborts (a stack overflow).
-    let current = dir.join("current.toml");
+    let current = dir.join(format!("current-{}.toml", std::process::id()));
     let deadline = seconds.map(|s| Instant::now() + Duration::from_secs_f64(s));
     let (start, mut run, mut rejected) = (Instant::now(), 0u64, 0u64);
     let mut compiled = HashSet::new();
