@@ -14,4 +14,5 @@ echo "== the GPU tests again on Debian 12's lavapipe"
 # One test at a time: in one of about twenty runs, Mesa 22.3.6 crashed (SIGSEGV) in the
 # query tests with two test threads each driving its own Vulkan device at once; it never
 # did in a dozen serial runs, and Mesa 25 never did.
-bash ci/with-mesa-bookworm.sh cargo test --locked --tests -- --test-threads=1
+# The scene fuzzer (tests/fuzz.rs) is CPU only: the first pass ran its 15,000 cases.
+RAYWAVE_FUZZ_CASES=500 bash ci/with-mesa-bookworm.sh cargo test --locked --tests -- --test-threads=1
