@@ -18,6 +18,11 @@ pub enum Error {
     #[error("{0}")]
     NoDevice(String),
 
+    /// The device asked for (`DeviceChoice`) is not there or cannot be used; the message
+    /// lists the devices there are.
+    #[error("{0}")]
+    DeviceChoice(String),
+
     /// A WGSL module failed to parse or validate; `msg` holds naga's report with file and line.
     #[error("shader {file}: {msg}")]
     Shader { file: String, msg: String },
@@ -30,15 +35,37 @@ pub enum Error {
     #[error("unsupported: {0}")]
     Unsupported(String),
 
-    #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    /// A setting out of its range, or work over a limit (image size, memory), found before
+    /// the work starts; the message says what, the limit and how to fix it.
+    #[error("{0}")]
+    Invalid(String),
+
+    /// A file could not be read or written. The OS's reason is part of the message (and
+    /// not a separate `source`, so that a chain of causes prints it once).
+    #[error("{}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
 
     #[error("{}: {msg}", path.display())]
     Image { path: PathBuf, msg: String },
 }
 
 impl Error {
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Error::Io { path: path.into(), source }
+    pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
+        Error::Io { path: path.into(), error }
+    }
+
+    /// Whether the error is the input's fault (a scene, a setting, a file, a device
+    /// choice, a limit) rather than the machine's or raywave's: the command line exits 2
+    /// for these and 1 for the others.
+    pub fn is_bad_input(&self) -> bool {
+        match self {
+            Error::Scene { .. }
+            | Error::DeviceChoice(_)
+            | Error::Unsupported(_)
+            | Error::Invalid(_)
+            | Error::Io { .. }
+            | Error::Image { .. } => true,
+            Error::Vulkan { .. } | Error::NoDevice(_) | Error::Shader { .. } | Error::Allocation(_) => false,
+        }
     }
 }

@@ -75,6 +75,8 @@ pub struct DeviceInfo {
     pub vendor_id: u32,
     pub device_id: u32,
     pub pipeline_cache_uuid: [u8; 16], // which pipeline cache data the driver accepts
+    /// Bytes of the largest device-local memory heap (where kernels' buffers live).
+    pub device_memory_bytes: u64,
     /// Devices below Vulkan 1.3 or without a compute queue are listed but not usable.
     pub usable: bool,
 }
@@ -88,6 +90,11 @@ impl DeviceInfo {
             vk::PhysicalDeviceType::CPU => "CPU",
             _ => "other",
         }
+    }
+
+    /// A CPU implementation (lavapipe): its device memory is the host's.
+    pub fn is_cpu(&self) -> bool {
+        self.device_type == vk::PhysicalDeviceType::CPU
     }
 
     pub fn api_version_string(&self) -> String {
@@ -194,11 +201,19 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<ash::Instance
         .enabled_layer_names(&layers)
         .enabled_extension_names(&extensions);
     // SAFETY: the create info and the arrays it points to outlive the call.
-    unsafe { entry.create_instance(&info, None) }.map_err(|e| match e {
-        vk::Result::ERROR_INCOMPATIBLE_DRIVER => {
-            Error::NoDevice(format!("no Vulkan driver found (vkCreateInstance: {e}): {INSTALL_HINT}"))
-        }
-        _ => Error::Vulkan { call: "vkCreateInstance", result: e },
+    // Any failure here is the Vulkan installation's (no driver, a broken driver manifest,
+    // which the loader may report as "out of host memory"): say how to install one.
+    unsafe { entry.create_instance(&info, None) }
+        .map_err(|e| Error::NoDevice(format!("no working Vulkan driver found (vkCreateInstance: {e}): {INSTALL_HINT}")))
+}
+
+/// The physical devices of an instance; a failure is the installation's, as above.
+fn physical_devices(instance: &ash::Instance) -> Result<Vec<vk::PhysicalDevice>> {
+    // SAFETY: plain enumeration on a live instance.
+    unsafe { instance.enumerate_physical_devices() }.map_err(|e| {
+        Error::NoDevice(format!(
+            "the Vulkan loader cannot list devices (vkEnumeratePhysicalDevices: {e}): {INSTALL_HINT}"
+        ))
     })
 }
 
@@ -214,6 +229,14 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             .get_physical_device_queue_family_properties(pd)
             .iter()
             .any(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE));
+        let memory = instance.get_physical_device_memory_properties(pd);
+        let device_memory_bytes = memory
+            .memory_heaps_as_slice()
+            .iter()
+            .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+            .map(|h| h.size)
+            .max()
+            .unwrap_or(0);
         let name = props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned());
         let driver_name = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         DeviceInfo {
@@ -234,6 +257,7 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             vendor_id: props.vendor_id,
             device_id: props.device_id,
             pipeline_cache_uuid: props.pipeline_cache_uuid,
+            device_memory_bytes,
             usable: has_compute && props.api_version >= vk::API_VERSION_1_3,
         }
     }
@@ -243,22 +267,28 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
 pub fn list_devices() -> Result<Vec<DeviceInfo>> {
     let entry = load_entry()?;
     let instance = create_instance(&entry, false)?;
-    // SAFETY: the instance is destroyed before returning and nothing else uses it.
-    let result = unsafe { instance.enumerate_physical_devices() }
-        .map_err(vk_call("vkEnumeratePhysicalDevices"))
+    let result = physical_devices(&instance)
         .map(|pds| pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect());
+    // SAFETY: nothing else uses the instance; the entry (the loader) outlives the call.
     unsafe { instance.destroy_instance(None) };
+    drop(entry);
     result
 }
 
 fn choose(devices: &[DeviceInfo], choice: &DeviceChoice) -> Result<usize> {
     let listing = || {
-        devices
+        let lines: Vec<String> = devices
             .iter()
-            .map(|d| format!("  {}: {} ({}, Vulkan {})", d.index, d.name, d.type_name(), d.api_version_string()))
-            .collect::<Vec<_>>()
-            .join("\n")
+            .map(|d| {
+                let unusable = if d.usable { "" } else { ", unusable: needs Vulkan 1.3" };
+                format!("  {}: {} ({}, Vulkan {}{unusable})", d.index, d.name, d.type_name(), d.api_version_string())
+            })
+            .collect();
+        format!("choose one of the devices here by its index or part of its name:\n{}", lines.join("\n"))
     };
+    if devices.is_empty() {
+        return Err(Error::NoDevice(format!("the Vulkan loader found no device: {INSTALL_HINT}")));
+    }
     let pick = match choice {
         DeviceChoice::Best => devices.iter().filter(|d| d.usable).min_by_key(|d| d.rank()),
         DeviceChoice::Index(i) => devices.get(*i),
@@ -267,16 +297,22 @@ fn choose(devices: &[DeviceInfo], choice: &DeviceChoice) -> Result<usize> {
             devices.iter().find(|d| d.name.to_lowercase().contains(&n))
         }
     };
-    match pick {
-        Some(d) if d.usable => Ok(d.index),
-        Some(d) => Err(Error::NoDevice(format!(
-            "device {} ({}) cannot be used: raywave needs Vulkan 1.3 and a compute queue",
-            d.index, d.name
+    match (pick, choice) {
+        (Some(d), _) if d.usable => Ok(d.index),
+        (_, DeviceChoice::Best) => Err(Error::NoDevice(format!(
+            "no usable device: raywave needs Vulkan 1.3 and a compute queue; {}",
+            listing()
         ))),
-        None if devices.is_empty() => {
-            Err(Error::NoDevice(format!("the Vulkan loader found no device: {INSTALL_HINT}")))
+        (Some(d), _) => Err(Error::DeviceChoice(format!(
+            "device {} ({}) cannot be used: raywave needs Vulkan 1.3 and a compute queue; {}",
+            d.index,
+            d.name,
+            listing()
+        ))),
+        (None, DeviceChoice::Index(i)) => Err(Error::DeviceChoice(format!("there is no device {i}; {}", listing()))),
+        (None, DeviceChoice::Name(n)) => {
+            Err(Error::DeviceChoice(format!("no device's name contains \"{n}\"; {}", listing())))
         }
-        None => Err(Error::NoDevice(format!("no usable device matches {choice:?}; devices:\n{}", listing()))),
     }
 }
 
@@ -286,8 +322,11 @@ impl Context {
             options.validation.unwrap_or_else(|| std::env::var("RAYWAVE_VALIDATION").is_ok_and(|v| v == "1"));
         let entry = load_entry()?;
         let instance = create_instance(&entry, validation)?;
-        // From here on a failure must destroy the instance: build step by step.
-        match Self::with_instance(entry, instance.clone(), validation, &options.device) {
+        // From here on a failure must destroy the instance: build step by step. The entry
+        // (the loaded Vulkan loader library) must outlive the instance: dropping it first
+        // unloads the library that vkDestroyInstance lives in (a crash on every error
+        // path, as a bad --device once showed).
+        match Self::with_instance(&entry, instance.clone(), validation, &options.device) {
             Ok(mut ctx) => {
                 if let Some(max) = options.max_scene_binding_bytes {
                     let inner = Arc::get_mut(&mut ctx.inner).expect("a context just made is not shared");
@@ -296,15 +335,17 @@ impl Context {
                 Ok(ctx)
             }
             Err(e) => {
-                // SAFETY: with_instance destroyed whatever it created before failing.
+                // SAFETY: with_instance destroyed whatever it created before failing; the
+                // entry is still loaded.
                 unsafe { instance.destroy_instance(None) };
+                drop(entry);
                 Err(e)
             }
         }
     }
 
     fn with_instance(
-        entry: ash::Entry,
+        entry: &ash::Entry,
         instance: ash::Instance,
         validation: bool,
         choice: &DeviceChoice,
@@ -313,7 +354,7 @@ impl Context {
         // created is destroyed before returning.
         unsafe {
             let debug = if validation {
-                let loader = ash::ext::debug_utils::Instance::new(&entry, &instance);
+                let loader = ash::ext::debug_utils::Instance::new(entry, &instance);
                 let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
                     .message_severity(
                         vk::DebugUtilsMessageSeverityFlagsEXT::ERROR | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING,
@@ -334,11 +375,11 @@ impl Context {
                     loader.destroy_debug_utils_messenger(*m, None);
                 }
             };
-            let pds = match instance.enumerate_physical_devices() {
+            let pds = match physical_devices(&instance) {
                 Ok(p) => p,
                 Err(e) => {
                     destroy_debug(&debug);
-                    return Err(Error::Vulkan { call: "vkEnumeratePhysicalDevices", result: e });
+                    return Err(e);
                 }
             };
             let infos: Vec<DeviceInfo> = pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect();
@@ -387,7 +428,7 @@ impl Context {
             };
             Ok(Context {
                 inner: Arc::new(Inner {
-                    _entry: entry,
+                    _entry: entry.clone(),
                     instance,
                     debug,
                     _physical: physical,
