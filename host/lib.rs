@@ -7,6 +7,7 @@
 pub mod bench;
 pub mod bvh;
 pub mod error;
+pub mod files;
 pub mod gpu;
 pub mod layout;
 pub mod output;

@@ -921,20 +921,6 @@ fn drop_array_null_initializers(words: Vec<u32>) -> Vec<u32> {
     out
 }
 
-/// FNV-1a, 64 bits: a stable hash for cache keys (not for security).
-fn fnv1a(parts: &[&[u8]]) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
-    for p in parts {
-        for &byte in *p {
-            h ^= byte as u64;
-            h = h.wrapping_mul(0x100000001b3);
-        }
-        h ^= 0xff;
-        h = h.wrapping_mul(0x100000001b3);
-    }
-    h
-}
-
 /// Set by `disable_disk_caches` (the command line's `--no-cache`).
 static DISK_CACHES_OFF: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
@@ -973,37 +959,102 @@ pub enum CacheOutcome {
     Compiled,
 }
 
+/// The envelope magic of a SPIR-V cache file (see `crate::files`); the key is the
+/// composition's hash, as in the file's name.
+const SPIRV_MAGIC: &[u8; 8] = b"RWSPIRV1";
+
+/// The first word of every SPIR-V module.
+const SPIRV_WORD0: u32 = 0x0723_0203;
+
 /// `compile`, memoised in memory and on disk by a hash of the composed source and the
-/// compiler's version.
+/// compiler's version. A cache file that is not whole, not SPIR-V or made for another key
+/// is ignored and rewritten.
 pub fn compile_cached(c: &Composition) -> Result<(Arc<Vec<u32>>, CacheOutcome)> {
     static MEMORY: OnceLock<Mutex<HashMap<u64, Arc<Vec<u32>>>>> = OnceLock::new();
-    let key = fnv1a(&[b"naga-31 spv-1.3 v1", c.source.as_bytes()]);
+    let key = crate::files::fnv1a_parts(&[b"naga-31 spv-1.3 v1", c.source.as_bytes()]);
     let memory = MEMORY.get_or_init(Default::default);
     if let Some(words) = memory.lock().expect("cache lock").get(&key) {
         return Ok((words.clone(), CacheOutcome::Memory));
     }
     let file = cache_dir().map(|d| d.join(format!("{key:016x}.spv")));
-    let mut outcome = CacheOutcome::Compiled;
-    let cached = file.as_ref().and_then(|f| std::fs::read(f).ok()).filter(|b| b.len() % 4 == 0 && b.len() >= 20);
-    let words = match cached {
-        Some(bytes) => {
-            outcome = CacheOutcome::Disk;
-            bytes.chunks_exact(4).map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]])).collect()
-        }
+    let cached = file.as_ref().and_then(|f| load_spirv(f, key).ok());
+    let (words, outcome) = match cached {
+        Some(words) => (words, CacheOutcome::Disk),
         None => {
             let words = compile(c)?;
             if let Some(f) = &file {
                 // Best effort: a read-only cache directory only costs the next run a compile.
-                let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
-                let _ = std::fs::create_dir_all(f.parent().expect("cache file has a parent"))
-                    .and_then(|_| crate::output::write_atomic(f, &bytes));
+                let _ = store_spirv(f, key, &words);
             }
-            words
+            (words, CacheOutcome::Compiled)
         }
     };
     let words = Arc::new(words);
     memory.lock().expect("cache lock").insert(key, words.clone());
     Ok((words, outcome))
+}
+
+/// The SPIR-V of cache file `path` made for `key`, or why it cannot be used.
+fn load_spirv(path: &std::path::Path, key: u64) -> std::result::Result<Vec<u32>, String> {
+    let bytes = crate::files::read_input(path, "SPIR-V cache file").map_err(|e| e.to_string())?;
+    let data = crate::files::unseal(&bytes, SPIRV_MAGIC, &key.to_le_bytes())?;
+    if data.len() % 4 != 0 || data.len() < 20 {
+        return Err(format!("{} bytes is no SPIR-V module", data.len()));
+    }
+    let words: Vec<u32> = data.chunks_exact(4).map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]])).collect();
+    if words[0] != SPIRV_WORD0 {
+        return Err("no SPIR-V magic number".into());
+    }
+    Ok(words)
+}
+
+/// Write `words` as the cache file `path` of `key` (atomically: a reader sees the old
+/// file or the new one).
+fn store_spirv(path: &std::path::Path, key: u64, words: &[u32]) -> std::io::Result<()> {
+    let bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+    std::fs::create_dir_all(path.parent().unwrap_or(std::path::Path::new(".")))?;
+    crate::output::write_atomic(path, &crate::files::seal(SPIRV_MAGIC, &key.to_le_bytes(), &bytes))
+}
+
+#[cfg(test)]
+mod cache_tests {
+    use super::*;
+
+    /// A SPIR-V header and some words: enough for the cache's checks.
+    fn module(id: u32) -> Vec<u32> {
+        [SPIRV_WORD0, 0x0001_0300, 0, id, 0].into_iter().chain(0..64).collect()
+    }
+
+    #[test]
+    fn corrupt_spirv_cache_files_are_rejected() {
+        let dir = std::env::temp_dir().join(format!("raywave-spirv-cache-{}", std::process::id()));
+        let (a, b) = (dir.join("a.spv"), dir.join("b.spv"));
+        store_spirv(&a, 1, &module(1)).unwrap();
+        store_spirv(&b, 2, &module(2)).unwrap();
+        assert_eq!(load_spirv(&a, 1), Ok(module(1)));
+        let good = std::fs::read(&a).unwrap();
+        let load_as = |bytes: &[u8]| {
+            std::fs::write(&a, bytes).unwrap();
+            load_spirv(&a, 1).unwrap_err()
+        };
+        // Same-size garbage; half the file; the other key's (valid) file; a length that
+        // does not match (a byte more, or the length field changed).
+        assert!(load_as(&vec![0x5a; good.len()]).contains("not a raywave cache file"));
+        assert!(load_as(&good[..good.len() / 2]).contains("length"));
+        assert!(load_as(&std::fs::read(&b).unwrap()).contains("another key"));
+        assert!(load_as(&[&good[..], &[0]].concat()).contains("length"));
+        let mut length = good.clone();
+        length[8] = length[8].wrapping_add(4);
+        assert!(load_as(&length).contains("length"));
+        // Whole envelopes around what is not SPIR-V.
+        let not_spirv = crate::files::seal(SPIRV_MAGIC, &1u64.to_le_bytes(), &[7; 24]);
+        assert!(load_as(&not_spirv).contains("magic"));
+        assert!(load_as(&crate::files::seal(SPIRV_MAGIC, &1u64.to_le_bytes(), &[7; 6])).contains("no SPIR-V"));
+        // Rewriting makes it whole again.
+        store_spirv(&a, 1, &module(1)).unwrap();
+        assert_eq!(load_spirv(&a, 1), Ok(module(1)));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
 
 #[cfg(test)]

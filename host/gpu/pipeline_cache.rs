@@ -2,20 +2,21 @@
 //! the driver's compile where the driver caches it. One file per device, named after its
 //! vendor, device and pipelineCacheUUID; written atomically when the context ends.
 //!
-//! File layout: the 8-byte magic `RWPCACH1`, the data's length (u64 LE), its FNV-1a hash
-//! (u64 LE), then the data `vkGetPipelineCacheData` returned. A file is used only when the
-//! length and hash agree and the data's own header (VkPipelineCacheHeaderVersionOne:
+//! File layout: the envelope of `crate::files` (the 8-byte magic `RWPCACH1`, the data's
+//! length (u64 LE), its FNV-1a hash (u64 LE), no key: the file's name is the device's), then
+//! the data `vkGetPipelineCacheData` returned. A file is used only when the length and
+//! hash agree and the data's own header (VkPipelineCacheHeaderVersionOne:
 //! header size >= 32, version 1, this device's vendor and device ids and cache UUID) fits
 //! this device; anything else is ignored and the run starts with an empty cache, so a
 //! corrupt or foreign file never reaches the driver.
 
 use super::{vk_call, Context, Inner};
 use crate::error::Result;
+use crate::files::{seal, unseal};
 use ash::vk;
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"RWPCACH1";
-const ENVELOPE: usize = 24;
 const HEADER_ONE: usize = 32; // sizeof(VkPipelineCacheHeaderVersionOne)
 
 /// What `Context::use_pipeline_cache` found on disk.
@@ -37,11 +38,6 @@ pub(super) struct PipelineCacheFile {
     pub path: PathBuf,
 }
 
-/// FNV-1a, 64 bits (a checksum against truncation and corruption, not security).
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf29ce484222325, |h, &b| (h ^ b as u64).wrapping_mul(0x100000001b3))
-}
-
 /// The driver data inside a cache file, if the file is whole and made for this device.
 pub(super) fn validate<'a>(
     file: &'a [u8],
@@ -49,17 +45,7 @@ pub(super) fn validate<'a>(
     device: u32,
     uuid: &[u8; 16],
 ) -> std::result::Result<&'a [u8], &'static str> {
-    if file.len() < ENVELOPE || &file[..8] != MAGIC {
-        return Err("not a raywave pipeline cache file");
-    }
-    let word64 = |at: usize| u64::from_le_bytes(file[at..at + 8].try_into().expect("8 bytes"));
-    let data = &file[ENVELOPE..];
-    if word64(8) != data.len() as u64 {
-        return Err("data length does not match (truncated file?)");
-    }
-    if word64(16) != fnv1a(data) {
-        return Err("checksum does not match (corrupt file)");
-    }
+    let data = unseal(file, MAGIC, &[])?;
     if data.len() < HEADER_ONE {
         return Err("data shorter than the Vulkan pipeline cache header");
     }
@@ -78,21 +64,7 @@ pub(super) fn validate<'a>(
 }
 
 fn envelope(data: &[u8]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(ENVELOPE + data.len());
-    out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&(data.len() as u64).to_le_bytes());
-    out.extend_from_slice(&fnv1a(data).to_le_bytes());
-    out.extend_from_slice(data);
-    out
-}
-
-/// Write `bytes` through a temporary file and a rename (a crash leaves the old file).
-fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path).inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })
+    seal(MAGIC, &[], data)
 }
 
 impl Inner {
@@ -105,7 +77,7 @@ impl Inner {
         if let Ok(data) = data {
             // Best effort: a read-only cache folder only costs the next run its compile.
             let _ = std::fs::create_dir_all(file.path.parent().unwrap_or(Path::new(".")))
-                .and_then(|_| write_atomic(&file.path, &envelope(&data)));
+                .and_then(|_| crate::output::write_atomic(&file.path, &envelope(&data)));
         }
     }
 
@@ -180,7 +152,7 @@ mod tests {
         assert!(check(&good));
         assert!(!check(&good[..good.len() - 1]), "truncated");
         let mut flipped = good.clone();
-        flipped[ENVELOPE + 35] ^= 1;
+        flipped[crate::files::ENVELOPE + 35] ^= 1;
         assert!(!check(&flipped), "a flipped bit");
         assert!(!check(b"") && !check(b"RWPCACH1") && !check(&[0xff; 64]));
         assert!(validate(&good, 1, 3, &[9; 16]).is_err(), "another device");
