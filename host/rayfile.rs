@@ -2,7 +2,8 @@
 //!
 //! Rays, CSV: one ray a line, `ox,oy,oz,dx,dy,dz[,tmin,tmax]` (tmin 0 and tmax inf when
 //! absent; `inf` is accepted); blank lines and lines starting with `#` are skipped, and a
-//! first line starting with a letter is a header. Rays, binary: the 8 bytes `RWRAYS01`,
+//! first line of names, none of them a number, is a header (`nan,0,5,0,0,-1` is a ray, with
+//! a NaN: an error). Rays, binary: the 8 bytes `RWRAYS01`,
 //! then per ray 8 little-endian f32: origin xyz, direction xyz, tmin, tmax.
 //!
 //! Hits, CSV: a header line, then one line a ray: `t,object,prim,px,py,pz,nx,ny,nz,ex,ey,ez`
@@ -30,7 +31,7 @@ fn located(path: &Path, line: usize, col: usize, msg: impl Into<String>) -> Erro
 }
 
 pub fn read_rays(path: &Path) -> Result<Vec<Ray>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::files::read_input(path, "ray file")?;
     if is_csv(path) {
         let text = String::from_utf8(bytes).map_err(|e| located(path, 1, 1, format!("not UTF-8 text: {e}")))?;
         parse_rays_csv(&text, path)
@@ -40,17 +41,19 @@ pub fn read_rays(path: &Path) -> Result<Vec<Ray>> {
 }
 
 /// The rows of numbers of a CSV file, each with its 1-based line: blank lines and `#`
-/// comments skipped, a first line starting with a letter taken as a header. NaN is an
-/// error, with its line and column.
+/// comments skipped, a first line none of whose fields is a number (`inf` and `nan` are
+/// numbers) taken as a header. NaN is an error, with its line and column.
 fn csv_rows(text: &str, path: &Path) -> Result<Vec<(usize, Vec<f32>)>> {
     let mut rows = Vec::new();
+    let mut header_seen = false;
     for (i, line) in text.lines().enumerate() {
         let trimmed = line.trim();
         if trimmed.is_empty() || trimmed.starts_with('#') {
             continue;
         }
-        if rows.is_empty() && trimmed.starts_with(|c: char| c.is_ascii_alphabetic()) && !trimmed.starts_with("inf") {
-            continue; // header
+        if rows.is_empty() && !header_seen && trimmed.split(',').all(|f| f.trim().parse::<f32>().is_err()) {
+            header_seen = true;
+            continue; // header: names only
         }
         let mut values = Vec::with_capacity(8);
         let mut col = 1;
@@ -107,7 +110,7 @@ pub fn parse_rays_binary(bytes: &[u8], path: &Path) -> Result<Vec<Ray>> {
 
 /// Spawn targets for `Tracer::spawn`, CSV only (see the module's doc).
 pub fn read_spawn_targets(path: &Path) -> Result<Vec<crate::SpawnTo>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = crate::files::read_input(path, "spawn target file")?;
     let text = String::from_utf8(bytes).map_err(|e| located(path, 1, 1, format!("not UTF-8 text: {e}")))?;
     parse_spawn_targets(&text, path)
 }
@@ -196,6 +199,15 @@ mod tests {
         let e = parse_rays_csv("0,0,0\n", p).unwrap_err().to_string();
         assert_eq!(e, "rays.csv:1:1: expected 6 or 8 numbers, found 3");
         assert!(parse_rays_csv("0,0,0,nan,0,0\n", p).is_err());
+        // A first line with a NaN is a ray, not a header; a header is names only, once.
+        let e = parse_rays_csv("nan,0,5,0,0,-1\n", p).unwrap_err().to_string();
+        assert_eq!(e, "rays.csv:1:1: NaN");
+        let e = parse_rays_csv("inf,0,5,0,0,-1\n0,0,0,0,0,1\n", p).map(|r| r.len());
+        assert_eq!(e.unwrap(), 2, "inf is a number");
+        let e = parse_rays_csv("ox,0,0,0,0,1\n", p).unwrap_err().to_string();
+        assert_eq!(e, "rays.csv:1:1: 'ox' is not a number");
+        let e = parse_rays_csv("a,b\nc,d\n", p).unwrap_err().to_string();
+        assert_eq!(e, "rays.csv:2:1: 'c' is not a number");
     }
 
     #[test]
