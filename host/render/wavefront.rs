@@ -8,7 +8,7 @@
 
 use super::{bind_list, camera_params, CompileStats, GpuScene, SceneData, StageKernels};
 use crate::bvh::BvhPreset;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::{Bind, Buffer, Context, Recording};
 use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray};
 use crate::output::Image;
@@ -44,6 +44,87 @@ impl RenderOptions {
             tile_pixels: 0,
             progress: None,
         }
+    }
+}
+
+/// The deepest ray tree a render follows (`max_depth`), on the command line as in a
+/// scene file (where `scene` checks the same number; a test keeps the two equal).
+pub const MAX_DEPTH: u32 = 64;
+
+/// The widest or tallest image: PNG and OpenEXR store a side as a 31-bit number.
+pub const MAX_IMAGE_SIDE: u32 = i32::MAX as u32;
+
+/// The most pixels of one image: kernels index pixels by a u32. Host memory for the image
+/// (12 bytes a pixel, more to encode it) usually runs out long before.
+pub const MAX_IMAGE_PIXELS: u64 = u32::MAX as u64;
+
+impl RenderOptions {
+    /// The options' ranges and the image size limits, checked before any work (no device
+    /// needed; `Renderer::render` checks memory too).
+    pub fn check(&self) -> Result<()> {
+        let (w, h) = (self.width, self.height);
+        let invalid = |msg: String| Err(Error::Invalid(msg));
+        if self.spp == 0 {
+            return invalid("spp (samples per pixel) must be at least 1".into());
+        }
+        if w == 0 || h == 0 {
+            return invalid(format!("a {w}x{h} image has no pixels: width and height must be at least 1"));
+        }
+        if w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+            return invalid(format!(
+                "a {w}x{h} image is too large: a side may be at most {MAX_IMAGE_SIDE} pixels (PNG and OpenEXR)"
+            ));
+        }
+        let pixels = w as u64 * h as u64;
+        if pixels > MAX_IMAGE_PIXELS {
+            return invalid(format!(
+                "a {w}x{h} image is too large: {pixels} pixels, more than the {MAX_IMAGE_PIXELS} the kernels index"
+            ));
+        }
+        if self.max_depth > MAX_DEPTH {
+            return invalid(format!("max_depth must be at most {MAX_DEPTH}, got {}", self.max_depth));
+        }
+        if !(0.0..1.0).contains(&self.min_weight) {
+            return invalid(format!("min_weight must be in [0, 1), got {}", self.min_weight));
+        }
+        Ok(())
+    }
+
+    /// Bytes of host memory the rendered image takes (linear f32 RGB).
+    pub fn image_bytes(&self) -> u64 {
+        self.width as u64 * self.height as u64 * size_of::<[f32; 3]>() as u64
+    }
+}
+
+/// Bytes of memory the system can give this process now without swapping: MemAvailable
+/// in /proc/meminfo (None where it is not known).
+pub fn host_memory_available() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.trim_start_matches("MemAvailable:").trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// Fail unless `need` bytes of host memory are available (see [`host_memory_available`];
+/// nothing is checked where that is unknown). `what` says what needs them.
+pub fn check_host_memory(need: u64, what: &str) -> Result<()> {
+    match host_memory_available() {
+        Some(available) if need > available => Err(Error::Invalid(format!(
+            "{what} needs {} of host memory, but {} is available (MemAvailable in /proc/meminfo): \
+             render a smaller image",
+            format_bytes(need),
+            format_bytes(available)
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// Bytes for messages: "1.50 GiB", "12.0 MiB", "512 B".
+pub fn format_bytes(n: u64) -> String {
+    match n {
+        n if n >= 1 << 30 => format!("{:.2} GiB", n as f64 / (1u64 << 30) as f64),
+        n if n >= 1 << 20 => format!("{:.1} MiB", n as f64 / (1u64 << 20) as f64),
+        n => format!("{n} B"),
     }
 }
 
@@ -144,6 +225,47 @@ impl Renderer {
         })
     }
 
+    /// Before a render allocates anything: the device memory of its buffers (the scene's,
+    /// the queues and the read-back) against the device's largest device-local heap, and
+    /// the host memory of the image (and, on a CPU device, of the buffers) against what
+    /// the host has available. Sizes are counted from above.
+    fn check_memory(
+        &self,
+        options: &RenderOptions,
+        tile: usize,
+        chunk: usize,
+        slots: usize,
+        children: usize,
+        queued: usize,
+    ) -> Result<()> {
+        let info = self.ctx.info();
+        let (ray, path, hit) = (size_of::<Ray>() as u64, size_of::<PathState>() as u64, size_of::<Hit>() as u64);
+        let (tile, chunk, slots, children, queued) =
+            (tile as u64, chunk as u64, slots as u64, children as u64, queued as u64);
+        let working = chunk * (hit + 16 + 4 + 4 + 4)          // hits, contrib, child counts, offsets, block sums
+            + tile * 16 * 2                                    // accum, and its read-back copy
+            + slots * (ray + 16 + 16)                          // shadow rays, contributions, occlusion
+            + children * (ray + path)                          // child rays and paths
+            + queued * (ray + path)                            // every level's queue
+            + 64 * 1024; // camera, counters, alignment
+        let scene = self.scene.size_bytes();
+        let (w, h) = (options.width, options.height);
+        let device_need = scene + working;
+        if device_need > info.device_memory_bytes {
+            return Err(Error::Invalid(format!(
+                "a {w}x{h} render needs {} of device memory ({} scene, {} queues), more than the {} of device \
+                 \"{}\": render a smaller image or a smaller max_depth",
+                format_bytes(device_need),
+                format_bytes(scene),
+                format_bytes(working),
+                format_bytes(info.device_memory_bytes),
+                info.name
+            )));
+        }
+        let on_host = if info.is_cpu() { working } else { 0 }; // lavapipe's memory is the host's
+        check_host_memory(options.image_bytes() + on_host, &format!("a {w}x{h} image"))
+    }
+
     /// The scene arrays split over several bindings, and how (none on most scenes).
     pub fn splits(&self) -> &[(&'static str, crate::shaders::Split)] {
         &self.scene.features.splits
@@ -158,9 +280,10 @@ impl Renderer {
     }
 
     pub fn render(&mut self, options: &RenderOptions) -> Result<(Image, RenderStats)> {
+        options.check()?;
         let ctx = &self.ctx;
         let (w, h) = (options.width, options.height);
-        let pixels = w * h;
+        let pixels = w * h; // fits: checked above
         let lights = self.scene.features.lights;
         let sh = &self.scene.features.shading;
         let spawns = options.max_depth > 0 && (sh.mirror || sh.glass);
@@ -175,6 +298,7 @@ impl Renderer {
         let children = if spawns { 2 * chunk } else { 0 };
         // Every level's queue holds a tile of camera rays, or all the children of a chunk.
         let capacity = tile.max(children);
+        self.check_memory(options, tile, chunk, slots, children, capacity * levels as usize)?;
 
         let camera: Buffer<CameraParams> =
             Buffer::from_slice(ctx, &[camera_params(&self.camera_scene, w, h)], "camera")?;
@@ -345,5 +469,59 @@ impl Renderer {
         stats.working_bytes = fixed.iter().chain(&more).map(|b| b.raw().size_bytes()).sum::<u64>()
             + levels.iter().map(|l| l.rays.size_bytes() + l.paths.size_bytes()).sum::<u64>();
         Ok((image, stats))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(width: u32, height: u32) -> RenderOptions {
+        RenderOptions { width, height, ..RenderOptions::from_scene(&crate::scene::default_scene()) }
+    }
+
+    #[test]
+    fn max_depth_is_the_scene_files_limit() {
+        let scene = |depth: u32| {
+            let src =
+                format!("[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = 45\n[render]\nmax_depth = {depth}\n");
+            crate::scene::parse_scene(&src, std::path::Path::new("s.toml"))
+        };
+        assert_eq!(scene(MAX_DEPTH).unwrap().settings.max_depth, MAX_DEPTH);
+        assert!(scene(MAX_DEPTH + 1).is_err(), "a scene file allows no more than MAX_DEPTH");
+        assert!(RenderOptions { max_depth: MAX_DEPTH, ..options(4, 4) }.check().is_ok());
+        let e = RenderOptions { max_depth: MAX_DEPTH + 1, ..options(4, 4) }.check().unwrap_err();
+        assert_eq!(e.to_string(), "max_depth must be at most 64, got 65");
+    }
+
+    #[test]
+    fn options_out_of_range_are_errors_before_any_work() {
+        let e = |o: RenderOptions| o.check().unwrap_err().to_string();
+        assert!(options(640, 480).check().is_ok());
+        assert_eq!(e(RenderOptions { spp: 0, ..options(4, 4) }), "spp (samples per pixel) must be at least 1");
+        assert_eq!(e(options(0, 4)), "a 0x4 image has no pixels: width and height must be at least 1");
+        assert_eq!(
+            e(options(65536, 65536)),
+            "a 65536x65536 image is too large: 4294967296 pixels, more than the 4294967295 the kernels index"
+        );
+        assert_eq!(
+            e(options(u32::MAX, 1)),
+            "a 4294967295x1 image is too large: a side may be at most 2147483647 pixels (PNG and OpenEXR)"
+        );
+        for w in [f32::NAN, -0.5, 1.0, f32::INFINITY] {
+            assert!(e(RenderOptions { min_weight: w, ..options(4, 4) }).starts_with("min_weight must be in [0, 1)"));
+        }
+        assert!(options(65535, 65535).check().is_ok(), "within the limits; memory is checked by render");
+        assert_eq!(options(65535, 65535).image_bytes(), 65535 * 65535 * 12);
+    }
+
+    #[test]
+    fn host_memory_is_checked_against_what_is_available() {
+        let Some(available) = host_memory_available() else { return };
+        assert!(available > 0);
+        assert!(check_host_memory(1, "a byte").is_ok());
+        let e = check_host_memory(u64::MAX / 2, "a 65535x65535 image").unwrap_err().to_string();
+        assert!(e.starts_with("a 65535x65535 image needs 8589934592.00 GiB of host memory, but "), "{e}");
+        assert!(e.ends_with("is available (MemAvailable in /proc/meminfo): render a smaller image"), "{e}");
     }
 }
