@@ -1,6 +1,6 @@
 //! The `raywave` command line: a thin layer over the library.
 
-use anyhow::{bail, Context as _, Result};
+use anyhow::{Context as _, Result};
 use clap::{Parser, Subcommand};
 use raywave::bvh::BvhPreset;
 use raywave::gpu::{Context, ContextOptions, DeviceChoice};
@@ -38,13 +38,13 @@ struct RenderArgs {
     #[arg(short, long)]
     output: PathBuf,
     /// Jittered samples per pixel (default: the scene's, else 1).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     spp: Option<u32>,
-    /// Image width in pixels (default: the scene's).
-    #[arg(long)]
+    /// Image width in pixels (default: the scene's); see docs/reliability.md for the limits.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     width: Option<u32>,
     /// Image height in pixels (default: the scene's).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     height: Option<u32>,
     /// RNG seed (default: the scene's, else 0).
     #[arg(long)]
@@ -55,12 +55,13 @@ struct RenderArgs {
     /// BVH builder preset.
     #[arg(long, value_enum, default_value_t = BvhPreset::MediumBuild)]
     bvh: BvhPreset,
-    /// Mirror and glass bounces followed (default: the scene's, else 5).
-    #[arg(long)]
+    /// Mirror and glass bounces followed, at most 64 as in a scene file (default: the
+    /// scene's, else 5).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(0..=raywave::render::MAX_DEPTH as i64))]
     max_depth: Option<u32>,
-    /// Secondary rays whose weight (largest channel) falls below this are dropped
-    /// (default: the scene's, else 1e-4).
-    #[arg(long)]
+    /// Secondary rays whose weight (largest channel) falls below this are dropped, in
+    /// [0, 1) (default: the scene's, else 1e-4).
+    #[arg(long, value_parser = parse_min_weight, allow_negative_numbers = true)]
     min_weight: Option<f32>,
     #[command(flatten)]
     settings: SettingOverrides,
@@ -132,16 +133,42 @@ struct QueryArgs {
     device: Option<DeviceChoice>,
 }
 
+/// `--min-weight`: a number in [0, 1), as `min_weight` in a scene file.
+fn parse_min_weight(s: &str) -> std::result::Result<f32, String> {
+    let w: f32 = s.trim().parse().map_err(|_| format!("not a number: {s:?}"))?;
+    if (0.0..1.0).contains(&w) {
+        Ok(w)
+    } else {
+        Err(format!("must be in [0, 1), got {w}"))
+    }
+}
+
+/// The exit status of a failed command, one mapping for all: 2 when the input is at fault
+/// (a scene, a setting, a file, a device choice, a limit: `raywave::Error::is_bad_input`;
+/// clap exits 2 for bad flags too), 1 for anything else (the Vulkan installation, the
+/// driver, raywave itself).
+fn exit_code(e: &anyhow::Error) -> i32 {
+    match e.chain().find_map(|c| c.downcast_ref::<raywave::Error>()) {
+        Some(e) if e.is_bad_input() => 2,
+        _ => 1,
+    }
+}
+
 fn main() {
-    if let Err(e) = run(Cli::parse()) {
+    let cli = Cli::parse();
+    // An interrupt removes the unfinished output file (see raywave::output) and exits 130.
+    if let Err(e) = raywave::output::remove_temp_files_on_signals() {
+        eprintln!("warning: cannot handle SIGINT and SIGTERM ({e}): an interrupted write may leave a temporary file");
+    }
+    if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");
-        std::process::exit(1);
+        std::process::exit(exit_code(&e));
     }
     // Every Vulkan object is gone by now: leaks and misuse were reported to the counter.
     let errors = raywave::gpu::validation_error_count();
     if errors > 0 {
         eprintln!("error: the Vulkan validation layer reported {errors} error(s)");
-        std::process::exit(2);
+        std::process::exit(1);
     }
 }
 
@@ -156,13 +183,18 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn query(args: QueryArgs) -> Result<()> {
+    // The outputs can be written: found out before any work.
+    for path in std::iter::once(&args.out).chain(&args.spawned) {
+        raywave::output::check_writable(path)?;
+    }
     let mut scene = raywave::scene::load_scene(&args.scene)?;
     args.settings.apply(&mut scene.settings);
     let rays = raywave::rayfile::read_rays(&args.rays)?;
     let targets = args.spawn.as_deref().map(raywave::rayfile::read_spawn_targets).transpose()?;
     if let Some(t) = &targets {
         if t.len() != rays.len() {
-            bail!("{} spawn targets for {} rays: give one per ray", t.len(), rays.len());
+            let msg = format!("{} spawn targets for {} rays: give one per ray", t.len(), rays.len());
+            return Err(raywave::Error::Invalid(msg).into());
         }
     }
     let ctx = Context::new(&ContextOptions {
@@ -239,8 +271,9 @@ fn ms(d: Duration) -> String {
 
 fn render(args: RenderArgs) -> Result<()> {
     let start = Instant::now();
-    // Check the output path before any work: a bad extension fails at once.
-    raywave::output::Format::from_path(&args.output)?;
+    // Check the output path before any work: a bad extension, a missing or read-only
+    // directory, a directory in its place fail at once.
+    let format = raywave::output::check_image_path(&args.output)?;
     let mut scene = match &args.scene {
         Some(path) => raywave::scene::load_scene(path)?,
         None => raywave::scene::default_scene(),
@@ -254,12 +287,12 @@ fn render(args: RenderArgs) -> Result<()> {
     options.preset = args.bvh;
     options.max_depth = args.max_depth.unwrap_or(options.max_depth);
     options.min_weight = args.min_weight.unwrap_or(options.min_weight);
-    if !(0.0..1.0).contains(&options.min_weight) {
-        bail!("--min-weight must be in [0, 1)");
-    }
-    if options.spp == 0 || options.width == 0 || options.height == 0 {
-        bail!("--spp, --width and --height must be at least 1");
-    }
+    // The final settings (the file's, overridden by flags), before any work: their ranges,
+    // the image size limits, and the host memory the image and its encoding take.
+    options.check()?;
+    let (w, h) = (options.width, options.height);
+    let need = options.image_bytes() + raywave::output::encode_bytes(w, h, format);
+    raywave::render::check_host_memory(need, &format!("rendering and writing a {w}x{h} {} image", format.name()))?;
     if args.no_cache {
         raywave::shaders::disable_disk_caches();
     }

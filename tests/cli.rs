@@ -2,17 +2,7 @@
 
 mod common;
 
-use std::process::Command;
-
-fn raywave() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_raywave"))
-}
-
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("raywave-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::{raywave, temp_dir};
 
 #[test]
 fn renders_the_default_scene_to_png_and_exr() {
@@ -36,7 +26,7 @@ fn bad_scene_is_a_located_error_and_writes_nothing() {
     std::fs::write(&scene, "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = 45\n\n[[sphere]]\ncenter = [0, 0, 0]\nradius = -1.0\nmaterial = \"x\"\n").unwrap();
     let out = dir.join("out.png");
     let r = raywave().arg("render").arg(&scene).arg("-o").arg(&out).output().unwrap();
-    assert_eq!(r.status.code(), Some(1));
+    assert_eq!(r.status.code(), Some(2), "bad input exits 2");
     let stderr = String::from_utf8_lossy(&r.stderr);
     assert!(stderr.contains("bad.toml:8:10"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
@@ -48,7 +38,7 @@ fn bad_scene_is_a_located_error_and_writes_nothing() {
 #[test]
 fn unknown_output_format_fails_before_rendering() {
     let r = raywave().args(["render", "-o", "/tmp/raywave-out.jpg"]).output().unwrap();
-    assert_eq!(r.status.code(), Some(1));
+    assert_eq!(r.status.code(), Some(2), "bad input exits 2");
     assert!(String::from_utf8_lossy(&r.stderr).contains(".png or .exr"));
 }
 

@@ -23,6 +23,19 @@ pub fn assert_no_validation_errors() {
     assert_eq!(validation_error_count(), 0, "the Vulkan validation layer reported errors (see stderr)");
 }
 
+/// The built `raywave` binary, to run as a user would.
+pub fn raywave() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_raywave"))
+}
+
+/// A fresh temporary directory for one test of this test binary.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("raywave-{}-{name}-{}", env!("CARGO_CRATE_NAME"), std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
 pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
