@@ -62,7 +62,7 @@ fn csv_rows(text: &str, path: &Path) -> Result<Vec<(usize, Vec<f32>)>> {
             let lead = field.len() - field.trim_start().len();
             let v: f32 = f.parse().map_err(|_| located(path, i + 1, col + lead, format!("'{f}' is not a number")))?;
             if v.is_nan() {
-                return Err(located(path, i + 1, col + lead, "NaN"));
+                return Err(located(path, i + 1, col + lead, format!("'{f}' is NaN: give a number (inf is allowed)")));
             }
             values.push(v);
             col += field.chars().count() + 1;
@@ -201,7 +201,7 @@ mod tests {
         assert!(parse_rays_csv("0,0,0,nan,0,0\n", p).is_err());
         // A first line with a NaN is a ray, not a header; a header is names only, once.
         let e = parse_rays_csv("nan,0,5,0,0,-1\n", p).unwrap_err().to_string();
-        assert_eq!(e, "rays.csv:1:1: NaN");
+        assert_eq!(e, "rays.csv:1:1: 'nan' is NaN: give a number (inf is allowed)");
         let e = parse_rays_csv("inf,0,5,0,0,-1\n0,0,0,0,0,1\n", p).map(|r| r.len());
         assert_eq!(e.unwrap(), 2, "inf is a number");
         let e = parse_rays_csv("ox,0,0,0,0,1\n", p).unwrap_err().to_string();

@@ -265,7 +265,7 @@ fn query_rays_a_nan_first_line_is_a_bad_ray_not_a_header() {
     let (rays, out) = (dir.join("rays.csv"), dir.join("hits.csv"));
     std::fs::write(&rays, "nan,0,5,0,0,-1\n").unwrap();
     let r = run(raywave().arg("query").arg(analytic_plane()).arg("--rays").arg(&rays).arg("--out").arg(&out));
-    assert_fails(&r, 2, &["rays.csv:1:1: NaN"], "a NaN first line");
+    assert_fails(&r, 2, &["rays.csv:1:1: 'nan' is NaN: give a number (inf is allowed)"], "a NaN first line");
     assert!(!out.exists());
     std::fs::remove_dir_all(dir).unwrap();
 }
