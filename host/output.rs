@@ -173,7 +173,10 @@ pub fn remove_temp_files_on_signals() -> std::io::Result<()> {
             }
             let name = if signal == SIGINT { "SIGINT" } else { "SIGTERM" };
             eprintln!("error: interrupted by {name}");
-            std::process::exit(128 + signal);
+            // _exit, not exit: the main thread may be inside the driver or the validation
+            // layer, whose exit-time teardown must not run under it (it did: spurious
+            // validation errors from freed state). stderr is unbuffered.
+            signal_hook::low_level::exit(128 + signal);
         }
     })?;
     Ok(())

@@ -344,10 +344,10 @@ fn unwritable_outputs_are_reported_before_rendering() {
 }
 
 /// Start a render of a large EXR into `dir`, wait until its temporary file has data (the
-/// write has begun), then send `signal` (e.g. "-INT"); the render's result and whether the
-/// signal came during the write (a fast machine may finish first: then try larger).
+/// write has begun), then send `signal` (e.g. "-INT"); the render's result once the
+/// signal came during the write (where the write finished first, it tries larger).
 fn signal_during_write(dir: &Path, signal: &str) -> Run {
-    for side in [1000, 1500, 2500] {
+    for side in [1000, 1500, 2000, 2500, 3000] {
         for f in names(dir) {
             std::fs::remove_file(dir.join(f)).unwrap();
         }
@@ -369,7 +369,9 @@ fn signal_during_write(dir: &Path, signal: &str) -> Run {
             std::thread::sleep(Duration::from_millis(1));
         }
         let Output { status, stdout, stderr } = child.wait_with_output().unwrap();
-        if sent {
+        // The signal may land after the rename (the file then whole): that is no test of
+        // an unfinished write, so try again, larger.
+        if sent && !out.exists() {
             return Run {
                 code: status.code(),
                 stdout: String::from_utf8_lossy(&stdout).into_owned(),
@@ -392,7 +394,7 @@ fn sigint_or_sigterm_during_a_write_removes_the_temporary_file() {
     );
     assert!(names(&dir).is_empty(), "no temporary file, no output: {:?}", names(&dir));
     let r = signal_during_write(&dir, "-TERM");
-    assert_fails(&r, 143, &["error: interrupted by SIGTERM"], "SIGTERM");
+    assert_fails(&r, 143, &["removed the unfinished", "error: interrupted by SIGTERM"], "SIGTERM");
     assert!(names(&dir).is_empty(), "no temporary file, no output: {:?}", names(&dir));
     std::fs::remove_dir_all(dir).unwrap();
 }
