@@ -6,6 +6,7 @@
 
 pub mod bvh;
 pub mod error;
+pub mod files;
 pub mod gpu;
 pub mod layout;
 pub mod measure;
