@@ -63,8 +63,11 @@ impl Error {
             | Error::DeviceChoice(_)
             | Error::Unsupported(_)
             | Error::Invalid(_)
-            | Error::Io { .. }
             | Error::Image { .. } => true,
+            // A full disk or quota is the machine's state: the same command succeeds with space.
+            Error::Io { error, .. } => {
+                !matches!(error.kind(), std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded)
+            }
             Error::Vulkan { .. } | Error::NoDevice(_) | Error::Shader { .. } | Error::Allocation(_) => false,
         }
     }

@@ -57,7 +57,7 @@ struct RenderArgs {
     bvh: BvhPreset,
     /// Mirror and glass bounces followed, at most 64 as in a scene file (default: the
     /// scene's, else 5).
-    #[arg(long, value_parser = clap::value_parser!(u32).range(0..=raywave::render::MAX_DEPTH as i64))]
+    #[arg(long, value_parser = clap::value_parser!(u32).range(0..=raywave::scene::MAX_RAY_DEPTH as i64))]
     max_depth: Option<u32>,
     /// Secondary rays whose weight (largest channel) falls below this are dropped, in
     /// [0, 1) (default: the scene's, else 1e-4).

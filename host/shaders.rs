@@ -975,7 +975,9 @@ pub fn compile_cached(c: &Composition) -> Result<(Arc<Vec<u32>>, CacheOutcome)> 
     if let Some(words) = memory.lock().expect("cache lock").get(&key) {
         return Ok((words.clone(), CacheOutcome::Memory));
     }
-    let file = cache_dir().map(|d| d.join(format!("{key:016x}.spv")));
+    // Not `.spv`: builds before the envelope read `*.spv` as bare SPIR-V, and must never
+    // be handed an envelope (going back to such a build then costs it a compile, no crash).
+    let file = cache_dir().map(|d| d.join(format!("{key:016x}.rwspv")));
     let cached = file.as_ref().and_then(|f| load_spirv(f, key).ok());
     let (words, outcome) = match cached {
         Some(words) => (words, CacheOutcome::Disk),

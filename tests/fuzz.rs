@@ -1,5 +1,5 @@
 //! A seeded mutation fuzzer of the scene loader and the implicit-expression compiler, on
-//! the CPU only (docs/reliability-fuzz.md). Each case mutates one of `scenes/*.toml` and
+//! the CPU only (docs/reliability.md, "Fuzzing the scene loader"). Each case mutates one of `scenes/*.toml` and
 //! `bench/scenes/*.toml` (byte flips, token-aware number and expression mutations, line
 //! edits, truncation), loads it with `parse_scene`, and composes and validates (naga) the
 //! intersect kernel of the implicit surfaces of each scene that loads. Every case must end

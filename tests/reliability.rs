@@ -457,3 +457,36 @@ fn a_garbage_driver_manifest_gives_the_install_hint() {
     assert_eq!(names(&dir), ["garbage.json", "rays.csv"]);
     std::fs::remove_dir_all(dir).unwrap();
 }
+
+/// A full disk: a 1 MiB tmpfs (mounting one needs root; elsewhere the test says so and
+/// passes). The write fails with the OS's reason, once, exit 1 (the machine's fault, not
+/// the input's: the same command succeeds with space), and leaves nothing behind.
+#[test]
+fn a_full_disk_fails_the_write_cleanly() {
+    let dir = temp_dir("full-disk");
+    let mount = dir.join("small");
+    std::fs::create_dir(&mount).unwrap();
+    let mounted = is_root()
+        && Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=1m", "tmpfs"])
+            .arg(&mount)
+            .status()
+            .is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("skipped: a full disk needs a small tmpfs, and mounting one needs root");
+        std::fs::remove_dir_all(dir).unwrap();
+        return;
+    }
+    // 800x600 EXR: about 5.8 MB of f32 RGB, more than the 1 MiB there is.
+    let r = run_within(
+        &mut render(&mount.join("out.exr"), &["--width", "800", "--height", "600"]),
+        Duration::from_secs(120),
+    );
+    let left = names(&mount);
+    let umount = Command::new("umount").arg(&mount).status();
+    assert_fails(&r, 1, &["out.exr", "No space left on device"], "a full disk");
+    assert!(left.is_empty(), "nothing left on the full disk: {left:?}");
+    assert_eq!(r.stderr.matches("No space left on device").count(), 1, "the OS reason once:\n{}", r.stderr);
+    assert!(umount.is_ok_and(|s| s.success()));
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -8,8 +8,8 @@ mod wavefront;
 pub use everything::everything_enabled;
 pub use prepare::{camera_params, SceneData};
 pub use wavefront::{
-    check_host_memory, format_bytes, host_memory_available, RenderOptions, RenderStats, Renderer, MAX_DEPTH,
-    MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE,
+    check_host_memory, format_bytes, host_memory_available, RenderOptions, RenderStats, Renderer, MAX_IMAGE_PIXELS,
+    MAX_IMAGE_SIDE,
 };
 
 use crate::error::Result;

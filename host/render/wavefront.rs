@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Bind, Buffer, Context, Recording};
 use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray};
 use crate::output::Image;
-use crate::scene::Scene;
+use crate::scene::{Scene, MAX_RAY_DEPTH};
 use crate::shaders::Stage;
 use std::time::{Duration, Instant};
 
@@ -47,10 +47,6 @@ impl RenderOptions {
     }
 }
 
-/// The deepest ray tree a render follows (`max_depth`), on the command line as in a
-/// scene file (where `scene` checks the same number; a test keeps the two equal).
-pub const MAX_DEPTH: u32 = 64;
-
 /// The widest or tallest image: PNG and OpenEXR store a side as a 31-bit number.
 pub const MAX_IMAGE_SIDE: u32 = i32::MAX as u32;
 
@@ -81,8 +77,8 @@ impl RenderOptions {
                 "a {w}x{h} image is too large: {pixels} pixels, more than the {MAX_IMAGE_PIXELS} the kernels index"
             ));
         }
-        if self.max_depth > MAX_DEPTH {
-            return invalid(format!("max_depth must be at most {MAX_DEPTH}, got {}", self.max_depth));
+        if self.max_depth > MAX_RAY_DEPTH {
+            return invalid(format!("max_depth must be at most {MAX_RAY_DEPTH}, got {}", self.max_depth));
         }
         if !(0.0..1.0).contains(&self.min_weight) {
             return invalid(format!("min_weight must be in [0, 1), got {}", self.min_weight));
@@ -487,10 +483,10 @@ mod tests {
                 format!("[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = 45\n[render]\nmax_depth = {depth}\n");
             crate::scene::parse_scene(&src, std::path::Path::new("s.toml"))
         };
-        assert_eq!(scene(MAX_DEPTH).unwrap().settings.max_depth, MAX_DEPTH);
-        assert!(scene(MAX_DEPTH + 1).is_err(), "a scene file allows no more than MAX_DEPTH");
-        assert!(RenderOptions { max_depth: MAX_DEPTH, ..options(4, 4) }.check().is_ok());
-        let e = RenderOptions { max_depth: MAX_DEPTH + 1, ..options(4, 4) }.check().unwrap_err();
+        assert_eq!(scene(MAX_RAY_DEPTH).unwrap().settings.max_depth, MAX_RAY_DEPTH);
+        assert!(scene(MAX_RAY_DEPTH + 1).is_err(), "a scene file allows no more than MAX_RAY_DEPTH");
+        assert!(RenderOptions { max_depth: MAX_RAY_DEPTH, ..options(4, 4) }.check().is_ok());
+        let e = RenderOptions { max_depth: MAX_RAY_DEPTH + 1, ..options(4, 4) }.check().unwrap_err();
         assert_eq!(e.to_string(), "max_depth must be at most 64, got 65");
     }
 

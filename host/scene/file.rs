@@ -12,7 +12,7 @@ use super::geometry;
 use super::shading::{light, materials, render_settings, LightTable, MaterialTable, RenderTable, TextureSet};
 use super::syntax::{number, vec3, Number, Source, Vector};
 use super::{Camera, Instance, Mesh, Plane, RenderSettings, Scene, Sphere};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use glam::Vec3;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -21,7 +21,11 @@ use toml::Spanned;
 /// Reads and parses the scene file at `path`; relative mesh paths are resolved against
 /// the file's directory.
 pub fn load_scene(path: &Path) -> Result<Scene> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = String::from_utf8(crate::files::read_input(path, "scene file")?).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let text = String::from_utf8_lossy(e.as_bytes());
+        Source { text: &text, path }.error(at..at, "the scene file is not valid UTF-8 text")
+    })?;
     parse_scene(&text, path)
 }
 
@@ -329,7 +333,7 @@ fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
     let at = table.file.span();
     let path: PathBuf = source.base_dir().join(table.file.get_ref());
     let fail = |what: String| source.error(at.clone(), what);
-    let bytes = std::fs::read(&path).map_err(|e| fail(format!("cannot read mesh file {}: {e}", path.display())))?;
+    let bytes = source.read(at.clone(), table.file.get_ref(), "mesh file")?;
     // Triangulated, one index per vertex, points and lines dropped. Materials (mtllib)
     // are ignored: the scene assigns the material. tobj can overflow an index
     // computation on some malformed face lines (e.g. "f 1/-5 2/-5 3/-5" with one texture
@@ -384,6 +388,7 @@ fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::Error;
 
     const CAMERA: &str = "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = 45\n";
 
@@ -779,6 +784,46 @@ material = "floor"
         let (line, col, msg) = error(&src);
         assert_eq!((line, col), (9, 8));
         assert!(msg.starts_with("cannot read mesh file /scenes/meshes/missing.obj: "), "{msg}");
+    }
+
+    #[test]
+    fn a_mesh_or_image_that_is_no_regular_file_is_an_error_at_its_name() {
+        // /dev/zero would fill memory and a FIFO block if they were read.
+        let src = with_material("[[mesh]]\nfile = \"/dev/zero\"\nmaterial = \"a\"\n");
+        let (line, col, msg) = error(&src);
+        assert_eq!((line, col), (9, 8));
+        assert_eq!(msg, "/dev/zero: the mesh file is a device, not a regular file: give a file");
+        let dir = scratch_dir("fifo-mesh");
+        let fifo = dir.join("pipe.obj");
+        assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+        let src = with_material("[[mesh]]\nfile = \"pipe.obj\"\nmaterial = \"a\"\n");
+        let e = parse_scene(&src, &dir.join("scene.toml")).unwrap_err().to_string();
+        assert!(
+            e.contains("scene.toml:9:8: ")
+                && e.ends_with("pipe.obj: the mesh file is a FIFO (named pipe), not a regular file: give a file"),
+            "{e}"
+        );
+        let src = format!("{CAMERA}[[material]]\nname = \"a\"\nalbedo = [1, 1, 1]\ntexture = \"/dev/zero\"\n");
+        let (line, col, msg) = error(&src);
+        assert_eq!((line, col), (8, 11));
+        assert_eq!(msg, "/dev/zero: the image is a device, not a regular file: give a file");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_scene_file_that_is_no_utf8_text_is_an_error_at_the_first_bad_byte() {
+        let dir = scratch_dir("utf8");
+        let path = dir.join("scene.toml");
+        std::fs::write(&path, b"[camera]\neye = [0, 1, 5]\n\xff\n").unwrap();
+        match load_scene(&path) {
+            Err(Error::Scene { line, col, msg, .. }) => {
+                assert_eq!((line, col, msg.as_str()), (3, 1, "the scene file is not valid UTF-8 text"))
+            }
+            other => panic!("{other:?}"),
+        }
+        let e = load_scene(Path::new("/dev/zero")).unwrap_err().to_string();
+        assert_eq!(e, "/dev/zero: the scene file is a device, not a regular file: give a file");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// Parses a scene with one `[[mesh]]` (lines 8-10) reading an OBJ file holding

@@ -46,7 +46,9 @@ use std::path::PathBuf;
 
 pub use default_scene::default_scene;
 pub use file::{load_scene, parse_scene};
-pub use shading::{check_workgroup_size, parse_workgroup_size, DEFAULT_WORKGROUP_SIZE, MAX_WORKGROUP_SIZE};
+pub use shading::{
+    check_workgroup_size, parse_workgroup_size, DEFAULT_WORKGROUP_SIZE, MAX_RAY_DEPTH, MAX_WORKGROUP_SIZE,
+};
 
 /// A pinhole camera.
 #[derive(Clone, Debug, PartialEq)]

@@ -204,7 +204,7 @@ impl TextureSet {
             return Ok(i);
         }
         let fail = |msg: String| source.error(file.span(), msg);
-        let bytes = std::fs::read(&path).map_err(|e| fail(format!("cannot read image {}: {e}", path.display())))?;
+        let bytes = source.read(file.span(), file.get_ref(), "image")?;
         let decoded = image::load_from_memory(&bytes)
             .map_err(|e| fail(format!("cannot decode image {}: {e} (PNG and EXR are supported)", path.display())))?;
         let (width, height) = (decoded.width(), decoded.height());
@@ -296,8 +296,8 @@ pub(super) fn render_settings(
         None => defaults.ambient,
     };
     let max_depth = match &render.max_depth {
-        Some(d) if *d.get_ref() > MAX_DEPTH => {
-            return Err(source.error(d.span(), format!("max_depth must be at most {MAX_DEPTH}")));
+        Some(d) if *d.get_ref() > MAX_RAY_DEPTH => {
+            return Err(source.error(d.span(), format!("max_depth must be at most {MAX_RAY_DEPTH}")));
         }
         Some(d) => *d.get_ref(),
         None => defaults.max_depth,
@@ -349,8 +349,9 @@ pub(super) fn render_settings(
     })
 }
 
-/// The deepest recursion a scene may ask for.
-pub const MAX_DEPTH: u32 = 64;
+/// The deepest ray tree a render follows (`max_depth`): in a scene file, on the command
+/// line and in `render::RenderOptions` alike.
+pub const MAX_RAY_DEPTH: u32 = 64;
 
 /// Material names mapped to their index in `Scene::materials`.
 pub(super) struct MaterialNames<'a>(HashMap<&'a str, u32>);

@@ -50,6 +50,17 @@ impl Source<'_> {
     pub(super) fn base_dir(&self) -> &Path {
         self.path.parent().unwrap_or(Path::new(""))
     }
+
+    /// The bytes of the `what` (a mesh file, an image) that `file` names, relative to the
+    /// scene file, read only if it is a regular file (a FIFO would block, `/dev/zero` fill
+    /// memory); failures are errors at the value at `span`.
+    pub(super) fn read(&self, span: Range<usize>, file: &str, what: &str) -> Result<Vec<u8>> {
+        let path = self.base_dir().join(file);
+        crate::files::read_input(&path, what).map_err(|e| match e {
+            Error::Io { error, .. } => self.error(span, format!("cannot read {what} {}: {error}", path.display())),
+            other => self.error(span, other.to_string()),
+        })
+    }
 }
 
 /// A number from the file: an integer or a float, finite and within `f32` range.
