@@ -358,16 +358,7 @@ fn check_scene(scene: &Scene, compiled: &mut HashSet<String>) -> Result<(), Stri
     if scene.implicits.is_empty() {
         return Ok(());
     }
-    let surfaces: Vec<ImplicitSurface> = scene
-        .implicits
-        .iter()
-        .map(|i| ImplicitSurface {
-            expr: i.expr.clone(),
-            lo: i.bounds.0.to_array(),
-            hi: i.bounds.1.to_array(),
-            lipschitz: i.lipschitz,
-        })
-        .collect();
+    let surfaces: Vec<ImplicitSurface> = scene.implicits.iter().map(ImplicitSurface::from).collect();
     // Compiling dominates the cost of a case: once per distinct set of surfaces.
     if !compiled.insert(format!("{surfaces:?}")) {
         return Ok(());

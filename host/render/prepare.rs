@@ -253,16 +253,7 @@ impl SceneData {
             shapes,
             shape_kinds,
             csg_stack: scene.csgs.iter().map(|c| c.root.stack_depth()).max().unwrap_or(0),
-            implicits: scene
-                .implicits
-                .iter()
-                .map(|i| ImplicitSurface {
-                    expr: i.expr.clone(),
-                    lo: i.bounds.0.to_array(),
-                    hi: i.bounds.1.to_array(),
-                    lipschitz: i.lipschitz,
-                })
-                .collect(),
+            implicits: scene.implicits.iter().map(ImplicitSurface::from).collect(),
             materials: scene.materials.iter().map(gpu_material).collect(),
             lights: scene.lights.iter().map(gpu_light).collect(),
             shading: shading_features(scene),

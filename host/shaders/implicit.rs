@@ -18,6 +18,17 @@ pub struct ImplicitSurface {
     pub lipschitz: Option<f32>, // Lipschitz-bounded steps instead of interval subdivision
 }
 
+impl From<&crate::scene::Implicit> for ImplicitSurface {
+    fn from(i: &crate::scene::Implicit) -> Self {
+        ImplicitSurface {
+            expr: i.expr.clone(),
+            lo: i.bounds.0.to_array(),
+            hi: i.bounds.1.to_array(),
+            lipschitz: i.lipschitz,
+        }
+    }
+}
+
 /// Subdivision depth at which a cell is a leaf whatever its width.
 pub const ROOT_MAX_DEPTH: u32 = 24;
 /// Cells an interval search evaluates at most per ray.
