@@ -10,7 +10,8 @@ SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO=sudo; fi
 export DEBIAN_FRONTEND=noninteractive
 
-packages="libvulkan1 vulkan-tools vulkan-validationlayers gcc g++ ca-certificates"
+# procps: `kill`, with which tests/reliability.rs signals a render.
+packages="libvulkan1 vulkan-tools vulkan-validationlayers gcc g++ ca-certificates procps"
 codename=$(. /etc/os-release 2>/dev/null && echo "${VERSION_CODENAME:-}")
 
 if [ "$codename" = bookworm ]; then

@@ -317,14 +317,31 @@ fn unwritable_outputs_are_reported_before_rendering() {
     std::fs::create_dir(&read_only).unwrap();
     std::fs::set_permissions(&read_only, std::fs::Permissions::from_mode(0o555)).unwrap();
     std::fs::create_dir(dir.join("taken.png")).unwrap();
-    // Root writes into any directory of a normal file system; sysfs refuses even root.
-    let denied = if is_root() { PathBuf::from("/sys/raywave-reliability.png") } else { read_only.join("out.png") };
-    let cases: [(PathBuf, &str); 4] = [
-        (denied, "cannot be written: "), // EACCES, or EROFS where /sys is mounted read-only
-        (dir.join("missing/out.png"), "missing/out.png: the directory "),
-        (dir.join("taken.png"), "taken.png: is a directory: give the name of a file to write"),
-        (dir.join("out.jpg"), "unknown image format: the output file must end in .png or .exr"),
-    ];
+    // Root writes into any directory of a normal file system; sysfs and procfs refuse even
+    // root where they are mounted (a bare chroot may have neither: that case is skipped).
+    let refuses = |d: &Path| {
+        let probe = d.join(".raywave-reliability-probe");
+        let made = std::fs::File::create(&probe).is_ok();
+        let _ = std::fs::remove_file(&probe);
+        !made
+    };
+    let denied = if is_root() {
+        ["/sys", "/proc"].iter().map(Path::new).find(|d| refuses(d)).map(|d| d.join("raywave-reliability.png"))
+    } else {
+        Some(read_only.join("out.png"))
+    };
+    if denied.is_none() {
+        eprintln!("skipped the read-only case: as root, with neither /sys nor /proc refusing files");
+    }
+    let cases: Vec<(PathBuf, &str)> = [
+        denied.map(|d| (d, "cannot be written: ")), // EACCES, or EROFS where /sys is mounted read-only
+        Some((dir.join("missing/out.png"), "missing/out.png: the directory ")),
+        Some((dir.join("taken.png"), "taken.png: is a directory: give the name of a file to write")),
+        Some((dir.join("out.jpg"), "unknown image format: the output file must end in .png or .exr")),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
     for (path, needle) in &cases {
         // A render that would take hours: the error must come first.
         let r = run_within(&mut render(path, &["--spp", "100000"]), Duration::from_secs(30));
