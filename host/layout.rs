@@ -124,16 +124,16 @@ pub struct Sphere {
 }
 const _: () = assert!(size_of::<Sphere>() == 32);
 
-/// An infinite plane: points p with dot(normal, p) == offset. repr(C), Pod, 32 bytes.
+/// An infinite plane: the points p with dot(normal, p - point) == 0, the scene's point
+/// and normal as given (the normal only scaled by a power of two, which is exact, so that
+/// its largest component lies in [1, 2)). repr(C), Pod, 32 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Plane {
-    pub normal: [f32; 3], // unit normal
-    pub offset: f32,      // dot(normal, any point of the plane)
+    pub point: [f32; 3],
     pub object: u32,
+    pub normal: [f32; 3], // not unit length
     pub material: u32,
-    pub pad0: u32,
-    pub pad1: u32,
 }
 const _: () = assert!(size_of::<Plane>() == 32);
 
@@ -172,7 +172,7 @@ pub const CSG_DIFFERENCE: u32 = 18;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Shape {
-    pub to_object0: [f32; 4], // row 0 of M^-1: xyz the linear part, w the translation
+    pub to_object0: [f32; 4], // row 0 of M^-1: xyz the linear part, w the low part of M's translation
     pub to_object1: [f32; 4], // row 1
     pub to_object2: [f32; 4], // row 2
     pub kind: u32,            // SHAPE_*
@@ -194,7 +194,7 @@ const _: () = assert!(size_of::<Shape>() == 112);
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct Instance {
-    pub to_object0: [f32; 4], // row 0 of M^-1: xyz the linear part, w the translation
+    pub to_object0: [f32; 4], // row 0 of M^-1: xyz the linear part, w the low part of M's translation
     pub to_object1: [f32; 4], // row 1
     pub to_object2: [f32; 4], // row 2
     pub root: u32,            // child word of the mesh's BLAS root, rebased
@@ -343,7 +343,7 @@ pub fn shared_structs() -> Vec<StructLayout> {
         layout!(CwNode { p, e_imask, child_base, prim_base, child_meta, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z }),
         layout!(Triangle { v0, prim, v1, object, v2, material }),
         layout!(Sphere { center, radius, object, material, pad0, pad1 }),
-        layout!(Plane { normal, offset, object, material, pad0, pad1 }),
+        layout!(Plane { point, object, normal, material }),
         layout!(Material {
             albedo,
             flags,

@@ -95,18 +95,20 @@ pub struct Features {
     pub tri_layout: BvhLayout,       // the triangles' BVH: lib/bvh.wgsl or lib/cwbvh.wgsl
     pub moller_trumbore: bool,       // triangles by Moller-Trumbore instead of the watertight test
     pub spheres: Option<BvhShape>,
-    pub planes: u32,                        // count of infinite planes
-    pub shapes: Option<BvhShape>,           // the BVH over analytic shapes (layout::Shape)
-    pub shape_kinds: u32,                   // bit set of the shape kinds present: 1 << layout::SHAPE_*
-    pub csg_stack: u32,                     // span lists a CSG evaluation holds at once (0 without CSG)
-    pub instances: Option<InstanceShape>,   // instanced meshes (layout::Instance), a two-level BVH
-    pub implicits: Vec<ImplicitSurface>,    // implicit surfaces (layout::SHAPE_IMPLICIT), by their records' param
-    pub lights: u32,                        // count of lights
-    pub ray_origin: RayOrigin,              // how spawned rays leave surfaces (lib/spawn_*.wgsl)
-    pub f64: bool,                          // triangle, sphere and plane tests in f64 (`real` = f64)
-    pub edge_f64: bool, // the device has shaderFloat64: exactly-zero watertight edge functions are redone in f64
+    pub planes: u32,                      // count of infinite planes
+    pub shapes: Option<BvhShape>,         // the BVH over analytic shapes (layout::Shape)
+    pub shape_kinds: u32,                 // bit set of the shape kinds present: 1 << layout::SHAPE_*
+    pub csg_stack: u32,                   // span lists a CSG evaluation holds at once (0 without CSG)
+    pub instances: Option<InstanceShape>, // instanced meshes (layout::Instance), a two-level BVH
+    pub implicits: Vec<ImplicitSurface>,  // implicit surfaces (layout::SHAPE_IMPLICIT), by their records' param
+    pub lights: u32,                      // count of lights
+    pub ray_origin: RayOrigin,            // how spawned rays leave surfaces (lib/spawn_*.wgsl)
+    pub f64: bool,                        // every ray-primitive test but implicit surfaces' in f64 (`real` = f64)
+    // The device has shaderFloat64: `wide` is f64 (the steps of the f32 tests that need more
+    // digits: exactly-zero watertight edge functions, plane tests, sphere hit points).
+    pub device_f64: bool,
     pub splits: Vec<(&'static str, Split)>, // scene arrays split over several bindings (SPLITTABLE)
-    pub workgroup_size: u32, // threads per workgroup (0: scene::DEFAULT_WORKGROUP_SIZE)
+    pub workgroup_size: u32,                // threads per workgroup (0: scene::DEFAULT_WORKGROUP_SIZE)
     pub shading: ShadingFeatures,
 }
 
@@ -406,31 +408,34 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
         .max()
         .unwrap_or(0)
         .max(1);
-    // The f32 watertight test's fallback needs f64 only where the device has it.
-    let edge_fallback = f.edge_f64 && !f.f64 && (f.triangles.is_some() || f.instances.is_some()) && !f.moller_trumbore;
-    if f.f64 || edge_fallback {
+    // `wide`: the arithmetic of the steps that need more digits than f32 gives (the
+    // watertight test's exactly-zero edge functions, plane tests, sphere hit points):
+    // f64 where the device has it (or the f64 mode asks for it), else f32.
+    let wide_f64 = f.device_f64 || f.f64;
+    let edge_fallback = wide_f64 && !f.f64 && (f.triangles.is_some() || f.instances.is_some()) && !f.moller_trumbore;
+    if wide_f64 {
         // A directive: it must come before every declaration.
         let _ = writeln!(header, "enable wgpu_f64;");
     }
     let _ = writeln!(header, "// Generated for this scene by host/shaders.rs.");
     // The arithmetic of the ray-primitive tests (triangle, sphere and plane leaves).
     let _ = writeln!(header, "alias real = {};", if f.f64 { "f64" } else { "f32" });
-    // Its unit roundoff (2^-24 or 2^-53), for gamma(n) bounds in real arithmetic.
-    let _ = writeln!(
-        header,
-        "const REAL_EPSILON: real = {};",
-        if f.f64 { "1.1102230246251565e-16" } else { "5.9604645e-8" }
-    );
+    let _ = writeln!(header, "alias wide = {};", if wide_f64 { "f64" } else { "f32" });
+    // Their unit roundoffs (2^-24 or 2^-53), for gamma(n) bounds in that arithmetic.
+    let epsilon = |f64: bool| if f64 { "1.1102230246251565e-16" } else { "5.9604645e-8" };
+    let _ = writeln!(header, "const REAL_EPSILON: real = {};", epsilon(f.f64));
+    let _ = writeln!(header, "const WIDE_EPSILON: wide = {};", epsilon(wide_f64));
     let _ = writeln!(header, "const EDGE_FALLBACK: bool = {edge_fallback};");
+    // Spheres decide their uncertain rays again in f64 (lib/sphere.wgsl).
+    let _ = writeln!(header, "const SPHERE_WIDE_CHECK: bool = {};", wide_f64 && !f.f64);
     // The watertight test's edge functions U, V, W from the sheared vertices, each product
     // and difference in f64 when the fallback is on (rounded back: the sign survives).
-    let wide = if edge_fallback { "f64" } else { "real" };
     let _ = write!(
         header,
         "fn edge_functions_precise(ax: real, ay: real, bx: real, by: real, cx: real, cy: real) -> vec3<real> {{
-    let u = {wide}(cx) * {wide}(by) - {wide}(cy) * {wide}(bx);
-    let v = {wide}(ax) * {wide}(cy) - {wide}(ay) * {wide}(cx);
-    let w = {wide}(bx) * {wide}(ay) - {wide}(by) * {wide}(ax);
+    let u = wide(cx) * wide(by) - wide(cy) * wide(bx);
+    let v = wide(ax) * wide(cy) - wide(ay) * wide(cx);
+    let w = wide(bx) * wide(ay) - wide(by) * wide(ax);
     return vec3<real>(real(u), real(v), real(w));
 }}
 "
@@ -500,9 +505,9 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
         Stage::Intersect => {
             modules.push(lib("lib/ray.wgsl"));
             let mut closest =
-                String::from("fn trace_closest(ray: Ray) -> Hit {\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
+                String::from("fn trace_closest(world: Ray) -> Hit {\n    let e = ray_scale_exponent(world.dir);\n    let ray = ray_scaled(world, e);\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
             let mut any =
-                String::from("fn trace_any(ray: Ray) -> bool {\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
+                String::from("fn trace_any(world: Ray) -> bool {\n    let ray = ray_scaled(world, ray_scale_exponent(world.dir));\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
             let mut finalize = String::from("    switch hit.object {\n");
             let kinds = [
                 ("tri", "lib/triangle.wgsl", "KIND_TRI", f.triangles.is_some()),
@@ -566,6 +571,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                     .expect("embedded")
                     .replace("tri_leaf", "blas_leaf")
                     .replace("tri_delta_t", "blas_delta_t")
+                    .replace("tri_plane_t", "blas_plane_t")
                     .replace("tri_prims", "blas_prims")
                     .replace("KIND_TRI", "KIND_INST");
                 modules.push((format!("{test}[blas]"), blas_test));
@@ -590,7 +596,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
             }
             finalize.push_str("        default: {}\n    }\n");
             closest.push_str(&finalize);
-            closest.push_str("    return hit;\n}\n");
+            closest.push_str("    hit.t = ldexp(hit.t, -e);\n    return hit;\n}\n");
             any.push_str("    return false;\n}\n");
             header.push_str(&closest);
             header.push_str(&any);
@@ -720,14 +726,27 @@ fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
     let mut csg_finalize = "";
     if csg {
         intersect.push_str(
-            "            case SHAPE_CSG: {\n                c = csg_intersect(o, d, ray.tmin, (*hit).t, bitcast<u32>(s.param));\n            }\n",
+            "            case SHAPE_CSG: {\n                c = csg_intersect(o, d, real(ray.tmin), real((*hit).t), bitcast<u32>(s.param));\n            }\n",
         );
         csg_finalize = "    if s.kind == SHAPE_CSG {\n        csg_finalize(s, ray, hit);\n        return;\n    }\n";
     }
     for k in present {
+        // Implicit surfaces run their root finders in f32, with the ray rounded to it;
+        // every other kind takes the ray in `real`. Blobs' and implicit surfaces' param is
+        // a record index.
+        let ray = if k.kind == crate::layout::SHAPE_IMPLICIT {
+            "vec3<f32>(o), vec3<f32>(d), max(ray.tmin, f32(shape_t_floor(o, d))), (*hit).t"
+        } else {
+            "o, d, max(real(ray.tmin), shape_t_floor(o, d)), real((*hit).t)"
+        };
+        let param = if [crate::layout::SHAPE_BLOB, crate::layout::SHAPE_IMPLICIT].contains(&k.kind) {
+            "s.param"
+        } else {
+            "real(s.param)"
+        };
         let _ = writeln!(
             intersect,
-            "            case {}: {{\n                c = {}_intersect(o, d, max(ray.tmin, shape_t_floor(o, d)), (*hit).t, s.param);\n            }}",
+            "            case {}: {{\n                c = {}_intersect({ray}, {param});\n            }}",
             k.constant, k.prefix
         );
         let _ = writeln!(
@@ -740,13 +759,13 @@ fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
         "fn shape_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {{
     for (var i = first; i < first + count; i += 1u) {{
         let s = shape_prims_at(i);
-        let o = shape_point_to_object(s, ray.origin);
-        let d = shape_dir_to_object(s, ray.dir);
+        let o = shape_point_to_object_real(s, vec3<real>(ray.origin));
+        let d = shape_dir_to_object_real(s, vec3<real>(ray.dir));
         var c = shape_miss();
         switch s.kind {{
 {intersect}            default: {{}}
         }}
-        if c.part != SHAPE_NO_PART && record_hit(hit, c.t, ray.tmin, i, KIND_SHAPE) {{
+        if c.part != SHAPE_NO_PART && record_hit(hit, f32(c.t), ray.tmin, i, KIND_SHAPE) {{
             (*hit).u = f32(c.part);
             if any_hit {{
                 return true;
@@ -759,7 +778,7 @@ fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
 fn shape_finalize(ray: Ray, hit: ptr<function, Hit>) {{
     let s = shape_prims_at((*hit).prim);
 {csg_finalize}    let part = u32((*hit).u);
-    let p = shape_point_to_object(s, ray.origin) + (*hit).t * shape_dir_to_object(s, ray.dir);
+    let p = vec3<f32>(shape_point_to_object_real(s, vec3<real>(ray.origin)) + real((*hit).t) * shape_dir_to_object_real(s, vec3<real>(ray.dir)));
     var surface: ShapeSurface;
     switch s.kind {{
 {surface}        default: {{}}
@@ -779,7 +798,7 @@ fn csg_dispatch(present: &[&ShapeModule], stack: u32) -> String {
     let mut surface = String::new();
     for k in present.iter().filter(|k| ![SHAPE_DISK, SHAPE_BLOB, SHAPE_IMPLICIT].contains(&k.kind)) {
         let call = match k.kind {
-            SHAPE_TORUS => "csg_torus_spans(o, d, node.param, level, code)".to_string(),
+            SHAPE_TORUS => "csg_torus_spans(o, d, real(node.param), level, code)".to_string(),
             SHAPE_SPHERE => "csg_sphere_spans(o, d, level, code)".to_string(),
             _ => format!("csg_{}_spans(o, d, level, code)", k.prefix),
         };
@@ -796,7 +815,7 @@ const CSG_STACK: u32 = {stack}u;
 const CSG_LISTS: u32 = {lists}u;
 const CSG_ENTRIES: u32 = {entries}u;
 
-fn csg_prim_spans(node: Shape, o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {{
+fn csg_prim_spans(node: Shape, o: vec3<real>, d: vec3<real>, level: u32, code: u32) {{
     switch node.kind {{
 {spans}        default: {{}}
     }}
@@ -1077,7 +1096,7 @@ mod tests {
             lights: 3,
             ray_origin: RayOrigin::Epsilon(1e-3),
             f64: true,
-            edge_f64: true,
+            device_f64: true,
             splits: vec![("tri_prims", Split { parts: 3, shift: 4 }), ("texels", Split { parts: 2, shift: 20 })],
             workgroup_size: 128,
             shading: ShadingFeatures {
@@ -1173,7 +1192,7 @@ mod tests {
             all_features(),
             Features { triangles: tri, ..Default::default() },
             Features { triangles: tri, moller_trumbore: true, ..Default::default() },
-            Features { triangles: tri, tri_layout: BvhLayout::Cwbvh, edge_f64: true, ..Default::default() },
+            Features { triangles: tri, tri_layout: BvhLayout::Cwbvh, device_f64: true, ..Default::default() },
             Features { triangles: tri, tri_layout: BvhLayout::Cwbvh, moller_trumbore: true, ..Default::default() },
             Features { tri_layout: BvhLayout::Cwbvh, f64: true, ..all_features() },
             Features {
@@ -1187,7 +1206,7 @@ mod tests {
             Features {
                 triangles: tri,
                 instances: Some(InstanceShape { tlas: BvhShape { root: 0, depth: 5 }, blas_depth: 7 }),
-                edge_f64: true,
+                device_f64: true,
                 ..Default::default()
             },
             Features {
@@ -1339,26 +1358,33 @@ mod tests {
     }
 
     #[test]
-    fn precision_and_the_watertight_edge_fallback_compose_f64_only_where_asked() {
+    fn precision_and_the_wide_arithmetic_compose_f64_only_where_asked() {
         let tri = Some(BvhShape { root: 0, depth: 5 });
         let plain = Features { triangles: tri, ..Default::default() };
         let source = |f: &Features| compose(Stage::Intersect, f).unwrap().source;
-        // A device without shaderFloat64: no f64 anywhere, the fallback off.
+        // A device without shaderFloat64: no f64 anywhere, the fallback off, `wide` is f32.
         let s = source(&plain);
-        assert!(!s.contains("enable wgpu_f64") && !s.contains("f64("), "no f64 without the device feature");
+        assert!(
+            !s.contains("enable wgpu_f64") && !s.contains("f64(") && !s.contains("= f64;"),
+            "no f64 without the device feature"
+        );
         assert!(s.contains("const EDGE_FALLBACK: bool = false;") && s.contains("alias real = f32;"));
-        // With it: the f32 test redoes exactly-zero edge functions in f64.
-        let s = source(&Features { edge_f64: true, ..plain.clone() });
+        assert!(s.contains("alias wide = f32;"));
+        // With it: the f32 test redoes exactly-zero edge functions in f64 (`wide`).
+        let s = source(&Features { device_f64: true, ..plain.clone() });
         assert!(s.starts_with("enable wgpu_f64;") && s.contains("const EDGE_FALLBACK: bool = true;"));
-        assert!(s.contains("let u = f64(cx) * f64(by) - f64(cy) * f64(bx);") && s.contains("alias real = f32;"));
+        assert!(s.contains("let u = wide(cx) * wide(by) - wide(cy) * wide(bx);") && s.contains("alias real = f32;"));
+        assert!(s.contains("alias wide = f64;"));
         // Moller-Trumbore has no edge functions; the f64 mode needs no fallback.
-        let s = source(&Features { edge_f64: true, moller_trumbore: true, ..plain.clone() });
-        assert!(!s.contains("enable wgpu_f64") && s.contains("const EDGE_FALLBACK: bool = false;"));
-        let s = source(&Features { edge_f64: true, f64: true, ..plain.clone() });
+        let s = source(&Features { device_f64: true, moller_trumbore: true, ..plain.clone() });
+        assert!(s.contains("const EDGE_FALLBACK: bool = false;") && s.contains("alias wide = f64;"));
+        let s = source(&Features { device_f64: true, f64: true, ..plain.clone() });
         assert!(s.contains("alias real = f64;") && s.contains("const EDGE_FALLBACK: bool = false;"));
-        // Scenes without triangles do not pay for it.
-        let spheres = Features { spheres: tri, edge_f64: true, ..Default::default() };
-        assert!(!source(&spheres).contains("enable wgpu_f64"));
+        // Planes and spheres use `wide` where the device has f64.
+        let spheres = Features { spheres: tri, planes: 1, device_f64: true, ..Default::default() };
+        let s = source(&spheres);
+        assert!(s.contains("alias wide = f64;") && s.contains("vec3<wide>(p.point) - o"));
+        compile(&compose(Stage::Intersect, &spheres).unwrap()).unwrap();
     }
 
     #[test]

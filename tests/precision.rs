@@ -1,6 +1,7 @@
-//! The f64 precision mode: the ray-primitive tests (spheres, planes, triangles) run in
-//! f64, so the t they report is the exact root rounded once to f32. Checked against an
-//! f64 host reference on the same f32 inputs, beside the f32 mode's error.
+//! The f64 precision mode: the ray-primitive tests (spheres, planes, triangles, analytic
+//! shapes, CSG and blobs) run in f64, so the t they report is the exact root rounded once
+//! to f32. Checked against an f64 host reference on the same f32 inputs, beside the f32
+//! mode's error.
 
 mod common;
 
@@ -108,18 +109,151 @@ fn f64_planes_and_triangles_round_t_once() {
     }
 }
 
+/// The first root beyond 0 of the quadratic a t^2 + 2 b t + c, in f64.
+fn first_root(a: f64, b: f64, c: f64) -> Option<f64> {
+    let disc = b * b - a * c;
+    if disc < 0.0 || a == 0.0 {
+        return None;
+    }
+    let q = -(b + b.signum() * disc.sqrt());
+    let (t0, t1) = (q / a, c / q);
+    [t0.min(t1), t0.max(t1)].into_iter().find(|&t| t > 0.0)
+}
+
+/// The exact first hit beyond 0 of the object-space ray (o, d) with a canonical shape.
+fn shape_reference(kind: ShapeKind, o: DVec3, d: DVec3) -> Option<f64> {
+    let cap = |y: f64, r: f64| {
+        let t = (y - o.y) / d.y;
+        let p = o + t * d;
+        (t > 0.0 && p.x * p.x + p.z * p.z <= r * r).then_some(t)
+    };
+    let nearest = |ts: &[Option<f64>]| ts.iter().flatten().copied().reduce(f64::min);
+    match kind {
+        ShapeKind::Sphere => first_root(d.dot(d), o.dot(d), o.dot(o) - 1.0),
+        ShapeKind::Disk => cap(0.0, 1.0),
+        ShapeKind::Box => {
+            let (t0, t1) = ((-DVec3::ONE - o) / d, (DVec3::ONE - o) / d);
+            let (near, far) = (t0.min(t1).max_element(), t0.max(t1).min_element());
+            (near <= far && far > 0.0).then_some(if near > 0.0 { near } else { far })
+        }
+        ShapeKind::Cylinder => {
+            let (a, b, c) = (d.x * d.x + d.z * d.z, o.x * d.x + o.z * d.z, o.x * o.x + o.z * o.z - 1.0);
+            let body = first_root(a, b, c).filter(|&t| (o.y + t * d.y).abs() <= 1.0);
+            nearest(&[body, cap(1.0, 1.0), cap(-1.0, 1.0)])
+        }
+        ShapeKind::Cone => {
+            // x^2 + z^2 = ((1 - y) / 2)^2, -1 <= y <= 1.
+            let h = 1.0 - o.y;
+            let a = d.x * d.x + d.z * d.z - 0.25 * d.y * d.y;
+            let b = o.x * d.x + o.z * d.z + 0.25 * h * d.y;
+            let c = o.x * o.x + o.z * o.z - 0.25 * h * h;
+            let disc = b * b - a * c;
+            let body = (disc >= 0.0)
+                .then(|| [(-b - disc.sqrt()) / a, (-b + disc.sqrt()) / a])
+                .into_iter()
+                .flatten()
+                .filter(|&t| t > 0.0 && (o.y + t * d.y).abs() <= 1.0)
+                .reduce(f64::min);
+            nearest(&[body, cap(-1.0, 1.0)])
+        }
+        ShapeKind::Torus { major_radius, minor_radius } => {
+            common::torus_line_roots(o, d, major_radius as f64, minor_radius as f64).into_iter().find(|&t| t > 0.0)
+        }
+    }
+}
+
 #[test]
-fn f64_mode_refuses_shapes_it_does_not_cover() {
+fn f64_mode_covers_every_shape_kind() {
+    // Each analytic kind, CSG and a blob under a transform that f32 holds exactly (a
+    // quarter turn, a scale by 2 and a translation 1000 away), so that the object-space
+    // ray is exact and the reference is the exact root. f64 must give it rounded once.
+    use glam::{DAffine3, DQuat};
+    use raywave::scene::{Ball, Blob, CsgNode, CsgOp, Shape};
+    let m = DAffine3::from_scale_rotation_translation(
+        DVec3::splat(2.0),
+        DQuat::from_rotation_y(std::f64::consts::FRAC_PI_2),
+        DVec3::new(1000.0, -250.0, 500.0),
+    );
+    let center = m.translation;
+    let kinds = [
+        ShapeKind::Sphere,
+        ShapeKind::Disk,
+        ShapeKind::Box,
+        ShapeKind::Cylinder,
+        ShapeKind::Cone,
+        ShapeKind::Torus { major_radius: 1.0, minor_radius: 0.25 },
+    ];
+    // Rays from around the shape at points of it (for the torus, of its tube).
+    let rays_at = |seed: u64, torus: bool| -> Vec<Ray> {
+        let mut rng = Rng(seed);
+        (0..2_000)
+            .map(|_| {
+                let o = center + rng.in_ball(8.0);
+                let angle = rng.next() * std::f64::consts::TAU;
+                let target = match torus {
+                    true => DVec3::new(angle.cos(), 0.0, angle.sin()) + rng.in_ball(0.2),
+                    false => rng.in_ball(0.8),
+                };
+                to_ray(o, m.transform_point3(target) - o)
+            })
+            .collect()
+    };
+    let rays = rays_at(57, false);
+    let to_object = m.inverse();
+    let object_ray = |o: DVec3, d: DVec3| (to_object.transform_point3(o), to_object.transform_vector3(d));
+    for kind in kinds {
+        let mut scene = empty_scene();
+        scene.shapes.push(Shape { kind, transform: m, material: 0 });
+        let rays = rays_at(58, matches!(kind, ShapeKind::Torus { .. }));
+        let [f32_err, f64_err] = t_errors(&scene, &rays, |o, d| {
+            let (o, d) = object_ray(o, d);
+            shape_reference(kind, o, d)
+        });
+        eprintln!("{kind:?}: largest t error {f32_err:.1} ulp in f32, {f64_err:.2} ulp in f64");
+        assert!(f64_err <= 1.0, "{kind:?}: f64 t within one ulp of the exact root ({f64_err})");
+        assert!(f64_err <= f32_err.max(1.0), "{kind:?}: f64 no worse than f32");
+    }
+    // CSG: a box minus a sphere reaching past its faces (the first boundary of the
+    // difference: the box's entry unless it lies inside the sphere, else the sphere's exit).
     let mut scene = empty_scene();
-    scene.shapes.push(raywave::scene::Shape {
-        kind: ShapeKind::Disk,
-        transform: glam::DAffine3::IDENTITY,
+    let sphere = CsgNode::Shape { kind: ShapeKind::Sphere, transform: m * DAffine3::from_scale(DVec3::splat(1.25)) };
+    let boxed = CsgNode::Shape { kind: ShapeKind::Box, transform: m };
+    scene.csgs.push(raywave::scene::Csg {
+        root: CsgNode::Op { op: CsgOp::Difference, left: Box::new(boxed), right: Box::new(sphere) },
         material: 0,
     });
-    scene.settings.precision = Precision::F64;
-    let ctx = common::context();
-    let e = Tracer::new(&ctx, &scene, BvhPreset::default()).err().expect("an error").to_string();
-    assert!(e.contains("precision f64 covers triangles") && e.contains("f32 only"), "{e}");
+    let [f32_err, f64_err] = t_errors(&scene, &rays, |o, d| {
+        let (o, d) = object_ray(o, d);
+        let r = 1.25f64;
+        let (t0, t1) = ((-DVec3::ONE - o) / d, (DVec3::ONE - o) / d);
+        let (near, far) = (t0.min(t1).max_element(), t0.max(t1).min_element());
+        if !(near <= far && near > 0.0) {
+            return None;
+        }
+        let in_sphere = |t: f64| (o + t * d).length() < r;
+        if !in_sphere(near) {
+            return Some(near);
+        }
+        // Leaving the sphere inside the box.
+        let (a, b, c) = (d.dot(d), o.dot(d), o.dot(o) - r * r);
+        let exit = (-b + (b * b - a * c).sqrt()) / a;
+        (exit < far).then_some(exit)
+    });
+    eprintln!("CSG: largest t error {f32_err:.1} ulp in f32, {f64_err:.2} ulp in f64");
+    assert!(f64_err <= 1.0, "CSG: f64 t within one ulp ({f64_err})");
+    // A blob of one ball: the field w (1 - r^2 / R^2)^3 meets T on the sphere of radius
+    // R sqrt(1 - (T / w)^(1/3)).
+    let mut scene = empty_scene();
+    let (radius, weight, threshold) = (1.5f32, 1.0f32, 0.125f32);
+    let ball = Ball { center: Vec3::ZERO, radius, weight };
+    scene.blobs.push(Blob { balls: vec![ball], threshold, transform: m, material: 0 });
+    let surface = radius as f64 * (1.0 - (threshold as f64 / weight as f64).cbrt()).sqrt();
+    let [f32_err, f64_err] = t_errors(&scene, &rays, |o, d| {
+        let (o, d) = object_ray(o, d);
+        first_root(d.dot(d), o.dot(d), o.dot(o) - surface * surface)
+    });
+    eprintln!("blob: largest t error {f32_err:.1} ulp in f32, {f64_err:.2} ulp in f64");
+    assert!(f64_err <= 1.0, "blob: f64 t within one ulp ({f64_err})");
 }
 
 #[test]

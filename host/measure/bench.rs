@@ -7,7 +7,7 @@
 use crate::bvh::{self, BvhPreset};
 use crate::gpu::Context;
 use crate::layout::{Ray, NO_HIT};
-use crate::scene::{BvhLayout, Scene};
+use crate::scene::{BvhLayout, Precision, Scene};
 use crate::Tracer;
 use anyhow::{bail, ensure, Context as _, Result};
 use glam::Vec3;
@@ -64,6 +64,10 @@ struct ShapesArgs {
     /// Timed repetitions of each (shape, ray set).
     #[arg(long, default_value_t = 5)]
     reps: usize,
+    /// Arithmetic of the ray-primitive tests, comma-separated (f32, f64): one row each,
+    /// their repetitions alternating, with the time against the first.
+    #[arg(long, value_name = "P,...", value_delimiter = ',', default_values_t = [Precision::F32])]
+    precision: Vec<Precision>,
     #[command(flatten)]
     gpu: DeviceArgs,
 }
@@ -226,22 +230,45 @@ fn shapes(args: &ShapesArgs) -> Result<()> {
     scenes.extend(composite_shapes(turn));
     let mut rows = Vec::new();
     for (name, scene) in scenes {
-        let tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
+        let tracers = args
+            .precision
+            .iter()
+            .map(|&precision| {
+                let mut scene = scene.clone();
+                scene.settings.precision = precision;
+                Tracer::new(&ctx, &scene, args.gpu.bvh)
+            })
+            .collect::<std::result::Result<Vec<_>, _>>()?;
+        let tracers: Vec<&Tracer> = tracers.iter().collect();
         for set in [RaySet::Coherent, RaySet::Incoherent] {
             let rays = make_rays(set, side, 1);
-            let t = measure(&tracer, &rays, args.reps)?;
-            rows.push(vec![
-                name.to_string(),
-                set.name().to_string(),
-                format!("{:.3}", t.hit_count() as f64 / t.rays as f64),
-                format!("{:.2}", t.mrays(median(&t.device))),
-                format!("{:.2}", t.mrays(min(&t.device))),
-                format!("{:.1}", t.first_dispatch * 1e3),
-            ]);
+            let runs = measure_alternating(&tracers, &rays, args.reps)?;
+            let base = median(&runs[0].device);
+            for (precision, t) in args.precision.iter().zip(&runs) {
+                rows.push(vec![
+                    name.to_string(),
+                    set.name().to_string(),
+                    precision.to_string(),
+                    format!("{:.3}", t.hit_count() as f64 / t.rays as f64),
+                    format!("{:.2}", t.mrays(median(&t.device))),
+                    format!("{:.2}", t.mrays(min(&t.device))),
+                    format!("{:.2}", median(&t.device) / base),
+                    format!("{:.1}", t.first_dispatch * 1e3),
+                ]);
+            }
         }
     }
     print_table(
-        &["shape", "rays", "hit fraction", "device Mrays/s median", "at the fastest rep", "first dispatch ms"],
+        &[
+            "shape",
+            "rays",
+            "precision",
+            "hit fraction",
+            "device Mrays/s median",
+            "at the fastest rep",
+            "time / first precision's",
+            "first dispatch ms",
+        ],
         &rows,
     );
     Ok(())

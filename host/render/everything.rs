@@ -41,10 +41,11 @@ fn unreachable_bvh() -> FlatBvh {
     }
 }
 
-/// The row form of "translate by -FAR" (world to object) and of its inverse (object to
+/// The row form of "translate by -FAR" (world to object: the linear part, and 0 as the low
+/// part of the translation, which FAR's f32 holds exactly) and of its inverse (object to
 /// world): a shape or instance sitting at FAR.
 fn at_far() -> [[f32; 4]; 3] {
-    [[1.0, 0.0, 0.0, -FAR[0]], [0.0, 1.0, 0.0, -FAR[1]], [0.0, 0.0, 1.0, -FAR[2]]]
+    [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]
 }
 
 fn from_far() -> [[f32; 4]; 3] {

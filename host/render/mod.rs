@@ -69,11 +69,6 @@ impl GpuScene {
                 let msg = format!("precision f64 needs shaderFloat64, which device \"{}\" lacks", ctx.info().name);
                 return Err(crate::error::Error::Unsupported(msg));
             }
-            if data.shapes.is_some() {
-                let msg = "precision f64 covers triangles, meshes, instances, spheres and planes; this scene also \
-                           has analytic shapes, CSG, blobs or implicit surfaces, whose tests are f32 only";
-                return Err(crate::error::Error::Unsupported(msg.to_string()));
-            }
         }
         let mut up = Uploader { ctx, arrays: Vec::new(), splits: Vec::new() };
         // A BVH whose root is a leaf has no nodes; kernels never read the buffer then (it
@@ -109,7 +104,7 @@ impl GpuScene {
             up.add("tri_uvs", &data.tri_uvs)?;
             up.add("object_uv_base", &data.object_uv_base)?;
         }
-        let features = Features { edge_f64: ctx.info().shader_float64, splits: up.splits, ..data.features() };
+        let features = Features { device_f64: ctx.info().shader_float64, splits: up.splits, ..data.features() };
         Ok(GpuScene { features, arrays: up.arrays })
     }
 

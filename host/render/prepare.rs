@@ -67,7 +67,6 @@ fn rebase(word: u32, nodes: u32, prims: u32) -> u32 {
     (word & !(layout::MAX_LEAF_FIRST - 1)) | first
 }
 
-/// The rows of the world-to-object map M^-1 (computed in f64) for the GPU.
 /// A shape record placed by m (object to world): the rows of M^-1 and of M.
 fn placed_shape(m: &DAffine3, kind: u32, object: u32, material: u32, param: f32) -> layout::Shape {
     let [to_object0, to_object1, to_object2] = to_object_rows(m);
@@ -75,8 +74,28 @@ fn placed_shape(m: &DAffine3, kind: u32, object: u32, material: u32, param: f32)
     layout::Shape { to_object0, to_object1, to_object2, to_world0, to_world1, to_world2, kind, object, material, param }
 }
 
+/// v scaled by the power of two that puts its largest component in [1, 2): exact, so the
+/// direction is the one given, and no product of its components overflows or underflows.
+fn power_of_two_scaled(v: Vec3) -> Vec3 {
+    let m = v.abs().max_element();
+    if m == 0.0 || !m.is_normal() {
+        return v;
+    }
+    let e = ((m.to_bits() >> 23) & 0xff) as i32 - 127;
+    (v.as_dvec3() * 2f64.powi(-e)).as_vec3()
+}
+
+/// The rows of M^-1 for the GPU: xyz its linear part L^-1, w the low part T - f32(T) of
+/// M's translation T (whose f32 part is M's rows' w): a world point p goes to object space
+/// as L^-1 ((p - T_hi) - T_lo), relative to the shape's origin first (lib/ray.wgsl's
+/// affine_point_to_object), so the translation is kept to about 48 bits.
 fn to_object_rows(m: &DAffine3) -> [[f32; 4]; 3] {
-    to_world_rows(&m.inverse())
+    let inverse = m.matrix3.inverse();
+    let row = |r: usize| {
+        let t = m.translation[r];
+        [inverse.x_axis[r] as f32, inverse.y_axis[r] as f32, inverse.z_axis[r] as f32, (t - t as f32 as f64) as f32]
+    };
+    [row(0), row(1), row(2)]
 }
 
 /// The rows (xyz the linear part, w the translation) of the affine map m, for the GPU.
@@ -232,15 +251,11 @@ impl SceneData {
             .planes
             .iter()
             .enumerate()
-            .map(|(i, p)| {
-                let n = p.normal.normalize();
-                layout::Plane {
-                    normal: arr(n),
-                    offset: n.dot(p.point),
-                    object: scene.object_id(ObjectRef::Plane(i)),
-                    material: p.material,
-                    ..Default::default()
-                }
+            .map(|(i, p)| layout::Plane {
+                point: arr(p.point),
+                object: scene.object_id(ObjectRef::Plane(i)),
+                normal: arr(power_of_two_scaled(p.normal)),
+                material: p.material,
             })
             .collect();
         let (shapes, shape_kinds) = shape_data(scene, preset);
@@ -306,7 +321,7 @@ impl SceneData {
             lights: self.lights.len() as u32,
             ray_origin: self.ray_origin,
             f64: self.precision == crate::scene::Precision::F64,
-            edge_f64: false,    // a property of the device: GpuScene::upload sets it
+            device_f64: false,  // a property of the device: GpuScene::upload sets it
             splits: Vec::new(), // a property of the device too
             workgroup_size: self.workgroup_size,
             shading: self.shading.clone(),

@@ -14,39 +14,40 @@
 // is -grad F, analytic; (u, v) the normal's longitude and colatitude.
 
 const BLOB_MIN_STEP: f32 = 1e-5;
-// 2^-22: two units in the last place relative to a value.
-const T_ULP2: f32 = 2.384185791e-7;
 const BLOB_MAX_STEPS: u32 = 4096u;
 
-fn blob_field(header: u32, p: vec3<f32>) -> f32 {
+// The field and the march are in the tests' `real` arithmetic (f64 in the f64 mode).
+fn blob_field(header: u32, p: vec3<real>) -> real {
     let n = shape_prims_at(header).object;
-    var f = 0.0;
+    var f = real(0.0);
     for (var i = 1u; i <= n; i += 1u) {
         let b = shape_prims_at(header + i);
-        let q = p - b.to_object0.xyz;
-        let x = 1.0 - dot(q, q) / (b.to_object0.w * b.to_object0.w);
+        let q = p - vec3<real>(b.to_object0.xyz);
+        let radius = real(b.to_object0.w);
+        let x = 1.0 - dot(q, q) / (radius * radius);
         if x > 0.0 {
-            f += b.to_object1.x * x * x * x;
+            f += real(b.to_object1.x) * x * x * x;
         }
     }
     return f;
 }
 
-fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+fn blob_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: f32) -> ShapeHit {
     let header = bitcast<u32>(param);
     let h = shape_prims_at(header);
-    let threshold = h.param;
-    let rate = h.to_object0.x * length(d);
+    let threshold = real(h.param);
+    let rate = real(h.to_object0.x) * length(d);
     // The ray's stretch through the union of the spheres of influence.
     var lo = tmax;
     var hi = tmin;
     let a = dot(d, d);
     for (var i = 1u; i <= h.object; i += 1u) {
         let b = shape_prims_at(header + i);
-        let oc = o - b.to_object0.xyz;
+        let oc = o - vec3<real>(b.to_object0.xyz);
+        let radius = real(b.to_object0.w);
         let bb = dot(oc, d);
         let l = oc - (bb / a) * d;
-        let disc = a * (b.to_object0.w * b.to_object0.w - dot(l, l));
+        let disc = a * (radius * radius - dot(l, l));
         if disc >= 0.0 {
             let root = sqrt(disc);
             let t0 = (-bb - root) / a;
@@ -60,7 +61,9 @@ fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
     if !(lo < hi) || !(rate > 0.0) {
         return shape_miss();
     }
-    let min_step = BLOB_MIN_STEP * (hi - lo);
+    let min_step = real(BLOB_MIN_STEP) * (hi - lo);
+    // Two units in the last place relative to a value: 2^-22 in f32, 2^-51 in f64.
+    let ulp2 = 4.0 * REAL_EPSILON;
     var t = lo;
     var g = blob_field(header, o + t * d) - threshold;
     let start_inside = g > 0.0;
@@ -69,14 +72,14 @@ fn blob_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
             return shape_miss();
         }
         // At least two units in the last place of t: seen from far away, min_step can be
-        // below f32's resolution of t, and a step that rounds to nothing stalls the march.
-        let next = min(t + max(max(abs(g) / rate, min_step), abs(t) * T_ULP2), hi);
+        // below the resolution of t, and a step that rounds to nothing stalls the march.
+        let next = min(t + max(max(abs(g) / rate, min_step), abs(t) * ulp2), hi);
         let gn = blob_field(header, o + next * d) - threshold;
         if (gn > 0.0) != start_inside {
-            // Bisect [t, next] down to f32's resolution.
+            // Bisect [t, next] down to the arithmetic's resolution.
             var l = t;
             var r = next;
-            for (var j = 0u; j < 40u; j += 1u) {
+            for (var j = 0u; j < 64u; j += 1u) {
                 let m = 0.5 * (l + r);
                 if m <= l || m >= r {
                     break;

@@ -7,13 +7,13 @@
 // Parts: the face hit, 2 * axis + (0 for the +face, 1 for the -face).
 // (u, v): the face's other two coordinates in axis order, mapped from [-1, 1] to [0, 1].
 
-fn box_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+fn box_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: real) -> ShapeHit {
     let inv = 1.0 / d;
-    let ta = (vec3<f32>(-1.0) - o) * inv;
-    let tb = (vec3<f32>(1.0) - o) * inv;
+    let ta = (vec3<real>(-1.0) - o) * inv;
+    let tb = (vec3<real>(1.0) - o) * inv;
     let big = abs(inv); // +inf exactly on the parallel axes
-    let parallel = big > vec3<f32>(3.0e38);
-    let inside = abs(o) <= vec3<f32>(1.0);
+    let parallel = big > vec3<real>(3.0e38);
+    let inside = abs(o) <= vec3<real>(1.0);
     let lo = select(min(ta, tb), select(big, -big, inside), parallel);
     let hi = select(max(ta, tb), select(-big, big, inside), parallel);
     // Entry: the largest lo, and its axis (the first on ties).

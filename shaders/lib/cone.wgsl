@@ -7,7 +7,7 @@
 // Parts: 0 body, 1 cap. (u, v): azimuth in [0, 1], and (y + 1) / 2 on the body or the
 // distance from the axis on the cap. The apex normal (f's gradient vanishes) is +y.
 
-fn cone_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+fn cone_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: real) -> ShapeHit {
     var best = shape_miss();
     let ts = -dot(o, d) / dot(d, d);
     let p = o + ts * d;
@@ -18,7 +18,7 @@ fn cone_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
     let disc = b * b - a * c;
     if disc >= 0.0 {
         let root = sqrt(disc);
-        let q = -(b + select(-1.0, 1.0, b >= 0.0) * root);
+        let q = -(b + select(real(-1.0), real(1.0), b >= 0.0) * root);
         let s0 = q / a;
         let s1 = select(c / q, s0, q == 0.0);
         // The roots' rounding, which grows as they close up (near the apex, or grazing):
@@ -26,13 +26,13 @@ fn cone_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) 
         // uncertain by |s| times q's relative error, on top of ts's. A root nearer than
         // that may lie behind the origin (a ray spawned off the body), and is not taken
         // (the role of pbrt-v4's interval roots, 6.8.4).
-        let dq = gamma(3.0) * (b * b + abs(a * c)) / (2.0 * max(root, 1e-30)) + gamma(4.0) * (abs(b) + root);
-        let rel = dq / max(abs(q), 1e-30) + gamma(4.0);
+        let dq = real_gamma(3.0) * (b * b + abs(a * c)) / (2.0 * max(root, 1e-30)) + real_gamma(4.0) * (abs(b) + root);
+        let rel = dq / max(abs(q), 1e-30) + real_gamma(4.0);
         if abs(p.y + s0 * d.y) <= 1.0 {
-            best = shape_nearer(best, ts + s0, 0u, max(tmin, abs(s0) * rel + gamma(2.0) * abs(ts)), tmax);
+            best = shape_nearer(best, ts + s0, 0u, max(tmin, abs(s0) * rel + real_gamma(2.0) * abs(ts)), tmax);
         }
         if abs(p.y + s1 * d.y) <= 1.0 {
-            best = shape_nearer(best, ts + s1, 0u, max(tmin, abs(s1) * rel + gamma(2.0) * abs(ts)), tmax);
+            best = shape_nearer(best, ts + s1, 0u, max(tmin, abs(s1) * rel + real_gamma(2.0) * abs(ts)), tmax);
         }
     }
     let t = (-1.0 - o.y) / d.y;

@@ -13,12 +13,12 @@
 const CSG_WIDTH: u32 = 2u * CSG_MAX_SPANS; // boundaries per list
 const CSG_FLIP: u32 = 1u;
 
-var<private> csg_t: array<f32, CSG_ENTRIES>; // (CSG_STACK + 1) lists: the last is scratch
+var<private> csg_t: array<real, CSG_ENTRIES>; // (CSG_STACK + 1) lists: the last is scratch
 var<private> csg_s: array<u32, CSG_ENTRIES>;
 var<private> csg_n: array<u32, CSG_LISTS>; // boundaries in each list
 
 // Appends the span [t0, t1] (skipped when empty or NaN) to list `level`.
-fn csg_push(level: u32, t0: f32, s0: u32, t1: f32, s1: u32) {
+fn csg_push(level: u32, t0: real, s0: u32, t1: real, s1: u32) {
     let n = csg_n[level];
     if !(t0 <= t1) || n + 2u > CSG_WIDTH {
         return;
@@ -32,7 +32,7 @@ fn csg_push(level: u32, t0: f32, s0: u32, t1: f32, s1: u32) {
 }
 
 // The unit sphere's span: the quadratic's two roots, as unit_sphere_intersect.
-fn csg_sphere_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
+fn csg_sphere_spans(o: vec3<real>, d: vec3<real>, level: u32, code: u32) {
     let a = dot(d, d);
     let b = dot(o, d);
     let c = dot(o, o) - 1.0;
@@ -47,19 +47,19 @@ fn csg_sphere_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
 
 // The slab interval of one axis of [-1, 1] (lo, hi) and the ray's sense along it; an
 // axis the ray is parallel to is (-inf, inf) or empty.
-fn csg_slab(o: f32, d: f32) -> vec2<f32> {
+fn csg_slab(o: real, d: real) -> vec2<real> {
     if d == 0.0 {
-        return select(vec2<f32>(1.0, -1.0), vec2<f32>(-3.0e38, 3.0e38), abs(o) <= 1.0);
+        return select(vec2<real>(1.0, -1.0), vec2<real>(-3.0e38, 3.0e38), abs(o) <= 1.0);
     }
     let ta = (-1.0 - o) / d;
     let tb = (1.0 - o) / d;
-    return vec2<f32>(min(ta, tb), max(ta, tb));
+    return vec2<real>(min(ta, tb), max(ta, tb));
 }
 
 // The box [-1, 1]^3: parts 2 * axis + (0 for the +face, 1 for the -face), as box.wgsl.
-fn csg_box_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
-    var near = -3.0e38;
-    var far = 3.0e38;
+fn csg_box_spans(o: vec3<real>, d: vec3<real>, level: u32, code: u32) {
+    var near = real(-3.0e38);
+    var far = real(3.0e38);
     var near_part = 0u;
     var far_part = 0u;
     for (var k = 0u; k < 3u; k += 1u) {
@@ -78,9 +78,9 @@ fn csg_box_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
 
 // The capped cylinder: the body's interval (x^2 + z^2 <= 1) cut by the slab |y| <= 1.
 // Parts: 0 body, 1 top cap, 2 bottom cap, as cylinder.wgsl.
-fn csg_cylinder_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
-    var b0 = -3.0e38;
-    var b1 = 3.0e38;
+fn csg_cylinder_spans(o: vec3<real>, d: vec3<real>, level: u32, code: u32) {
+    var b0 = real(-3.0e38);
+    var b1 = real(3.0e38);
     let a = d.x * d.x + d.z * d.z;
     if a > 0.0 {
         let b = o.x * d.x + o.z * d.z;
@@ -110,15 +110,15 @@ fn csg_cylinder_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
 // cone's inside along the line is [s0, s1] (a > 0), or (-inf, s0] and [s1, inf) (a < 0),
 // or a half line (a = 0); each piece is cut by the slab and the non-empty one kept.
 // Parts: 0 body, 1 cap (y = -1).
-fn csg_cone_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
+fn csg_cone_spans(o: vec3<real>, d: vec3<real>, level: u32, code: u32) {
     let ts = -dot(o, d) / dot(d, d);
     let p = o + ts * d;
     let h = 1.0 - p.y;
     let a = d.x * d.x + d.z * d.z - 0.25 * d.y * d.y;
     let b = p.x * d.x + p.z * d.z + 0.25 * h * d.y;
     let c = p.x * p.x + p.z * p.z - 0.25 * h * h;
-    var lo = array<f32, 2>(3.0e38, 3.0e38);
-    var hi = array<f32, 2>(-3.0e38, -3.0e38);
+    var lo = array<real, 2>(3.0e38, 3.0e38);
+    var hi = array<real, 2>(-3.0e38, -3.0e38);
     let disc = b * b - a * c;
     if a == 0.0 {
         // 2 b s + c <= 0
@@ -150,8 +150,8 @@ fn csg_cone_spans(o: vec3<f32>, d: vec3<f32>, level: u32, code: u32) {
         hi[0] = 3.0e38;
     }
     let y = csg_slab(o.y, d.y);
-    var best0 = 3.0e38;
-    var best1 = -3.0e38;
+    var best0 = real(3.0e38);
+    var best1 = real(-3.0e38);
     var part0 = 0u;
     var part1 = 0u;
     for (var k = 0u; k < 2u; k += 1u) {
@@ -192,7 +192,7 @@ fn csg_combine(la: u32, op: u32) {
         if i < na && j < nb {
             from_a = csg_t[base_a + i] <= csg_t[base_b + j];
         }
-        var t: f32;
+        var t: real;
         var s: u32;
         if from_a {
             t = csg_t[base_a + i];
@@ -230,7 +230,7 @@ fn csg_combine(la: u32, op: u32) {
 
 // The closest boundary of the CSG tree at shape_prims[header] in (tmin, tmax), its
 // surface code as the part. (o, d): the world ray (a CSG leaf's transform is identity).
-fn csg_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, header: u32) -> ShapeHit {
+fn csg_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, header: u32) -> ShapeHit {
     let count = shape_prims_at(header).object;
     var top = 0u;
     for (var k = 0u; k < count; k += 1u) {
@@ -240,7 +240,7 @@ fn csg_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, header: u32) 
             csg_combine(top - 1u, node.kind);
         } else {
             csg_n[top] = 0u;
-            csg_prim_spans(node, shape_point_to_object(node, o), shape_dir_to_object(node, d), top, k * 16u);
+            csg_prim_spans(node, shape_point_to_object_real(node, o), shape_dir_to_object_real(node, d), top, k * 16u);
             top += 1u;
         }
     }
@@ -261,7 +261,7 @@ fn csg_finalize(s: Shape, ray: Ray, hit: ptr<function, Hit>) {
     let code = u32((*hit).u);
     var node = shape_prims_at(bitcast<u32>(s.param) + 1u + code / 16u);
     let part = (code / 2u) % 8u;
-    let p = shape_point_to_object(node, ray.origin) + (*hit).t * shape_dir_to_object(node, ray.dir);
+    let p = vec3<f32>(shape_point_to_object_real(node, vec3<real>(ray.origin)) + real((*hit).t) * shape_dir_to_object_real(node, vec3<real>(ray.dir)));
     var surface = csg_prim_surface(node, p, part);
     if (code & CSG_FLIP) != 0u {
         surface.normal = -surface.normal;

@@ -3,7 +3,7 @@
 // same way, taken in pairs: at most 2 spans, each of part 0. An odd count (a grazing
 // double root split by rounding) drops the last root.
 
-fn csg_torus_spans(o: vec3<f32>, d: vec3<f32>, rho: f32, level: u32, code: u32) {
+fn csg_torus_spans(o: vec3<real>, d: vec3<real>, rho: real, level: u32, code: u32) {
     let dl = length(d);
     let dn = d / dl;
     let ts = -dot(o, dn) / dl;
@@ -18,7 +18,7 @@ fn csg_torus_spans(o: vec3<f32>, d: vec3<f32>, rho: f32, level: u32, code: u32) 
     let hi = h;
     let quartic = torus_quartic(p, dn, g, rho);
     let split = torus_monotone_splits(quartic, lo, hi);
-    var roots = array<f32, 4>(0.0, 0.0, 0.0, 0.0);
+    var roots = array<real, 4>(0.0, 0.0, 0.0, 0.0);
     var n = 0u;
     for (var i = 0u; i < 4u; i += 1u) {
         let root = torus_monotone_root(quartic, true, split[i], split[i + 1u]);

@@ -5,7 +5,7 @@
 // 2 bottom cap. (u, v): azimuth in [0, 1], and (y + 1) / 2 on the body or the distance
 // from the axis on a cap.
 
-fn cylinder_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+fn cylinder_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: real) -> ShapeHit {
     var best = shape_miss();
     let a = d.x * d.x + d.z * d.z;
     if a > 0.0 {
@@ -24,7 +24,7 @@ fn cylinder_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f
         }
     }
     for (var cap = 1u; cap <= 2u; cap += 1u) {
-        let y = select(-1.0, 1.0, cap == 1u);
+        let y = select(real(-1.0), real(1.0), cap == 1u);
         let t = (y - o.y) / d.y;
         let x = o.x + t * d.x;
         let z = o.z + t * d.z;

@@ -2,7 +2,7 @@
 // t = -o.y / d.y; a ray parallel to the plane gives +-inf or NaN, which shape_nearer
 // rejects. One part (0); (u, v) = (azimuth in [0, 1], distance from the centre).
 
-fn disk_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+fn disk_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: real) -> ShapeHit {
     let t = -o.y / d.y;
     let x = o.x + t * d.x;
     let z = o.z + t * d.z;

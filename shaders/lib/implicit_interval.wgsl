@@ -69,10 +69,10 @@ fn IMPL_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32) -> ShapeHit 
                             r = m;
                         }
                     }
-                    return ShapeHit(span.x + 0.5 * (l + r), 0u);
+                    return ShapeHit(real(span.x + 0.5 * (l + r)), 0u);
                 }
                 if !monotone {
-                    return ShapeHit(span.x + 0.5 * (a + b), 0u);
+                    return ShapeHit(real(span.x + 0.5 * (a + b)), 0u);
                 }
             }
         }
@@ -86,5 +86,5 @@ fn IMPL_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32) -> ShapeHit 
         }
         index += 1u;
     }
-    return ShapeHit(span.x + a, 0u);
+    return ShapeHit(real(span.x + a), 0u);
 }

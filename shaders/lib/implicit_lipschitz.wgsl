@@ -43,7 +43,7 @@ fn IMPL_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32) -> ShapeHit 
                     r = m;
                 }
             }
-            return ShapeHit(span.x + r, 0u);
+            return ShapeHit(real(span.x + r), 0u);
         }
         s = next;
         g = gn;

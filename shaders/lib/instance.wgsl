@@ -13,7 +13,7 @@
 var<private> blas_ROOT: u32;
 
 fn inst_point_to_object(s: Instance, p: vec3<f32>) -> vec3<f32> {
-    return affine_point(Affine(s.to_object0, s.to_object1, s.to_object2), p);
+    return affine_point_to_object(Affine(s.to_object0, s.to_object1, s.to_object2), Affine(s.to_world0, s.to_world1, s.to_world2), p);
 }
 
 fn inst_dir_to_object(s: Instance, d: vec3<f32>) -> vec3<f32> {

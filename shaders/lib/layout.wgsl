@@ -68,14 +68,12 @@ struct Sphere {
     pad1: u32,
 }
 
-// Points p with dot(normal, p) == offset.
+// Points p with dot(normal, p - point) == 0; the normal is not unit length.
 struct Plane {
-    normal: vec3<f32>,
-    offset: f32,
+    point: vec3<f32>,
     object: u32,
+    normal: vec3<f32>,
     material: u32,
-    pad0: u32,
-    pad1: u32,
 }
 
 // An analytic shape (host/layout.rs): rows of the world-to-object map M^-1 (xyz linear,

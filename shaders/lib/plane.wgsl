@@ -1,12 +1,19 @@
-// Infinite planes dot(n, p) = offset, tested one by one (they have no bounding box).
-// A ray parallel to a plane gives t = +-inf or NaN, which no comparison accepts. The
-// arithmetic is `real`: f32, or f64 in the f64 precision mode.
+// Infinite planes dot(n, p - point) = 0, tested one by one (they have no bounding box), in
+// the point-normal form t = dot(n, point - o) / dot(n, d): the plane's own point and
+// normal as the scene gives them, never an f32 offset dot(n, point), whose rounding (of
+// the order of |point| and of the normal's normalisation) moves the plane by more than an
+// origin spawned just above it, far from the world origin, lies off it. The arithmetic is
+// `wide` (f64 where the device has it: point - o and the products are then exact, and
+// the sum rounds once), or `real` in the f64 mode. A ray parallel to a plane gives t =
+// +-inf or NaN, which no comparison accepts.
 
 fn plane_all(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
+    let o = vec3<wide>(ray.origin);
+    let d = vec3<wide>(ray.dir);
     for (var i = 0u; i < PLANE_COUNT; i += 1u) {
         let p = plane_prims_at(i);
-        let n = vec3<real>(p.normal);
-        let t = f32((real(p.offset) - dot(n, vec3<real>(ray.origin))) / dot(n, vec3<real>(ray.dir)));
+        let n = vec3<wide>(p.normal);
+        let t = f32(dot(n, vec3<wide>(p.point) - o) / dot(n, d));
         if record_hit(hit, t, ray.tmin, i, KIND_PLANE) && any_hit {
             return true;
         }
@@ -14,20 +21,25 @@ fn plane_all(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     return false;
 }
 
-// The hit point is projected onto the plane: p' = p - (dot(n, p) - offset) n. Its distance
-// from the plane is at most the rounding of the residual (gamma(4) of dot(|n|, |p|) +
-// |offset|), of the move (gamma(2) of |p'| and of |r|), and of |n|^2 = 1 (gamma(3) |r|).
-// The bound adds the rounding of the next test's own residual near q (gamma(4) of
-// dot(|n|, |q|) + |offset|), so that a ray spawned outside it computes the right sign
-// there; as every component's bound it reaches at least as far along n.
+// The hit point is projected onto the plane, q = x - (dot(n, x - point) / |n|^2) n for the
+// ray's point x, in `wide` arithmetic, then rounded to f32. Its distance from the plane
+// is bounded by that rounding (gamma(2) dot(|u|, |q|), u the unit normal), the residual's
+// and the move's own rounding when `wide` is f32 (gamma(8) of the terms about the plane's
+// point: dot(|u|, |x - point|) + |r|, which also covers the unit normal's rounding), and,
+// so that a ray spawned outside the bound computes the right sign there, the next test's
+// rounding of its numerator (gamma(4) dot(|u|, |q - point|)). As every component's bound
+// it reaches at least as far along u.
 fn plane_finalize(ray: Ray, hit: ptr<function, Hit>) {
     let p = plane_prims_at((*hit).prim);
-    (*hit).normal = p.normal;
-    let raw = ray.origin + (*hit).t * ray.dir;
-    let r = dot(p.normal, raw) - p.offset;
-    let q = raw - r * p.normal;
-    let scale = dot(abs(p.normal), abs(q)) + abs(p.offset);
-    let bound = gamma(6.0) * (scale + dot(abs(p.normal), abs(raw)) + 2.0 * abs(r)) + gamma(4.0) * scale;
+    let u = normalize(p.normal);
+    (*hit).normal = u;
+    let n = vec3<wide>(p.normal);
+    let x = vec3<wide>(ray.origin) + wide((*hit).t) * vec3<wide>(ray.dir);
+    let local = x - vec3<wide>(p.point);
+    let r = dot(n, local) / dot(n, n);
+    let q = vec3<f32>(x - r * n);
+    let residual = dot(abs(u), abs(vec3<f32>(local))) + abs(f32(r)) * length(p.normal);
+    let bound = gamma(2.0) * dot(abs(u), abs(q)) + gamma(8.0) * residual + gamma(4.0) * dot(abs(u), abs(q - p.point));
     (*hit).point = q;
     (*hit).error = vec3<f32>(bound);
     (*hit).object = p.object;

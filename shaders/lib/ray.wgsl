@@ -33,6 +33,36 @@ struct Affine {
     row2: vec4<f32>,
 }
 
+// Every ray is traced with its direction scaled by a power of two 2^-e so that its largest
+// component lies in [1, 2) (and t, tmin and tmax by 2^e): exact, so the answer cannot
+// depend on the direction's length (a t scales by exactly 2^-k when d does by 2^k), and no
+// test squares a direction into overflow (|d| > 1.8e19) or underflow (|d| < 1e-22).
+// Zero, denormal and infinite largest components are left alone (e = 0).
+fn ray_scale_exponent(d: vec3<f32>) -> i32 {
+    let m = max(max(abs(d.x), abs(d.y)), abs(d.z));
+    let biased = i32((bitcast<u32>(m) >> 23u) & 0xffu);
+    return select(biased - 127, 0, biased == 0 || biased == 255);
+}
+
+fn ray_scaled(ray: Ray, e: i32) -> Ray {
+    return Ray(ray.origin, ldexp(ray.tmin, e), ldexp(ray.dir, vec3<i32>(-e)), ldexp(ray.tmax, e));
+}
+
+// M's translation T, split into T_hi (the w of M's rows) and T_lo = T - T_hi (the w of
+// M^-1's rows, which need none: points go to object space as L^-1 ((p - T_hi) - T_lo)).
+fn affine_translation(m: Affine) -> vec3<f32> {
+    return vec3<f32>(m.row0.w, m.row1.w, m.row2.w);
+}
+
+// A world point into object space, L^-1 ((p - T_hi) - T_lo) for M = (L, T): the point is
+// taken relative to the object's origin in world space first, where a shape far from the
+// world origin and the points near it are close (the subtraction is then exact, Sterbenz),
+// and only then by L^-1; folding the translation into M^-1 would round p's large
+// coordinates and cancel them afterwards, losing the digits that place the hit.
+fn affine_point_to_object(to_object: Affine, to_world: Affine, p: vec3<f32>) -> vec3<f32> {
+    return affine_dir(to_object, (p - affine_translation(to_world)) - affine_translation(to_object));
+}
+
 fn affine_point(m: Affine, p: vec3<f32>) -> vec3<f32> {
     return vec3<f32>(dot(m.row0.xyz, p) + m.row0.w, dot(m.row1.xyz, p) + m.row1.w, dot(m.row2.xyz, p) + m.row2.w);
 }
@@ -82,15 +112,18 @@ fn affine_abs_point(m: Affine, a: vec3<f32>) -> vec3<f32> {
 
 // An object-space point with error, moved to world space by to_world = M: the point
 // M q and its error (pbrt-v4 6.8.6): (1 + gamma(3)) |M| err_q from q's own error, and
-// gamma(3) (|M| |q| + |t|) from rounding the product. A ray spawned near p is moved back
-// into object space by to_object = M^-1 (for this shape's or instance's next test),
-// which rounds by up to gamma(3) (|M^-1| |p| + |t'|) there, gamma(4) because M and M^-1
-// are each rounded to f32 from one f64 map: |M| times that joins the world error, so
-// the spawned origin is outside the surface in object space too.
+// gamma(3) (|M| |q| + |T|) from rounding the product, plus |T_lo|, the part of M's
+// translation that the f32 map leaves out. A ray spawned near p is moved back into object
+// space by affine_point_to_object, which rounds by up to gamma(5) |L^-1| (|p - T_hi| +
+// |T_lo|) there (two subtractions and a dot product), gamma(6) because L and L^-1 are each
+// rounded to f32 from one f64 map: |M| times that joins the world error, so the spawned
+// origin is outside the surface in object space too.
 fn point_error_to_world(to_world: Affine, to_object: Affine, q: PointError) -> PointError {
     let p = affine_point(to_world, q.p);
-    var err = (1.0 + gamma(3.0)) * affine_abs_dir(to_world, q.err) + gamma(3.0) * affine_abs_point(to_world, abs(q.p));
-    err += affine_abs_dir(to_world, gamma(4.0) * affine_abs_point(to_object, abs(p) + err));
+    let t_lo = abs(affine_translation(to_object));
+    var err = (1.0 + gamma(3.0)) * affine_abs_dir(to_world, q.err) + gamma(3.0) * affine_abs_point(to_world, abs(q.p)) + t_lo;
+    let local = abs(p - affine_translation(to_world)) + err + t_lo;
+    err += affine_abs_dir(to_world, gamma(6.0) * affine_abs_dir(to_object, local));
     return PointError(p, err);
 }
 

@@ -1,5 +1,6 @@
 // Analytic shapes (layout.wgsl's Shape): each kind is intersected in its own object
-// space. A world ray (o, d) becomes (M^-1 o, M^-1 d), the direction NOT normalised, so
+// space. A world ray (o, d) becomes (M^-1 o, M^-1 d) (the origin taken relative to the
+// shape's own origin first: lib/ray.wgsl's affine_point_to_object), the direction NOT normalised, so
 // a hit's t is the same in both spaces; normals return by the inverse transpose. The
 // kind modules (unit_sphere, disk, box, cylinder, cone, torus.wgsl) each provide
 //   KIND_intersect(o, d, tmin, tmax, param) -> ShapeHit: the closest hit in (tmin, tmax)
@@ -9,10 +10,10 @@
 //     curved surface is re-projected), the normal and (u, v)
 // and the host composes shape_leaf / shape_finalize over the kinds present.
 
-// A candidate hit in object space: t, and which part of the shape (a face, a cap);
-// part == SHAPE_NO_PART for none.
+// A candidate hit in object space: t (in the tests' `real` arithmetic), and which part
+// of the shape (a face, a cap); part == SHAPE_NO_PART for none.
 struct ShapeHit {
-    t: f32,
+    t: real,
     part: u32,
 }
 
@@ -32,10 +33,10 @@ const TAU: f32 = 6.28318530717959;
 // disc = b^2 - a c >= 0 as the caller computes it (a (1 - |l|^2) for the quadrics, which
 // keeps its precision far from the surface): t0 = q / a and t1 = c / q with
 // q = -(b + sign(b) sqrt(disc)), so neither root cancels; t1 = t0 for a double root at q = 0.
-fn shape_quadratic_roots(a: f32, b: f32, c: f32, disc: f32) -> vec2<f32> {
-    let q = -(b + select(-1.0, 1.0, b >= 0.0) * sqrt(disc));
+fn shape_quadratic_roots(a: real, b: real, c: real, disc: real) -> vec2<real> {
+    let q = -(b + select(real(-1.0), real(1.0), b >= 0.0) * sqrt(disc));
     let t0 = q / a;
-    return vec2<f32>(t0, select(c / q, t0, q == 0.0));
+    return vec2<real>(t0, select(c / q, t0, q == 0.0));
 }
 
 fn shape_miss() -> ShapeHit {
@@ -43,7 +44,7 @@ fn shape_miss() -> ShapeHit {
 }
 
 // best, or (t, part) if t lies in (tmin, tmax) and is closer. NaN and +-inf never pass.
-fn shape_nearer(best: ShapeHit, t: f32, part: u32, tmin: f32, tmax: f32) -> ShapeHit {
+fn shape_nearer(best: ShapeHit, t: real, part: u32, tmin: real, tmax: real) -> ShapeHit {
     if t > tmin && t < tmax && (best.part == SHAPE_NO_PART || t < best.t) {
         return ShapeHit(t, part);
     }
@@ -58,17 +59,30 @@ fn shape_nearer(best: ShapeHit, t: f32, part: u32, tmin: f32, tmax: f32) -> Shap
 // rounding; closer hits than this may lie behind the origin (the role of pbrt-v4's
 // conservative t tests, 6.8.4), and are not taken. CSG trees, whose nodes each have their
 // own object space, are left alone.
-fn shape_t_floor(o: vec3<f32>, d: vec3<f32>) -> f32 {
+fn shape_t_floor(o: vec3<real>, d: vec3<real>) -> real {
     let a = abs(o);
-    return gamma(16.0) * (max(max(a.x, a.y), a.z) + 2.0) / length(d);
+    return real_gamma(16.0) * (max(max(a.x, a.y), a.z) + 2.0) / length(d);
 }
 
 fn shape_point_to_object(s: Shape, p: vec3<f32>) -> vec3<f32> {
-    return affine_point(Affine(s.to_object0, s.to_object1, s.to_object2), p);
+    return affine_point_to_object(Affine(s.to_object0, s.to_object1, s.to_object2), Affine(s.to_world0, s.to_world1, s.to_world2), p);
 }
 
 fn shape_dir_to_object(s: Shape, d: vec3<f32>) -> vec3<f32> {
     return affine_dir(Affine(s.to_object0, s.to_object1, s.to_object2), d);
+}
+
+// The same two maps in the tests' `real` arithmetic (f64 in the f64 mode), for points and
+// directions already in it (a CSG tree's nodes each map the ray again).
+fn shape_point_to_object_real(s: Shape, p: vec3<real>) -> vec3<real> {
+    let t_hi = vec3<real>(vec3<f32>(s.to_world0.w, s.to_world1.w, s.to_world2.w));
+    let t_lo = vec3<real>(vec3<f32>(s.to_object0.w, s.to_object1.w, s.to_object2.w));
+    let local = (p - t_hi) - t_lo;
+    return shape_dir_to_object_real(s, local);
+}
+
+fn shape_dir_to_object_real(s: Shape, d: vec3<real>) -> vec3<real> {
+    return vec3<real>(dot(vec3<real>(s.to_object0.xyz), d), dot(vec3<real>(s.to_object1.xyz), d), dot(vec3<real>(s.to_object2.xyz), d));
 }
 
 // (M^-1)^T n: the rows of M^-1 weighted by n's components.

@@ -15,28 +15,28 @@
 
 // The monic cubic (c.w unused: s^3 + c.z s^2 + c.y s + c.x) or the monic quartic
 // (s^4 + c.w s^3 + c.z s^2 + c.y s + c.x) at s: (value, derivative), by Horner.
-fn torus_poly(c: vec4<f32>, quartic: bool, s: f32) -> vec2<f32> {
+fn torus_poly(c: vec4<real>, quartic: bool, s: real) -> vec2<real> {
     if quartic {
         let value = (((s + c.w) * s + c.z) * s + c.y) * s + c.x;
         let slope = ((4.0 * s + 3.0 * c.w) * s + 2.0 * c.z) * s + c.y;
-        return vec2<f32>(value, slope);
+        return vec2<real>(value, slope);
     }
     let value = ((s + c.z) * s + c.y) * s + c.x;
     let slope = (3.0 * s + 2.0 * c.z) * s + c.y;
-    return vec2<f32>(value, slope);
+    return vec2<real>(value, slope);
 }
 
 // The root in [a, b] of the polynomial, monotone there, if its values at a and b differ
 // in sign (0 counts as positive): (root, 1), else (a, 0).
-fn torus_monotone_root(c: vec4<f32>, quartic: bool, a: f32, b: f32) -> vec2<f32> {
+fn torus_monotone_root(c: vec4<real>, quartic: bool, a: real, b: real) -> vec2<real> {
     if !(a < b) {
-        return vec2<f32>(a, 0.0);
+        return vec2<real>(a, 0.0);
     }
     let fa = torus_poly(c, quartic, a).x;
     let fb = torus_poly(c, quartic, b).x;
     let a_negative = fa < 0.0;
     if a_negative == (fb < 0.0) {
-        return vec2<f32>(a, 0.0);
+        return vec2<real>(a, 0.0);
     }
     var l = a;
     var r = b;
@@ -60,25 +60,25 @@ fn torus_monotone_root(c: vec4<f32>, quartic: bool, a: f32, b: f32) -> vec2<f32>
         }
         x = next;
     }
-    return vec2<f32>(x, 1.0);
+    return vec2<real>(x, 1.0);
 }
 
 // Signed distance to the torus: |(|p.xz| - 1, p.y)| - rho. Its error stays near f32's
 // epsilon where the quartic's (|p|^2 + 1 - rho^2)^2 - 4 |p.xz|^2 cancels down to about
 // 8 rho times the distance, which for a thin tube limits the root's precision.
-fn torus_distance(p: vec3<f32>, rho: f32) -> f32 {
-    return length(vec2<f32>(length(p.xz) - 1.0, p.y)) - rho;
+fn torus_distance(p: vec3<real>, rho: real) -> real {
+    return length(vec2<real>(length(p.xz) - 1.0, p.y)) - rho;
 }
 
 // Two Newton steps on the signed distance along the ray from the quartic's root s,
 // kept only while they stay inside the root's monotone piece [a, b] (so they cannot
 // move to another root) and do not increase the distance.
-fn torus_polish(p: vec3<f32>, dn: vec3<f32>, rho: f32, s: f32, a: f32, b: f32) -> f32 {
+fn torus_polish(p: vec3<real>, dn: vec3<real>, rho: real, s: real, a: real, b: real) -> real {
     var x = s;
     for (var i = 0u; i < 2u; i += 1u) {
         let q = p + x * dn;
         let radial = length(q.xz);
-        let core = vec3<f32>(q.x / radial, 0.0, q.z / radial);
+        let core = vec3<real>(q.x / radial, 0.0, q.z / radial);
         let g = length(q - core) - rho;
         let slope = dot(normalize(q - core), dn);
         let next = x - g / slope;
@@ -92,25 +92,25 @@ fn torus_polish(p: vec3<f32>, dn: vec3<f32>, rho: f32, s: f32, a: f32, b: f32) -
 
 // The torus's implicit function along the ray p + s dn (p the closest approach to the
 // centre, g = |p|^2, dn unit): q(s) = s^4 + c3 s^3 + c2 s^2 + c1 s + c0, as (c0, c1, c2, c3).
-fn torus_quartic(p: vec3<f32>, dn: vec3<f32>, g: f32, rho: f32) -> vec4<f32> {
+fn torus_quartic(p: vec3<real>, dn: vec3<real>, g: real, rho: real) -> vec4<real> {
     let m = dot(p, dn);
     let e = g + 1.0 - rho * rho;
     let a2 = dn.x * dn.x + dn.z * dn.z;
     let a1 = 2.0 * (p.x * dn.x + p.z * dn.z);
     let a0 = p.x * p.x + p.z * p.z;
-    return vec4<f32>(e * e - 4.0 * a0, 4.0 * m * e - 4.0 * a1, 4.0 * m * m + 2.0 * e - 4.0 * a2, 4.0 * m);
+    return vec4<real>(e * e - 4.0 * a0, 4.0 * m * e - 4.0 * a1, 4.0 * m * m + 2.0 * e - 4.0 * a2, 4.0 * m);
 }
 
 // lo <= r1 <= r2 <= r3 <= hi: the points between which the quartic is monotone (its
 // derivative's roots, found in turn between the second derivative's roots k1 <= k2).
-fn torus_monotone_splits(quartic: vec4<f32>, lo: f32, hi: f32) -> array<f32, 5> {
+fn torus_monotone_splits(quartic: vec4<real>, lo: real, hi: real) -> array<real, 5> {
     // q' / 4, a monic cubic; its derivative 3 s^2 + 2 b2 s + b1 has the roots k1 <= k2.
-    let cubic = vec4<f32>(0.25 * quartic.y, 0.5 * quartic.z, 0.75 * quartic.w, 0.0);
+    let cubic = vec4<real>(0.25 * quartic.y, 0.5 * quartic.z, 0.75 * quartic.w, 0.0);
     var k1 = lo;
     var k2 = lo;
     let disc = cubic.z * cubic.z - 3.0 * cubic.y;
     if disc > 0.0 {
-        let w = -(cubic.z + select(-1.0, 1.0, cubic.z >= 0.0) * sqrt(disc));
+        let w = -(cubic.z + select(real(-1.0), real(1.0), cubic.z >= 0.0) * sqrt(disc));
         let x0 = w / 3.0;
         let x1 = select(cubic.y / w, x0, w == 0.0);
         k1 = clamp(min(x0, x1), lo, hi);
@@ -123,10 +123,10 @@ fn torus_monotone_splits(quartic: vec4<f32>, lo: f32, hi: f32) -> array<f32, 5> 
     let r2 = select(r1, c2.x, c2.y > 0.5);
     let c3 = torus_monotone_root(cubic, false, k2, hi);
     let r3 = select(r2, c3.x, c3.y > 0.5);
-    return array<f32, 5>(lo, r1, r2, r3, hi);
+    return array<real, 5>(lo, r1, r2, r3, hi);
 }
 
-fn torus_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, rho: f32) -> ShapeHit {
+fn torus_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, rho: real) -> ShapeHit {
     let dl = length(d);
     let dn = d / dl;
     let ts = -dot(o, dn) / dl; // t of the closest approach to the centre

@@ -3,7 +3,7 @@
 // centre, which keeps its precision far from the sphere (Haines et al., Ray Tracing
 // Gems ch. 7). One part (0); (u, v) = longitude and colatitude in [0, 1] as lib/sphere.wgsl.
 
-fn unit_sphere_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {
+fn unit_sphere_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: real) -> ShapeHit {
     let a = dot(d, d);
     let b = dot(o, d); // half the linear coefficient
     let c = dot(o, o) - 1.0;
