@@ -426,6 +426,9 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
     let _ = writeln!(header, "const REAL_EPSILON: real = {};", epsilon(f.f64));
     let _ = writeln!(header, "const WIDE_EPSILON: wide = {};", epsilon(wide_f64));
     let _ = writeln!(header, "const EDGE_FALLBACK: bool = {edge_fallback};");
+    // Bisection steps a root finder may take in `real` (f64 needs more to reach its
+    // resolution; 0 leaves each f32 finder its own count).
+    let _ = writeln!(header, "const REAL_BISECTIONS: u32 = {}u;", if f.f64 { 128 } else { 0 });
     // Spheres decide their uncertain rays again in f64 (lib/sphere.wgsl).
     let _ = writeln!(header, "const SPHERE_WIDE_CHECK: bool = {};", wide_f64 && !f.f64);
     // The watertight test's edge functions U, V, W from the sheared vertices, each product
@@ -731,14 +734,9 @@ fn shape_dispatch(present: &[&ShapeModule], csg: bool) -> String {
         csg_finalize = "    if s.kind == SHAPE_CSG {\n        csg_finalize(s, ray, hit);\n        return;\n    }\n";
     }
     for k in present {
-        // Implicit surfaces run their root finders in f32, with the ray rounded to it;
-        // every other kind takes the ray in `real`. Blobs' and implicit surfaces' param is
-        // a record index.
-        let ray = if k.kind == crate::layout::SHAPE_IMPLICIT {
-            "vec3<f32>(o), vec3<f32>(d), max(ray.tmin, f32(shape_t_floor(o, d))), (*hit).t"
-        } else {
-            "o, d, max(real(ray.tmin), shape_t_floor(o, d)), real((*hit).t)"
-        };
+        // Every kind takes the ray in `real`; blobs' and implicit surfaces' param is a
+        // record index.
+        let ray = "o, d, max(real(ray.tmin), shape_t_floor(o, d)), real((*hit).t)";
         let param = if [crate::layout::SHAPE_BLOB, crate::layout::SHAPE_IMPLICIT].contains(&k.kind) {
             "s.param"
         } else {

@@ -1,5 +1,5 @@
 //! The f64 precision mode: the ray-primitive tests (spheres, planes, triangles, analytic
-//! shapes, CSG and blobs) run in f64, so the t they report is the exact root rounded once
+//! shapes, CSG, blobs and implicit surfaces' bisection) run in f64, so the t they report is the exact root rounded once
 //! to f32. Checked against an f64 host reference on the same f32 inputs, beside the f32
 //! mode's error.
 
@@ -254,6 +254,50 @@ fn f64_mode_covers_every_shape_kind() {
     });
     eprintln!("blob: largest t error {f32_err:.1} ulp in f32, {f64_err:.2} ulp in f64");
     assert!(f64_err <= 1.0, "blob: f64 t within one ulp ({f64_err})");
+}
+
+#[test]
+fn implicit_surfaces_bisect_their_roots_in_f64() {
+    // The unit sphere as a distance function, by interval subdivision and by Lipschitz
+    // steps, under the same exact transform. The cells and steps are searched in f32; the
+    // last bisection runs in the tests' arithmetic, f evaluated in it: in f32 its sign's
+    // rounding limits t, in f64 t is the root rounded once.
+    use glam::{DAffine3, DQuat};
+    let m = DAffine3::from_scale_rotation_translation(
+        DVec3::splat(2.0),
+        DQuat::from_rotation_y(std::f64::consts::FRAC_PI_2),
+        DVec3::new(1000.0, -250.0, 500.0),
+    );
+    let text = "sqrt(x^2 + y^2 + z^2) - 1";
+    let mut rng = Rng(59);
+    let rays: Vec<Ray> = (0..2_000)
+        .map(|_| {
+            let o = m.translation + rng.in_ball(8.0);
+            to_ray(o, m.transform_point3(rng.in_ball(0.8)) - o)
+        })
+        .collect();
+    let to_object = m.inverse();
+    for lipschitz in [None, Some(1.0)] {
+        let mut scene = empty_scene();
+        scene.implicits.push(raywave::scene::Implicit {
+            expr: raywave::scene::implicit::parse(text).unwrap(),
+            text: text.to_string(),
+            bounds: (Vec3::splat(-1.5), Vec3::splat(1.5)),
+            lipschitz,
+            transform: m,
+            material: 0,
+        });
+        let [f32_err, f64_err] = t_errors(&scene, &rays, |o, d| {
+            let (o, d) = (to_object.transform_point3(o), to_object.transform_vector3(d));
+            first_root(d.dot(d), o.dot(d), o.dot(o) - 1.0)
+        });
+        eprintln!("implicit ({lipschitz:?}): largest t error {f32_err:.1} ulp in f32, {f64_err:.1} ulp in f64");
+        // The bracket is 2^-21 of t (8 ulp), but the sign of f's f32 value decides it: near
+        // the silhouette, where |df/dt| is small, its rounding moves the root by
+        // eps |f| / |df/dt| (measured: 482 and 539 ulp at most, 3e-5 of t).
+        assert!(f32_err <= 2048.0, "f32 within its evaluation of f ({f32_err})");
+        assert!(f64_err <= 1.0, "f64 t within one ulp of the exact root ({f64_err})");
+    }
 }
 
 #[test]

@@ -49,6 +49,7 @@ struct Emitter {
 #[derive(Clone, Copy, PartialEq)]
 enum Mode {
     Value, // f32
+    Real,  // `real`: f32, or f64 in the f64 mode (sin, cos and powers in f32: SPIR-V has no f64 ones)
     Dual,  // vec4<f32> (value, d/dx, d/dy, d/dz)
 }
 
@@ -103,12 +104,13 @@ impl Emitter {
         Ok(match e {
             Expr::Const(c) => match mode {
                 Value => literal(*c)?,
+                Real => format!("real({})", literal(*c)?),
                 Dual => format!("vec4<f32>({}, 0.0, 0.0, 0.0)", literal(*c)?),
             },
             Expr::Var(i) => {
                 let axis = ["x", "y", "z"][*i];
                 match mode {
-                    Value => format!("p.{axis}"),
+                    Value | Real => format!("p.{axis}"),
                     Dual => format!("d{axis}"),
                 }
             }
@@ -116,10 +118,12 @@ impl Emitter {
                 let a = self.emit(a, mode)?;
                 let call = match (op, mode) {
                     (Unary::Neg, _) => format!("-{a}"),
-                    (Unary::Sqrt, Value) => format!("sqrt(max({a}, 0.0))"),
-                    (Unary::Abs, Value) => format!("abs({a})"),
+                    (Unary::Sqrt, Value | Real) => format!("sqrt(max({a}, 0.0))"),
+                    (Unary::Abs, Value | Real) => format!("abs({a})"),
                     (Unary::Sin, Value) => format!("sin({a})"),
                     (Unary::Cos, Value) => format!("cos({a})"),
+                    (Unary::Sin, Real) => format!("real(sin(f32({a})))"),
+                    (Unary::Cos, Real) => format!("real(cos(f32({a})))"),
                     (Unary::Sqrt, Dual) => format!("dual_sqrt({a})"),
                     (Unary::Abs, Dual) => format!("dual_abs({a})"),
                     (Unary::Sin, Dual) => format!("dual_sin({a})"),
@@ -132,10 +136,10 @@ impl Emitter {
                 let call = match (op, mode) {
                     (Binary::Add, _) => format!("{a} + {b}"),
                     (Binary::Sub, _) => format!("{a} - {b}"),
-                    (Binary::Mul, Value) => format!("{a} * {b}"),
-                    (Binary::Div, Value) => format!("{a} / {b}"),
-                    (Binary::Min, Value) => format!("min({a}, {b})"),
-                    (Binary::Max, Value) => format!("max({a}, {b})"),
+                    (Binary::Mul, Value | Real) => format!("{a} * {b}"),
+                    (Binary::Div, Value | Real) => format!("{a} / {b}"),
+                    (Binary::Min, Value | Real) => format!("min({a}, {b})"),
+                    (Binary::Max, Value | Real) => format!("max({a}, {b})"),
                     (Binary::Mul, Dual) => format!("dual_mul({a}, {b})"),
                     (Binary::Div, Dual) => format!("dual_div({a}, {b})"),
                     (Binary::Min, Dual) => format!("dual_min({a}, {b})"),
@@ -148,9 +152,10 @@ impl Emitter {
                 let a = self.emit(a, mode)?;
                 let positive = match (m, mode) {
                     (0, Value) => "1.0".to_string(),
+                    (0, Real) => "real(1.0)".to_string(),
                     (0, Dual) => "vec4<f32>(1.0, 0.0, 0.0, 0.0)".to_string(),
                     (1, _) => a,
-                    (_, Value) => self.chain(&a, m),
+                    (_, Value | Real) => self.chain(&a, m),
                     (_, Dual) => {
                         let value = format!("{a}.x");
                         let below = self.chain(&value, m - 1);
@@ -161,7 +166,7 @@ impl Emitter {
                     return Ok(positive);
                 }
                 self.tmp(match mode {
-                    Value => format!("1.0 / {positive}"),
+                    Value | Real => format!("1.0 / {positive}"),
                     Dual => format!("dual_div(vec4<f32>(1.0, 0.0, 0.0, 0.0), {positive})"),
                 })
             }
@@ -170,6 +175,7 @@ impl Emitter {
                 let r = literal(*r)?;
                 self.tmp(match mode {
                     Value => format!("implicit_pow({a}, {r})"),
+                    Real => format!("real(implicit_pow(f32({a}), {r}))"),
                     Dual => format!("dual_powr({a}, {r})"),
                 })
             }
@@ -287,7 +293,7 @@ fn slope_function(e: &Expr) -> Result<String, NonFinite> {
 fn function(e: &Expr, mode: Mode) -> Result<String, NonFinite> {
     let mut em = Emitter { body: String::new(), next: 0 };
     match mode {
-        Mode::Value => {}
+        Mode::Value | Mode::Real => {}
         Mode::Dual => {
             em.body
                 .push_str("    let dx = vec4<f32>(p.x, 1.0, 0.0, 0.0);\n    let dy = vec4<f32>(p.y, 0.0, 1.0, 0.0);\n");
@@ -328,6 +334,9 @@ fn surface_code(i: usize, prefix: &str, s: &ImplicitSurface) -> Result<String> {
     }
     let value = written(function(&s.expr, Mode::Value))?;
     let _ = write!(code, "fn {prefix}_value(p: vec3<f32>) -> f32 {{\n{value}}}\n");
+    // The same in the tests' `real` arithmetic, for the root finders' last bisection.
+    let real = written(function(&s.expr, Mode::Real))?;
+    let _ = write!(code, "fn {prefix}_value_real(p: vec3<real>) -> real {{\n{real}}}\n");
     let slope = written(slope_function(&s.expr))?;
     let _ = write!(code, "fn {prefix}_slope(lo: vec3<f32>, hi: vec3<f32>, d: vec3<f32>) -> vec4<f32> {{\n{slope}}}\n");
     let _ = write!(
@@ -366,7 +375,7 @@ const ROOT_T_RESOLUTION: f32 = {};
 const ROOT_MIN_STEP: f32 = {};
 const ROOT_MAX_STEPS: u32 = {ROOT_MAX_STEPS}u;
 
-fn implicit_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32, param: f32) -> ShapeHit {{
+fn implicit_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: f32) -> ShapeHit {{
     var c = shape_miss();
     switch bitcast<u32>(param) {{
 {intersect}        default: {{}}

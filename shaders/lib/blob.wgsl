@@ -79,7 +79,7 @@ fn blob_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: f
             // Bisect [t, next] down to the arithmetic's resolution.
             var l = t;
             var r = next;
-            for (var j = 0u; j < 64u; j += 1u) {
+            for (var j = 0u; j < max(40u, REAL_BISECTIONS); j += 1u) {
                 let m = 0.5 * (l + r);
                 if m <= l || m >= r {
                     break;

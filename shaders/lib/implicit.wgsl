@@ -1,6 +1,8 @@
 // Implicit surfaces (layout::SHAPE_IMPLICIT): f(p) = 0 inside an object-space box, inside
 // where f < 0. The host compiles each scene's expressions (host/shaders/implicit.rs) into
 //   implicit_<i>_value(p) -> f32                   f at a point
+//   implicit_<i>_value_real(p) -> real             the same in `real` (f64 in the f64
+//                                                  mode; sin, cos and powers in f32)
 //   implicit_<i>_slope(lo, hi, d) -> vec4<f32>     intervals holding f (xy) and df/dt (zw)
 //                                                  over the box [lo, hi], along o + t d
 //   implicit_<i>_gradient(p) -> vec3<f32>          grad f (forward-mode dual numbers)

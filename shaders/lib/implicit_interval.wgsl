@@ -7,9 +7,10 @@
 // along e + s d. For each cell the generated code gives intervals holding f and df/dt:
 //   - f's interval excludes 0: no root, the cell is skipped;
 //   - df/dt's excludes 0: f is monotone there, so the cell holds a root exactly when f
-//     changes sign across it, and then only one, found by bisection to f32's resolution
-//     of t (2^-21 of t): the first root of the ray, since every cell before it was shown
-//     to hold none, however thin the surface;
+//     changes sign across it, and then only one, found by bisection to 8 units of the
+//     tests' arithmetic's roundoff of t (2^-21 of t in f32, 2^-50 in f64, f evaluated in
+//     it): the first root of the ray, since every cell before it was shown to hold
+//     none, however thin the surface;
 //   - else the cell is split, down to leaves 2^-21 of their t wide or at ROOT_MAX_DEPTH,
 //     where a bounded interval of f holding 0 is a (touching) root at the leaf's middle,
 //     and an unbounded one (a pole, e.g. of 1 / x) is none.
@@ -22,8 +23,12 @@
 // rounded as well), so the object-space hit point lies within (r - l) |d| of it; in the
 // world within (r - l) |d_world|. (r - l) <= 2^-21 max(|l|, |r|).
 
-fn IMPL_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32) -> ShapeHit {
-    let span = implicit_clip(o, d, tmin, tmax, IMPL_LO, IMPL_HI);
+fn IMPL_intersect(o_real: vec3<real>, d_real: vec3<real>, tmin_real: real, tmax_real: real) -> ShapeHit {
+    // The cells are searched in f32; a sign change is bisected in `real` (f64 in the f64
+    // mode, down to its resolution, with f in real: implicit_root_bisect).
+    let o = vec3<f32>(o_real);
+    let d = vec3<f32>(d_real);
+    let span = implicit_clip(o, d, f32(tmin_real), f32(tmax_real), IMPL_LO, IMPL_HI);
     if !(span.x < span.y) {
         return shape_miss();
     }
@@ -55,21 +60,21 @@ fn IMPL_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32) -> ShapeHit 
                 let fa = IMPL_value(entry + a * d);
                 let fb = IMPL_value(entry + b * d);
                 if (fa < 0.0) != (fb < 0.0) {
-                    let inside = fa < 0.0;
-                    var l = a;
-                    var r = b;
-                    for (var j = 0u; j < 64u; j += 1u) {
+                    let entry_real = o_real + real(span.x) * d_real;
+                    var l = real(a);
+                    var r = real(b);
+                    for (var j = 0u; j < max(64u, REAL_BISECTIONS); j += 1u) {
                         let m = 0.5 * (l + r);
-                        if m <= l || m >= r || r - l <= ROOT_T_RESOLUTION * abs(span.x + m) {
+                        if m <= l || m >= r || r - l <= 8.0 * REAL_EPSILON * abs(real(span.x) + m) {
                             break;
                         }
-                        if (IMPL_value(entry + m * d) < 0.0) == inside {
+                        if (IMPL_value_real(entry_real + m * d_real) < 0.0) == (fa < 0.0) {
                             l = m;
                         } else {
                             r = m;
                         }
                     }
-                    return ShapeHit(real(span.x + 0.5 * (l + r)), 0u);
+                    return ShapeHit(real(span.x) + 0.5 * (l + r), 0u);
                 }
                 if !monotone {
                     return ShapeHit(real(span.x + 0.5 * (a + b)), 0u);

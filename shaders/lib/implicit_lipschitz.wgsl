@@ -5,11 +5,15 @@
 // surface, however thin (if L is a true bound). Steps are at least ROOT_MIN_STEP of the
 // stretch inside the bounds box (only a sliver in which |f| stays below L |d| times that
 // step could be stepped over) and at most ROOT_MAX_STEPS are taken (a ray still searching
-// then counts as a miss). A sign change is refined by bisection to f32's resolution; the
+// then counts as a miss). A sign change is refined by bisection to the resolution of the
+// tests' arithmetic (f64 in the f64 mode); the
 // final bracket [l, r] holds the root, so the hit point is within (r - l) |d| of it.
 
-fn IMPL_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32) -> ShapeHit {
-    let span = implicit_clip(o, d, tmin, tmax, IMPL_LO, IMPL_HI);
+fn IMPL_intersect(o_real: vec3<real>, d_real: vec3<real>, tmin_real: real, tmax_real: real) -> ShapeHit {
+    // Marched in f32; a sign change is bisected in `real` (f64 in the f64 mode).
+    let o = vec3<f32>(o_real);
+    let d = vec3<f32>(d_real);
+    let span = implicit_clip(o, d, f32(tmin_real), f32(tmax_real), IMPL_LO, IMPL_HI);
     if !(span.x < span.y) {
         return shape_miss();
     }
@@ -29,21 +33,22 @@ fn IMPL_intersect(o: vec3<f32>, d: vec3<f32>, tmin: f32, tmax: f32) -> ShapeHit 
         let next = min(s + max(abs(g) / rate, min_step), len);
         let gn = IMPL_value(entry + next * d);
         if (gn < 0.0) != inside || gn == 0.0 {
-            var l = s;
-            var r = next;
-            for (var j = 0u; j < 40u; j += 1u) {
+            let entry_real = o_real + real(span.x) * d_real;
+            var l = real(s);
+            var r = real(next);
+            for (var j = 0u; j < max(40u, REAL_BISECTIONS); j += 1u) {
                 let m = 0.5 * (l + r);
                 if m <= l || m >= r {
                     break;
                 }
-                let gm = IMPL_value(entry + m * d);
+                let gm = IMPL_value_real(entry_real + m * d_real);
                 if (gm < 0.0) == inside && gm != 0.0 {
                     l = m;
                 } else {
                     r = m;
                 }
             }
-            return ShapeHit(real(span.x + r), 0u);
+            return ShapeHit(real(span.x) + r, 0u);
         }
         s = next;
         g = gn;
