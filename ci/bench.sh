@@ -10,6 +10,8 @@
 #
 # Knobs (environment): ROUNDS (3), REPS timed reps per set and round (3),
 # TRIS comma-separated triangle counts (100000,1000000), RAYS per set (1000000),
+# MESH a mesh file (OBJ, PLY or glTF) raced instead of the UV spheres (fitted into the
+# unit sphere the rays aim at; raywave exports it, so Embree traces the same triangles),
 # EXTRAS=0 skips the build, memory and cold-start benchmarks.
 # Everything goes to bench-out/ (gitignored): data/, results/, bench.log, table.md.
 set -euo pipefail
@@ -18,6 +20,7 @@ cd "$(dirname "$0")/.."
 rounds=${ROUNDS:-3}
 reps=${REPS:-3}
 tris=${TRIS:-100000,1000000}
+mesh=${MESH:-}
 rays=${RAYS:-1000000}
 extras=${EXTRAS:-1}
 out=bench-out
@@ -45,10 +48,19 @@ rm -rf "$data" "$results"
 mkdir -p "$data" "$results"
 for round in $(seq 1 "$rounds"); do
   echo "== round $round of $rounds"
-  for n in ${tris//,/ }; do
+  if [ -n "$mesh" ]; then
+    # The export's name: host/measure/bench.rs mesh_export_name.
+    stem=$(basename "$mesh"); stem=${stem%.*}
+    workloads=("mesh-$(printf '%s' "$stem" | tr -c 'A-Za-z0-9_-' '_')")
+  else
+    workloads=()
+    for n in ${tris//,/ }; do workloads+=("sphere-$n"); done
+  fi
+  for workload in "${workloads[@]}"; do
+    if [ -n "$mesh" ]; then input=(--mesh "$mesh"); else input=(--tris "${workload#sphere-}"); fi
     for set in coherent incoherent; do
-      name=sphere-$n-$set
-      "$raywave" bench rays --tris "$n" --sets "$set" --rays "$rays" --reps "$reps" --export "$data" | tail -n 1
+      name=$workload-$set
+      "$raywave" bench rays "${input[@]}" --sets "$set" --rays "$rays" --reps "$reps" --export "$data" | tail -n 1
       "$venv/bin/python" bench/embree_bench.py run "$data/$name.json" --reps "$reps" --threads 2 \
         --tag "round $round" --out "$results/$name-round$round.json"
     done

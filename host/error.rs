@@ -47,6 +47,11 @@ pub enum Error {
 
     #[error("{}: {msg}", path.display())]
     Image { path: PathBuf, msg: String },
+
+    /// A model file read directly (glTF, PLY) is bad; `msg` names the object at fault
+    /// (a glTF mesh, primitive, accessor, buffer or image).
+    #[error("{}: {msg}", path.display())]
+    Model { path: PathBuf, msg: String },
 }
 
 impl Error {
@@ -63,7 +68,8 @@ impl Error {
             | Error::DeviceChoice(_)
             | Error::Unsupported(_)
             | Error::Invalid(_)
-            | Error::Image { .. } => true,
+            | Error::Image { .. }
+            | Error::Model { .. } => true,
             // A full disk or quota is the machine's state: the same command succeeds with space.
             Error::Io { error, .. } => {
                 !matches!(error.kind(), std::io::ErrorKind::StorageFull | std::io::ErrorKind::QuotaExceeded)

@@ -32,8 +32,13 @@ enum Command {
 
 #[derive(clap::Args)]
 struct RenderArgs {
-    /// Scene file (TOML); the built-in default scene when absent.
+    /// Scene file: TOML, or a glTF file (.gltf, .glb) as the whole scene; the built-in
+    /// default scene when absent.
     scene: Option<PathBuf>,
+    /// A glTF file's camera, by its index in the file (default: the first perspective
+    /// camera, else a framing of the scene's bounds).
+    #[arg(long, value_name = "N")]
+    camera: Option<usize>,
     /// Output image: .png (sRGB 8-bit) or .exr (linear f32).
     #[arg(short, long)]
     output: PathBuf,
@@ -274,10 +279,20 @@ fn render(args: RenderArgs) -> Result<()> {
     // Check the output path before any work: a bad extension, a missing or read-only
     // directory, a directory in its place fail at once.
     let format = raywave::output::check_image_path(&args.output)?;
-    let mut scene = match &args.scene {
-        Some(path) => raywave::scene::load_scene(path)?,
-        None => raywave::scene::default_scene(),
+    let (mut scene, notes) = match &args.scene {
+        Some(path) => {
+            let options = raywave::scene::GltfOptions { camera: args.camera };
+            raywave::scene::load_scene_with_notes(path, &options)?
+        }
+        None if args.camera.is_some() => {
+            return Err(raywave::Error::Invalid("--camera chooses a glTF file's camera: give a glTF file".into()).into());
+        }
+        None => (raywave::scene::default_scene(), Default::default()),
     };
+    // Ignored properties are said once each, never silently (even with --quiet).
+    for warning in &notes.warnings {
+        eprintln!("warning: {warning}");
+    }
     args.settings.apply(&mut scene.settings);
     let mut options = RenderOptions::from_scene(&scene);
     options.spp = args.spp.unwrap_or(options.spp);
@@ -328,6 +343,9 @@ fn render(args: RenderArgs) -> Result<()> {
             options.spp,
             info.name
         );
+        for line in &notes.summary {
+            println!("  {line}");
+        }
         println!(
             "  BVH build {} | shader compile {} ({} cached) + pipelines {} ({}) | trace {} | {} rays ({} secondary, depth {}), {:.2} Mrays/s",
             ms(stats.bvh_build),

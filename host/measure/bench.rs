@@ -121,6 +121,11 @@ struct RaysArgs {
     /// Triangle counts of the UV spheres, comma-separated (each rounded to a UV sphere's count).
     #[arg(long, value_name = "N,...", value_delimiter = ',', default_values_t = [100_000, 1_000_000])]
     tris: Vec<usize>,
+    /// A mesh file to trace instead of the UV spheres: OBJ, PLY or glTF (every mesh and
+    /// instance of its scene, in world space). It is moved and scaled so that its bounding
+    /// sphere is the unit sphere the ray sets aim at, and exported so (for Embree).
+    #[arg(long, value_name = "FILE", conflicts_with = "tris")]
+    mesh: Option<PathBuf>,
     #[command(flatten)]
     sets: RaySetArgs,
     /// Write meshes, rays, raywave's hits and figures to this folder (for bench/embree_bench.py);
@@ -436,20 +441,40 @@ struct ExportedMesh {
     indices_file: String,
 }
 
-fn export_mesh(dir: &Path, requested: usize, scene: &Scene) -> Result<ExportedMesh> {
+fn export_mesh(dir: &Path, name: &str, label: &str, scene: &Scene) -> Result<ExportedMesh> {
     let mesh = &scene.meshes[0];
-    let name = format!("sphere-{requested}");
     let exported = ExportedMesh {
-        label: format!("{} tris", count_label(requested)),
+        label: label.to_string(),
         triangles: mesh.indices.len(),
         vertices: mesh.positions.len(),
         vertices_file: format!("{name}.vertices.f32"),
         indices_file: format!("{name}.indices.u32"),
-        name,
+        name: name.to_string(),
     };
     write_file(&dir.join(&exported.vertices_file), &f32_le(mesh.positions.iter().flat_map(|p| p.to_array())))?;
     write_file(&dir.join(&exported.indices_file), &u32_le(mesh.indices.iter().flatten().copied()))?;
     Ok(exported)
+}
+
+/// The name of a mesh file's export: "mesh-" and its file stem, each character other
+/// than a letter, digit, '-' or '_' replaced by '_' (ci/bench.sh writes the same).
+pub(crate) fn mesh_export_name(path: &Path) -> String {
+    let stem = path.file_stem().map_or_else(|| "mesh".into(), |s| s.to_string_lossy().into_owned());
+    let clean: String =
+        stem.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+    format!("mesh-{clean}")
+}
+
+/// A mesh file's triangles, moved and scaled so that their bounds' bounding sphere is the
+/// sphere of radius SPHERE_RADIUS about the origin (where the ray sets aim).
+fn fitted_mesh(path: &Path) -> Result<(Vec<Vec3>, Vec<[u32; 3]>)> {
+    let mesh = crate::scene::load_mesh_file(path)?;
+    let (lo, hi) = mesh.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+    let (centre, radius) = ((lo.as_dvec3() + hi.as_dvec3()) * 0.5, (hi.as_dvec3() - lo.as_dvec3()).length() * 0.5);
+    ensure!(radius > 0.0 && radius.is_finite(), "{}: the mesh has no extent", path.display());
+    let scale = SPHERE_RADIUS as f64 / radius;
+    let positions = mesh.positions.iter().map(|p| ((p.as_dvec3() - centre) * scale).as_vec3()).collect();
+    Ok((positions, mesh.indices))
 }
 
 /// Write a ray set, raywave's hits and figures, and the JSON header that names them all.
@@ -535,7 +560,28 @@ fn export_set(
 }
 
 fn rays(args: &RaysArgs) -> Result<()> {
-    ensure!(!args.tris.is_empty() && args.tris.iter().all(|&n| n >= 8), "--tris: each count must be at least 8");
+    // (export name, row label, positions, triangles) per mesh: the file, or the UV spheres.
+    type Workload = (String, String, Vec<Vec3>, Vec<[u32; 3]>);
+    let meshes: Vec<Box<dyn Fn() -> Result<Workload>>> = match &args.mesh {
+        Some(path) => vec![Box::new(move || {
+            let (positions, indices) = fitted_mesh(path)?;
+            let stem = path.file_name().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+            let label = format!("{stem} ({} tris)", count_label(indices.len()));
+            Ok((mesh_export_name(path), label, positions, indices))
+        })],
+        None => {
+            ensure!(!args.tris.is_empty() && args.tris.iter().all(|&n| n >= 8), "--tris: each count must be at least 8");
+            args.tris
+                .iter()
+                .map(|&n| -> Box<dyn Fn() -> Result<Workload>> {
+                    Box::new(move || {
+                        let (positions, indices) = uv_sphere(n);
+                        Ok((format!("sphere-{n}"), format!("{} tris", count_label(n)), positions, indices))
+                    })
+                })
+                .collect()
+        }
+    };
     let ray_sets = args.sets.make()?;
     if let Some(dir) = &args.export {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -544,8 +590,8 @@ fn rays(args: &RaysArgs) -> Result<()> {
     println!("device: {}", device_line(&ctx));
     ensure!(!args.bvh_layout.is_empty(), "--bvh-layout: name one layout at least");
     let mut rows = Vec::new();
-    for &requested in &args.tris {
-        let (positions, indices) = uv_sphere(requested);
+    for workload in &meshes {
+        let (name, mesh_label, positions, indices) = workload()?;
         let mut scene = mesh_scene(positions, indices);
         let variants: Vec<(BvhLayout, u32)> =
             args.bvh_layout.iter().flat_map(|&l| args.workgroup_size.iter().map(move |&w| (l, w))).collect();
@@ -554,11 +600,11 @@ fn rays(args: &RaysArgs) -> Result<()> {
             (scene.settings.bvh_layout, scene.settings.workgroup_size) = (layout, threads);
             tracers.push(Tracer::new(&ctx, &scene, args.gpu.bvh)?);
         }
-        let exported = args.export.as_deref().map(|dir| export_mesh(dir, requested, &scene)).transpose()?;
+        let exported = args.export.as_deref().map(|dir| export_mesh(dir, &name, &mesh_label, &scene)).transpose()?;
         for (set, rays) in &ray_sets {
             eprintln!("tracing {} rays ({}) at {} triangles", rays.len(), set.name(), scene.triangle_count());
             let results = measure_alternating(&tracers.iter().collect::<Vec<_>>(), rays, args.sets.reps)?;
-            let label = format!("{} tris, {}", count_label(requested), set.name());
+            let label = format!("{mesh_label}, {}", set.name());
             if let (Some(dir), Some(mesh)) = (&args.export, &exported) {
                 export_set(dir, mesh, *set, rays, &results[0], &ctx, args.gpu.bvh)?;
             }

@@ -11,22 +11,80 @@
 use super::geometry;
 use super::shading::{light, materials, render_settings, LightTable, MaterialTable, RenderTable, TextureSet};
 use super::syntax::{number, vec3, Number, Source, Vector};
-use super::{Camera, Instance, Mesh, Plane, RenderSettings, Scene, Sphere};
+use super::{Camera, Glass, GltfOptions, Instance, Material, Mesh, Notes, Plane, RenderSettings, Scene, Sphere};
 use crate::error::Result;
 use glam::Vec3;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use toml::Spanned;
 
-/// Reads and parses the scene file at `path`; relative mesh paths are resolved against
-/// the file's directory.
+/// Reads and parses the scene file at `path` (TOML, or a glTF file `.gltf` / `.glb` read
+/// as the whole scene); relative mesh paths are resolved against the file's directory.
+/// Warnings are dropped: [`load_scene_with_notes`] returns them.
 pub fn load_scene(path: &Path) -> Result<Scene> {
+    load_scene_with_notes(path, &GltfOptions::default()).map(|(scene, _)| scene)
+}
+
+/// The triangles of a mesh file in world space, as one mesh of material 0: an OBJ or PLY
+/// file, or a glTF file's scene (every mesh, and every instance transformed). For
+/// `raywave bench rays --mesh`; errors name the file.
+pub fn load_mesh_file(path: &Path) -> Result<Mesh> {
+    let name = path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    if is_gltf(path) {
+        let scene = super::gltf::load(path, &GltfOptions::default(), &mut Notes::default())?;
+        let mut out = Mesh::new(&name, Vec::new(), Vec::new(), 0);
+        let placed = scene.meshes.iter().map(|m| (m, None)).chain(
+            scene.instances.iter().map(|i| (&scene.instance_meshes[i.mesh as usize], Some(&i.transform))),
+        );
+        for (mesh, transform) in placed {
+            let base = out.positions.len() as u32;
+            let flip = transform.is_some_and(|m| m.matrix3.determinant() < 0.0);
+            out.positions.extend(mesh.positions.iter().map(|p| match transform {
+                Some(m) => m.transform_point3(p.as_dvec3()).as_vec3(),
+                None => *p,
+            }));
+            out.indices.extend(mesh.indices.iter().map(|t| {
+                let [a, b, c] = t.map(|i| i + base);
+                if flip { [a, c, b] } else { [a, b, c] }
+            }));
+        }
+        return Ok(out);
+    }
+    let source = Source { text: "", path };
+    let table = MeshTable { file: Spanned::new(0..0, name), material: None, transform: None };
+    match obj_meshes(&table, Some(0), &source, None) {
+        Ok(mut meshes) => Ok(meshes.remove(0)),
+        Err(crate::error::Error::Scene { msg, .. }) => Err(crate::error::Error::Model { path: path.to_path_buf(), msg }),
+        Err(other) => Err(other),
+    }
+}
+
+/// Whether `path` names a glTF file (by its extension).
+pub fn is_gltf(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("gltf") || e.eq_ignore_ascii_case("glb"))
+}
+
+/// [`load_scene`], with the warnings and summary lines of reading it; `options` choose a
+/// glTF file's camera (an error for a TOML scene, whose `[camera]` is the camera).
+pub fn load_scene_with_notes(path: &Path, options: &GltfOptions) -> Result<(Scene, Notes)> {
+    let mut notes = Notes::default();
+    if is_gltf(path) {
+        let scene = super::gltf::load(path, options, &mut notes)?;
+        return Ok((scene, notes));
+    }
+    if let Some(n) = options.camera {
+        let msg = format!("--camera {n} chooses a glTF file's camera; {} is a TOML scene", path.display());
+        return Err(crate::error::Error::Invalid(msg));
+    }
     let text = String::from_utf8(crate::files::read_input(path, "scene file")?).map_err(|e| {
         let at = e.utf8_error().valid_up_to();
         let text = String::from_utf8_lossy(e.as_bytes());
         Source { text: &text, path }.error(at..at, "the scene file is not valid UTF-8 text")
     })?;
-    parse_scene(&text, path)
+    let source = Source { text: &text, path };
+    let file: SceneFile = toml::from_str(&text).map_err(|e| source.toml_error(&e))?;
+    let scene = file.into_scene(&source, &mut notes)?;
+    Ok((scene, notes))
 }
 
 /// Parses scene text `src`. `path` names the file in error messages, and its parent
@@ -34,7 +92,7 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
 pub fn parse_scene(src: &str, path: &Path) -> Result<Scene> {
     let source = Source { text: src, path };
     let file: SceneFile = toml::from_str(src).map_err(|e| source.toml_error(&e))?;
-    file.into_scene(&source)
+    file.into_scene(&source, &mut Notes::default())
 }
 
 /// The whole file. Arrays of tables keep file order within each kind.
@@ -73,6 +131,17 @@ struct SceneFile {
     blob: Vec<super::csg::BlobTable>,
     #[serde(default)]
     implicit: Vec<super::implicit::ImplicitTable>,
+    #[serde(default)]
+    gltf: Vec<GltfTable>,
+}
+
+/// `[[gltf]]`: a glTF file's scene (meshes, materials, textures, lights; not its cameras).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GltfTable {
+    file: Spanned<String>,               // .gltf or .glb, relative to the scene file's directory
+    material: Option<Spanned<String>>,   // replaces every material of the file
+    transform: Option<geometry::TransformList>, // applied after the file's node transforms
 }
 
 /// `[camera]`.
@@ -118,25 +187,24 @@ struct TrianglesTable {
     transform: Option<geometry::TransformList>, // baked into the vertices
 }
 
-/// `[[mesh]]`: an OBJ file.
+/// `[[mesh]]`: an OBJ or PLY file.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct MeshTable {
     file: Spanned<String>, // relative to the scene file's directory
-    material: Spanned<String>,
+    material: Option<Spanned<String>>, // [[mesh]] of an OBJ file: absent, its MTL materials
     transform: Option<geometry::TransformList>, // baked into the vertices
 }
 
 impl SceneFile {
-    fn into_scene(self, source: &Source) -> Result<Scene> {
+    fn into_scene(self, source: &Source, notes: &mut Notes) -> Result<Scene> {
         let camera = camera(&self.camera, source)?;
         let mut textures = TextureSet::default();
         let settings = match &self.render {
             Some(render) => render_settings(render, source, &mut textures)?,
             None => RenderSettings::default(),
         };
-        let (materials, by_name) = materials(&self.material, source, &mut textures)?;
-        let textures = textures.into_vec();
+        let (mut materials, by_name) = materials(&self.material, source, &mut textures)?;
         let lights = self.light.iter().map(|table| light(table, source)).collect::<Result<_>>()?;
         // A sphere with a transform is an analytic shape (the unit sphere placed by
         // transform * translate(center) * scale(radius)), listed first among the shapes.
@@ -177,9 +245,11 @@ impl SceneFile {
             meshes.push(geometry::transformed_mesh(mesh, &triangles.transform, source)?);
         }
         for mesh in &self.mesh {
-            let material = by_name.resolve(&mesh.material, source)?;
-            let loaded = obj_mesh(mesh, material, source)?;
-            meshes.push(geometry::transformed_mesh(loaded, &mesh.transform, source)?);
+            let material = mesh.material.as_ref().map(|m| by_name.resolve(m, source)).transpose()?;
+            let mut sink = MtlSink { materials: &mut materials, textures: &mut textures, notes: &mut *notes };
+            for loaded in obj_meshes(mesh, material, source, Some(&mut sink))? {
+                meshes.push(geometry::transformed_mesh(loaded, &mesh.transform, source)?);
+            }
         }
         let tables = geometry::ShapeTables {
             disk: &self.disk,
@@ -195,7 +265,10 @@ impl SceneFile {
         // Instances: each distinct OBJ file is read once and kept in object space.
         let (mut instance_meshes, mut instances) = (Vec::<Mesh>::new(), Vec::new());
         for table in &self.instance {
-            let material = by_name.resolve(&table.material, source)?;
+            let Some(material) = &table.material else {
+                return Err(source.error(table.file.span(), "an [[instance]] needs `material` (MTL materials apply to [[mesh]])"));
+            };
+            let material = by_name.resolve(material, source)?;
             let path = source.base_dir().join(table.file.get_ref());
             let key = std::fs::canonicalize(&path).unwrap_or(path);
             let mesh = match instance_meshes.iter().position(|m| m.source.as_deref() == Some(key.as_path())) {
@@ -219,7 +292,8 @@ impl SceneFile {
             }
             instances.push(Instance { mesh: mesh as u32, transform, material });
         }
-        Ok(Scene {
+        let textures = textures.into_vec();
+        let mut scene = Scene {
             camera,
             lights,
             materials,
@@ -234,7 +308,25 @@ impl SceneFile {
             instances,
             implicits,
             settings,
-        })
+        };
+        for table in &self.gltf {
+            let material = table.material.as_ref().map(|m| by_name.resolve(m, source)).transpose()?;
+            let transform = geometry::transform(table.transform.as_ref(), source)?;
+            let path = source.base_dir().join(table.file.get_ref());
+            let placed = super::gltf::import(&mut scene, &path, &transform, material, notes).map_err(|e| {
+                let msg = match e {
+                    crate::error::Error::Io { path, error } => {
+                        format!("cannot read glTF file {}: {error}", path.display())
+                    }
+                    other => other.to_string(),
+                };
+                source.error(table.file.span(), msg)
+            })?;
+            if !placed.cameras.is_empty() {
+                notes.warn(format!("{}: its cameras ignored (the scene's [camera] is the camera)", path.display()));
+            }
+        }
+        Ok(scene)
     }
 }
 
@@ -330,30 +422,197 @@ fn inline_mesh(table: &TrianglesTable, material: u32, source: &Source) -> Result
 }
 
 fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
+    let mut meshes = obj_meshes(table, Some(material), source, None)?;
+    Ok(meshes.remove(0))
+}
+
+/// Where an OBJ file's MTL materials go: the scene's materials and textures, and the
+/// warnings for what they say that the Whitted model has no place for.
+struct MtlSink<'a> {
+    materials: &'a mut Vec<Material>,
+    textures: &'a mut TextureSet,
+    notes: &'a mut Notes,
+}
+
+/// The meshes of an OBJ or PLY file: one with `material`, or (an OBJ without `material`,
+/// given `mtl`) one per material of its MTL files, in order of first use.
+fn obj_meshes(
+    table: &MeshTable,
+    material: Option<u32>,
+    source: &Source,
+    mtl: Option<&mut MtlSink>,
+) -> Result<Vec<Mesh>> {
     let at = table.file.span();
     let path: PathBuf = source.base_dir().join(table.file.get_ref());
     let fail = |what: String| source.error(at.clone(), what);
     let bytes = source.read(at.clone(), table.file.get_ref(), "mesh file")?;
+    let name =
+        path.file_name().map_or_else(|| table.file.get_ref().clone(), |name| name.to_string_lossy().into_owned());
+    if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("ply")) {
+        let Some(material) = material else {
+            return Err(fail(format!("PLY file {} has no materials: give `material`", path.display())));
+        };
+        let ply = super::ply::read_ply(&bytes).map_err(|e| fail(format!("PLY file {}: {e}", path.display())))?;
+        let mesh = Mesh { name, positions: ply.positions, indices: ply.indices, material, source: Some(path), uvs: ply.uvs };
+        return Ok(vec![mesh]);
+    }
     // Triangulated, one index per vertex, points and lines dropped. Materials (mtllib)
-    // are ignored: the scene assigns the material. tobj can overflow an index
+    // are read only when the scene gives none. tobj can overflow an index
     // computation on some malformed face lines (e.g. "f 1/-5 2/-5 3/-5" with one texture
     // coordinate), which panics in debug builds; that is a bad file, not a bug of ours,
     // so it is reported like any other parse failure.
+    let obj_dir = path.parent().unwrap_or(Path::new("")).to_path_buf();
+    let mtl_problem = std::sync::Mutex::new(None::<String>);
     let parsed = std::panic::catch_unwind(|| {
-        tobj::load_obj_buf(&mut &bytes[..], &tobj::GPU_LOAD_OPTIONS, |_| Err(tobj::LoadError::OpenFileFailed))
+        tobj::load_obj_buf(&mut &bytes[..], &tobj::GPU_LOAD_OPTIONS, |mtl_path| {
+            if material.is_some() {
+                return Err(tobj::LoadError::OpenFileFailed);
+            }
+            let file = obj_dir.join(mtl_path);
+            match crate::files::read_input(&file, "MTL file") {
+                Ok(text) => tobj::load_mtl_buf(&mut &text[..]).inspect_err(|e| {
+                    *mtl_problem.lock().expect("no panic holds it") =
+                        Some(format!("cannot parse MTL file {}: {e}", file.display()));
+                }),
+                Err(e) => {
+                    let why = match e {
+                        crate::error::Error::Io { error, .. } => format!("cannot read MTL file {}: {error}", file.display()),
+                        other => other.to_string(),
+                    };
+                    *mtl_problem.lock().expect("no panic holds it") = Some(why);
+                    Err(tobj::LoadError::OpenFileFailed)
+                }
+            }
+        })
     });
-    let models = match parsed {
-        Ok(Ok((models, _materials))) => models,
+    let (models, obj_materials) = match parsed {
+        Ok(Ok((models, materials))) => (models, materials),
         Ok(Err(e)) => return Err(fail(format!("cannot parse OBJ file {}: {e}", path.display()))),
         Err(_) => return Err(fail(format!("cannot parse OBJ file {}", path.display()))),
     };
+    if let Some(material) = material {
+        let all: Vec<&tobj::Model> = models.iter().collect();
+        return Ok(vec![models_mesh(&all, name, &path, material, &fail)?]);
+    }
+    let mtl = mtl.expect("an OBJ without `material` is read with an MTL sink");
+    if let Some(problem) = mtl_problem.into_inner().expect("no panic holds it") {
+        return Err(fail(problem));
+    }
+    let obj_materials = obj_materials.unwrap_or_default();
+    if obj_materials.is_empty() {
+        let msg = format!("OBJ file {} names no MTL materials (mtllib, usemtl): give `material`", path.display());
+        return Err(fail(msg));
+    }
+    // One mesh per material, in order of first use; faces without one get a grey default.
+    let mut order: Vec<Option<usize>> = Vec::new();
+    for model in &models {
+        if !order.contains(&model.mesh.material_id) {
+            order.push(model.mesh.material_id);
+        }
+    }
+    let mut meshes = Vec::new();
+    for id in order {
+        let group: Vec<&tobj::Model> = models.iter().filter(|m| m.mesh.material_id == id).collect();
+        let (label, index) = match id.and_then(|i| obj_materials.get(i)) {
+            Some(m) => (m.name.clone(), mtl_material(m, &name, &obj_dir, at.clone(), source, mtl)?),
+            None => {
+                mtl.notes.warn(format!("{}: faces without a material are grey Lambert", path.display()));
+                mtl.materials.push(Material::diffuse(&format!("{name}: (no material)"), Vec3::splat(0.5)));
+                ("(no material)".into(), mtl.materials.len() as u32 - 1)
+            }
+        };
+        meshes.push(models_mesh(&group, format!("{name}: {label}"), &path, index, &fail)?);
+    }
+    Ok(meshes)
+}
 
+/// An MTL material in the Whitted model (docs/scene-format.md, "OBJ materials"): Kd the
+/// albedo (map_Kd its texture), Ka the ambient, Ks and Ns the Phong terms, and a dissolve
+/// d < 1 (or illum 4, 6, 7, 9) glass of index Ni (1.5 without one). Returns its index.
+fn mtl_material(
+    m: &tobj::Material,
+    obj_name: &str,
+    dir: &Path,
+    at: std::ops::Range<usize>,
+    source: &Source,
+    sink: &mut MtlSink,
+) -> Result<u32> {
+    let label = format!("{obj_name}: MTL material \"{}\"", m.name);
+    let bad = |key: &str| source.error(at.clone(), format!("{label}: {key} must be finite and >= 0"));
+    let colour = |v: Option<[f32; 3]>, key: &str| -> Result<Option<Vec3>> {
+        match v.map(Vec3::from) {
+            Some(c) if !(c.is_finite() && c.min_element() >= 0.0) => Err(bad(key)),
+            other => Ok(other),
+        }
+    };
+    let (kd, ka, ks) = (colour(m.diffuse, "Kd")?, colour(m.ambient, "Ka")?, colour(m.specular, "Ks")?);
+    let mut out = Material::diffuse(&format!("{obj_name}: {}", m.name), kd.unwrap_or(Vec3::ZERO).min(Vec3::ONE));
+    out.ambient = ka.unwrap_or(Vec3::ZERO);
+    let dissolve = m.dissolve.unwrap_or(1.0);
+    let refracts = matches!(m.illumination_model, Some(4 | 6 | 7 | 9));
+    if dissolve < 1.0 || refracts {
+        let ior = match m.optical_density {
+            Some(n) if n.is_finite() && n > 0.0 => n,
+            Some(_) => return Err(bad("Ni")),
+            None => 1.5,
+        };
+        out.albedo = Vec3::ZERO;
+        out.ambient = Vec3::ZERO;
+        out.glass = Some(Glass { ior, absorption: Vec3::ZERO });
+        if kd.is_some() || ks.is_some() {
+            sink.notes.warn(format!("{label}: Kd and Ks of a transparent (glass) material ignored"));
+        }
+    } else {
+        if let Some(ks) = ks {
+            out.specular = ks;
+            out.exponent = match m.shininess {
+                Some(n) if n.is_finite() && n >= 0.0 => n,
+                Some(_) => return Err(bad("Ns")),
+                None => out.exponent,
+            };
+        }
+        if let Some(map) = &m.diffuse_texture {
+            out.texture = Some(sink.textures.load_path(&dir.join(map), at.clone(), source)?);
+            if kd.is_none() {
+                out.albedo = Vec3::ONE;
+            }
+        }
+    }
+    let ignored = [
+        ("map_Ka", m.ambient_texture.is_some()),
+        ("map_Ks", m.specular_texture.is_some()),
+        ("map_Bump / norm", m.normal_texture.is_some()),
+        ("map_Ns", m.shininess_texture.is_some()),
+        ("map_d", m.dissolve_texture.is_some()),
+    ];
+    for (key, present) in ignored {
+        if present {
+            sink.notes.warn(format!("{label}: {key} ignored"));
+        }
+    }
+    let mut unknown: Vec<&String> = m.unknown_param.keys().collect();
+    unknown.sort();
+    for key in unknown {
+        sink.notes.warn(format!("{label}: {key} ignored"));
+    }
+    sink.materials.push(out);
+    Ok(sink.materials.len() as u32 - 1)
+}
+
+/// The models' triangles concatenated into one mesh.
+fn models_mesh(
+    models: &[&tobj::Model],
+    name: String,
+    path: &Path,
+    material: u32,
+    fail: &dyn Fn(String) -> crate::error::Error,
+) -> Result<Mesh> {
     let mut positions = Vec::new();
     let mut indices = Vec::new();
     // Texture coordinates are kept when every model of the file has them.
     let textured = models.iter().all(|m| m.mesh.texcoords.len() == m.mesh.positions.len() / 3 * 2);
     let mut uvs = Vec::new();
-    for model in &models {
+    for model in models {
         let mesh = &model.mesh;
         let base = u32::try_from(positions.len())
             .map_err(|_| fail(format!("OBJ file {} has too many vertices", path.display())))?;
@@ -377,12 +636,10 @@ fn obj_mesh(table: &MeshTable, material: u32, source: &Source) -> Result<Mesh> {
     if indices.is_empty() {
         return Err(fail(format!("OBJ file {} contains no triangles", path.display())));
     }
-    let name =
-        path.file_name().map_or_else(|| table.file.get_ref().clone(), |name| name.to_string_lossy().into_owned());
     if !uvs.iter().flatten().all(|c| c.is_finite()) {
         return Err(fail(format!("OBJ file {} has a non-finite texture coordinate", path.display())));
     }
-    Ok(Mesh { name, positions, indices, material, source: Some(path), uvs })
+    Ok(Mesh { name, positions, indices, material, source: Some(path.to_path_buf()), uvs })
 }
 
 #[cfg(test)]
@@ -570,10 +827,10 @@ material = "floor"
     #[test]
     fn unknown_top_level_key() {
         let msg = "unknown field `shadows`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`, `gltf`";
         assert_error(&format!("shadows = true\n{CAMERA}"), &format!("1:1: {msg}"));
         let msg = "unknown field `spheres`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`, `gltf`";
         assert_error(&format!("{CAMERA}[[spheres]]\nradius = 1\n"), &format!("5:3: {msg}"));
     }
 
@@ -886,6 +1143,76 @@ material = "floor"
         }
         let unknown = with_material("[[instance]]\nfile = \"tri.obj\"\nmaterial = \"b\"\n");
         assert!(matches!(parse_scene(&unknown, &dir.join("scene.toml")), Err(Error::Scene { line: 10, col: 12, .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn ply_meshes_load_like_their_obj_twins() {
+        let dir = scratch_dir("ply");
+        let ply = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n\
+                   element face 1\nproperty list uchar int vertex_indices\nend_header\n\
+                   0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n";
+        std::fs::write(dir.join("quad.ply"), ply).unwrap();
+        std::fs::write(dir.join("quad.obj"), "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n").unwrap();
+        let src = with_material(
+            "[[mesh]]\nfile = \"quad.ply\"\nmaterial = \"a\"\ntransform = [{ translate = [1, 2, 3] }]\n\
+             [[mesh]]\nfile = \"quad.obj\"\nmaterial = \"a\"\ntransform = [{ translate = [1, 2, 3] }]\n\
+             [[instance]]\nfile = \"quad.ply\"\nmaterial = \"a\"\n",
+        );
+        let scene = parse_scene(&src, &dir.join("scene.toml")).unwrap();
+        assert_eq!(scene.meshes[0].positions, scene.meshes[1].positions);
+        assert_eq!(scene.meshes[0].indices, scene.meshes[1].indices);
+        assert_eq!(scene.instance_meshes[0].indices.len(), 2);
+        std::fs::write(dir.join("bad.ply"), ply.replace("4 0 1 2 3", "3 0 1 9")).unwrap();
+        let src = with_material("[[mesh]]\nfile = \"bad.ply\"\nmaterial = \"a\"\n");
+        let e = parse_scene(&src, &dir.join("scene.toml")).unwrap_err().to_string();
+        assert!(e.contains("scene.toml:9:8: PLY file") && e.contains("bad.ply: face 0 has vertex index 9"), "{e}");
+        let src = format!("{CAMERA}[[mesh]]\nfile = \"quad.ply\"\n");
+        let e = parse_scene(&src, &dir.join("scene.toml")).unwrap_err().to_string();
+        assert!(e.contains("has no materials: give `material`"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn obj_mtl_materials_map_to_whitted() {
+        let dir = scratch_dir("mtl");
+        let mtl = "newmtl red\nKd 0.8 0.1 0.1\nKa 0.1 0.1 0.1\nKs 0.5 0.5 0.5\nNs 64\nmap_Bump bump.png\n\
+                   newmtl glass\nKd 1 1 1\nNi 1.33\nd 0.2\n\
+                   newmtl poster\nmap_Kd tex.png\n";
+        std::fs::write(dir.join("m.mtl"), mtl).unwrap();
+        image::RgbImage::from_pixel(1, 1, image::Rgb([255, 255, 255])).save(dir.join("tex.png")).unwrap();
+        let obj = "mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\n\
+                   usemtl red\nf 1/1 2/2 3/3\nusemtl glass\nf 2/2 4/4 3/3\nusemtl poster\nf 1/1 2/2 4/4\n";
+        std::fs::write(dir.join("m.obj"), obj).unwrap();
+        let src = format!("{CAMERA}[[mesh]]\nfile = \"m.obj\"\n");
+        let (scene, notes) = {
+            let mut notes = Notes::default();
+            let source = Source { text: &src, path: &dir.join("scene.toml") };
+            let file: SceneFile = toml::from_str(&src).unwrap();
+            (file.into_scene(&source, &mut notes).unwrap(), notes)
+        };
+        assert_eq!(scene.meshes.len(), 3, "one mesh per material");
+        assert_eq!(scene.meshes[0].name, "m.obj: red");
+        let red = &scene.materials[scene.meshes[0].material as usize];
+        assert_eq!((red.albedo, red.ambient, red.specular, red.exponent), (Vec3::new(0.8, 0.1, 0.1), Vec3::splat(0.1), Vec3::splat(0.5), 64.0));
+        let glass = &scene.materials[scene.meshes[1].material as usize];
+        assert_eq!(glass.glass.as_ref().map(|g| g.ior), Some(1.33));
+        assert_eq!(glass.albedo, Vec3::ZERO);
+        let poster = &scene.materials[scene.meshes[2].material as usize];
+        assert_eq!((poster.albedo, poster.texture), (Vec3::ONE, Some(0)));
+        assert_eq!(scene.textures.len(), 1);
+        assert!(notes.warnings.iter().any(|w| w.contains("map_Bump / norm ignored")), "{:?}", notes.warnings);
+        assert!(notes.warnings.iter().any(|w| w.contains("Kd and Ks of a transparent")), "{:?}", notes.warnings);
+        // A missing MTL file, a missing texture: errors at the file value.
+        std::fs::write(dir.join("n.obj"), obj.replace("m.mtl", "none.mtl")).unwrap();
+        let e = parse_scene(&format!("{CAMERA}[[mesh]]\nfile = \"n.obj\"\n"), &dir.join("scene.toml")).unwrap_err();
+        assert!(e.to_string().contains("scene.toml:6:8: cannot read MTL file") && e.to_string().contains("none.mtl"), "{e}");
+        std::fs::remove_file(dir.join("tex.png")).unwrap();
+        let e = parse_scene(&src, &dir.join("scene.toml")).unwrap_err().to_string();
+        assert!(e.contains("cannot read image") && e.contains("tex.png"), "{e}");
+        // With `material`, the MTL file is not read at all.
+        let src = with_material("[[mesh]]\nfile = \"n.obj\"\nmaterial = \"a\"\n");
+        assert_eq!(parse_scene(&src, &dir.join("scene.toml")).unwrap().meshes.len(), 1);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -140,15 +140,23 @@ pub(super) fn transform(list: Option<&TransformList>, source: &Source) -> Result
 
 /// Whether every entry of `m` and of its inverse is finite as an f32.
 pub(super) fn check_transform(m: &DAffine3, span: std::ops::Range<usize>, source: &Source) -> Result<()> {
+    match transform_problem(m) {
+        Some(msg) => Err(source.error(span, msg)),
+        None => Ok(()),
+    }
+}
+
+/// What is wrong with an object-to-world map, if anything: singular, or it or its
+/// inverse beyond the range of 32-bit floats (the checks of `check_transform`).
+pub(super) fn transform_problem(m: &DAffine3) -> Option<String> {
     if is_singular(&m.matrix3) {
-        let msg = format!("transform is singular (determinant {:e} of its linear part)", m.matrix3.determinant());
-        return Err(source.error(span, msg));
+        return Some(format!("transform is singular (determinant {:e} of its linear part)", m.matrix3.determinant()));
     }
     let fits = |a: &DAffine3| a.to_cols_array().iter().all(|&x| (x as f32).is_finite());
     if !fits(m) || !fits(&m.inverse()) {
-        return Err(source.error(span, "transform is outside the range of 32-bit floats"));
+        return Some("transform is outside the range of 32-bit floats".into());
     }
-    Ok(())
+    None
 }
 
 /// Applies `m` to a point, or says that the result is beyond f32 range.

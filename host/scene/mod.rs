@@ -37,7 +37,9 @@ mod csg;
 pub mod default_scene;
 pub mod file;
 mod geometry;
+pub mod gltf;
 pub mod implicit;
+mod ply;
 mod shading;
 mod syntax;
 
@@ -45,7 +47,8 @@ use glam::{DAffine3, DVec3, Vec3};
 use std::path::PathBuf;
 
 pub use default_scene::default_scene;
-pub use file::{load_scene, parse_scene};
+pub use file::{is_gltf, load_mesh_file, load_scene, load_scene_with_notes, parse_scene};
+pub use gltf::{GltfOptions, Notes};
 pub use shading::{
     check_workgroup_size, parse_workgroup_size, DEFAULT_WORKGROUP_SIZE, MAX_RAY_DEPTH, MAX_WORKGROUP_SIZE,
 };

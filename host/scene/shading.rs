@@ -200,11 +200,20 @@ impl TextureSet {
     /// Load the image `file` names (relative to the scene file) and return its index.
     fn load(&mut self, file: &Spanned<String>, source: &Source) -> Result<u32> {
         let path = source.path.parent().unwrap_or(std::path::Path::new("")).join(file.get_ref());
+        self.load_path(&path, file.span(), source)
+    }
+
+    /// Load the image at `path` (an OBJ's `map_Kd`, say); errors are located at `span`.
+    pub(super) fn load_path(&mut self, path: &std::path::Path, span: std::ops::Range<usize>, source: &Source) -> Result<u32> {
+        let path = path.to_path_buf();
         if let Some(&i) = self.by_path.get(&path) {
             return Ok(i);
         }
-        let fail = |msg: String| source.error(file.span(), msg);
-        let bytes = source.read(file.span(), file.get_ref(), "image")?;
+        let fail = |msg: String| source.error(span.clone(), msg);
+        let bytes = crate::files::read_input(&path, "image").map_err(|e| match e {
+            crate::error::Error::Io { error, .. } => fail(format!("cannot read image {}: {error}", path.display())),
+            other => fail(other.to_string()),
+        })?;
         let decoded = image::load_from_memory(&bytes)
             .map_err(|e| fail(format!("cannot decode image {}: {e} (PNG and EXR are supported)", path.display())))?;
         let (width, height) = (decoded.width(), decoded.height());
