@@ -65,6 +65,13 @@ impl Doc {
         let mut primitives = Vec::new();
         for p in prims {
             let pos = self.accessor(bytemuck::cast_slice(p.positions), 5126, "VEC3", p.positions.len());
+            // POSITION must carry its bounds (glTF 2.0, 3.7.2.1).
+            let (lo, hi) = p.positions.iter().fold(([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]), |(lo, hi), q| {
+                (std::array::from_fn(|k| lo[k].min(q[k])), std::array::from_fn(|k| hi[k].max(q[k])))
+            });
+            let accessor = &mut self.root.accessors[pos as usize];
+            accessor.min = Some(typed(&format!("{lo:?}")));
+            accessor.max = Some(typed(&format!("{hi:?}")));
             let indices = match p.indices {
                 Indices::None => None,
                 Indices::U8(i) => Some(self.accessor(i, 5121, "SCALAR", i.len())),
