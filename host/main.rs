@@ -285,7 +285,9 @@ fn render(args: RenderArgs) -> Result<()> {
             raywave::scene::load_scene_with_notes(path, &options)?
         }
         None if args.camera.is_some() => {
-            return Err(raywave::Error::Invalid("--camera chooses a glTF file's camera: give a glTF file".into()).into());
+            return Err(
+                raywave::Error::Invalid("--camera chooses a glTF file's camera: give a glTF file".into()).into()
+            );
         }
         None => (raywave::scene::default_scene(), Default::default()),
     };

@@ -125,8 +125,7 @@ impl Doc {
     fn write_gltf(&self, dir: &Path, name: &str) -> PathBuf {
         let mut root = self.root.clone();
         let bin_name = format!("{name}.bin");
-        root.buffers =
-            vec![typed(&format!(r#"{{"byteLength":{},"uri":"{bin_name}"}}"#, self.bin.len()))];
+        root.buffers = vec![typed(&format!(r#"{{"byteLength":{},"uri":"{bin_name}"}}"#, self.bin.len()))];
         std::fs::write(dir.join(&bin_name), &self.bin).unwrap();
         let path = dir.join(format!("{name}.gltf"));
         std::fs::write(&path, gltf_json::serialize::to_vec_pretty(&root).unwrap()).unwrap();
@@ -146,7 +145,11 @@ impl Doc {
             bin.push(0);
         }
         let glb = gltf::binary::Glb {
-            header: gltf::binary::Header { magic: *b"glTF", version: 2, length: (12 + 8 + json.len() + 8 + bin.len()) as u32 },
+            header: gltf::binary::Header {
+                magic: *b"glTF",
+                version: 2,
+                length: (12 + 8 + json.len() + 8 + bin.len()) as u32,
+            },
             json: json.into(),
             bin: Some(bin.into()),
         };
@@ -158,14 +161,21 @@ impl Doc {
 
 /// A 2x2 PNG: red and white squares (sRGB 8-bit).
 fn checker_png() -> Vec<u8> {
-    let img = image::RgbImage::from_fn(2, 2, |x, y| if (x + y) % 2 == 0 { image::Rgb([255, 0, 0]) } else { image::Rgb([255, 255, 255]) });
+    let img = image::RgbImage::from_fn(2, 2, |x, y| {
+        if (x + y) % 2 == 0 {
+            image::Rgb([255, 0, 0])
+        } else {
+            image::Rgb([255, 255, 255])
+        }
+    });
     let mut bytes = std::io::Cursor::new(Vec::new());
     img.write_to(&mut bytes, image::ImageFormat::Png).unwrap();
     bytes.into_inner()
 }
 
 const QUAD: [[f32; 3]; 4] = [[-1.0, 0.0, -1.0], [-1.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 0.0, -1.0]];
-const PYRAMID: [[f32; 3]; 5] = [[-0.5, 0.0, -0.5], [0.5, 0.0, -0.5], [0.5, 0.0, 0.5], [-0.5, 0.0, 0.5], [0.0, 1.0, 0.0]];
+const PYRAMID: [[f32; 3]; 5] =
+    [[-0.5, 0.0, -0.5], [0.5, 0.0, -0.5], [0.5, 0.0, 0.5], [-0.5, 0.0, 0.5], [0.0, 1.0, 0.0]];
 const PYRAMID_FACES: [u8; 18] = [0, 1, 2, 0, 2, 3, 0, 4, 1, 1, 4, 2, 2, 4, 3, 3, 4, 0];
 const OCTAHEDRON: [[f32; 3]; 6] =
     [[0.4, 0.0, 0.0], [-0.4, 0.0, 0.0], [0.0, 0.4, 0.0], [0.0, -0.4, 0.0], [0.0, 0.0, 0.4], [0.0, 0.0, -0.4]];
@@ -191,7 +201,8 @@ fn down(t: [f32; 3]) -> String {
 /// directional light.
 fn feature_doc() -> Doc {
     let mut doc = Doc::new();
-    let lambert = doc.material(r#"{"name":"floor","pbrMetallicRoughness":{"baseColorFactor":[0.8,0.2,0.2,1],"metallicFactor":0}}"#);
+    let lambert = doc
+        .material(r#"{"name":"floor","pbrMetallicRoughness":{"baseColorFactor":[0.8,0.2,0.2,1],"metallicFactor":0}}"#);
     let phong = doc.material(
         r#"{"name":"plastic","pbrMetallicRoughness":{"baseColorFactor":[0.2,0.6,0.9,1],"metallicFactor":0,"roughnessFactor":0.5}}"#,
     );
@@ -208,21 +219,41 @@ fn feature_doc() -> Doc {
     doc.root.push(typed::<gltf_json::Image>(&format!(r#"{{"bufferView":{view},"mimeType":"image/png"}}"#)));
     doc.root.push(typed::<gltf_json::texture::Sampler>(r#"{}"#));
     doc.root.push(typed::<gltf_json::Texture>(r#"{"source":0,"sampler":0}"#));
-    let textured = doc.material(
-        r#"{"name":"poster","pbrMetallicRoughness":{"baseColorTexture":{"index":0},"metallicFactor":0}}"#,
+    let textured =
+        doc.material(r#"{"name":"poster","pbrMetallicRoughness":{"baseColorTexture":{"index":0},"metallicFactor":0}}"#);
+    let floor = doc.mesh(
+        "floor",
+        &[Prim { positions: &QUAD, indices: Indices::U16(&[0, 1, 2, 0, 2, 3]), uvs: None, material: Some(lambert) }],
     );
-    let floor = doc.mesh("floor", &[Prim { positions: &QUAD, indices: Indices::U16(&[0, 1, 2, 0, 2, 3]), uvs: None, material: Some(lambert) }]);
-    let pyramid = doc.mesh("pyramid", &[Prim { positions: &PYRAMID, indices: Indices::U8(&PYRAMID_FACES), uvs: None, material: Some(phong) }]);
-    let mirror_mesh = doc.mesh("mirror", &[Prim { positions: &MIRROR, indices: Indices::None, uvs: None, material: Some(mirror) }]);
-    let gem = doc.mesh("gem", &[Prim { positions: &OCTAHEDRON, indices: Indices::U16(&OCTAHEDRON_FACES), uvs: None, material: Some(glass) }]);
+    let pyramid = doc.mesh(
+        "pyramid",
+        &[Prim { positions: &PYRAMID, indices: Indices::U8(&PYRAMID_FACES), uvs: None, material: Some(phong) }],
+    );
+    let mirror_mesh =
+        doc.mesh("mirror", &[Prim { positions: &MIRROR, indices: Indices::None, uvs: None, material: Some(mirror) }]);
+    let gem = doc.mesh(
+        "gem",
+        &[Prim { positions: &OCTAHEDRON, indices: Indices::U16(&OCTAHEDRON_FACES), uvs: None, material: Some(glass) }],
+    );
     let panel = doc.mesh(
         "panel",
-        &[Prim { positions: &PANEL, indices: Indices::U32(&[0, 1, 2, 0, 2, 3]), uvs: Some(&PANEL_UV), material: Some(textured) }],
+        &[Prim {
+            positions: &PANEL,
+            indices: Indices::U32(&[0, 1, 2, 0, 2, 3]),
+            uvs: Some(&PANEL_UV),
+            material: Some(textured),
+        }],
     );
     doc.node(&format!(r#"{{"name":"floor","mesh":{floor},"scale":[2,1,2]}}"#), true);
-    doc.node(&format!(r#"{{"name":"left pyramid","mesh":{pyramid},"translation":[-1,0,0],"rotation":[0,1,0,0]}}"#), true);
+    doc.node(
+        &format!(r#"{{"name":"left pyramid","mesh":{pyramid},"translation":[-1,0,0],"rotation":[0,1,0,0]}}"#),
+        true,
+    );
     let child = doc.node(&format!(r#"{{"name":"small pyramid","mesh":{pyramid},"scale":[0.5,0.5,0.5]}}"#), false);
-    doc.node(&format!(r#"{{"name":"holder","matrix":[1,0,0,0, 0,1,0,0, 0,0,1,0, 1,0,-0.5,1],"children":[{child}]}}"#), true);
+    doc.node(
+        &format!(r#"{{"name":"holder","matrix":[1,0,0,0, 0,1,0,0, 0,0,1,0, 1,0,-0.5,1],"children":[{child}]}}"#),
+        true,
+    );
     doc.node(&format!(r#"{{"mesh":{mirror_mesh}}}"#), true);
     doc.node(&format!(r#"{{"mesh":{gem},"translation":[0.5,0.5,1]}}"#), true);
     doc.node(&format!(r#"{{"mesh":{panel},"translation":[-1.25,0.25,0.5]}}"#), true);
@@ -237,8 +268,14 @@ fn feature_doc() -> Doc {
         SPOT.0, SPOT.1
     ));
     doc.node(r#"{"translation":[2,3,2],"extensions":{"KHR_lights_punctual":{"light":0}}}"#, true);
-    doc.node(&format!(r#"{{"matrix":{},"extensions":{{"KHR_lights_punctual":{{"light":1}}}}}}"#, down([-2.0, 3.0, 1.0])), true);
-    doc.node(&format!(r#"{{"matrix":{},"extensions":{{"KHR_lights_punctual":{{"light":2}}}}}}"#, down([0.0, 0.0, 0.0])), true);
+    doc.node(
+        &format!(r#"{{"matrix":{},"extensions":{{"KHR_lights_punctual":{{"light":1}}}}}}"#, down([-2.0, 3.0, 1.0])),
+        true,
+    );
+    doc.node(
+        &format!(r#"{{"matrix":{},"extensions":{{"KHR_lights_punctual":{{"light":2}}}}}}"#, down([0.0, 0.0, 0.0])),
+        true,
+    );
     doc
 }
 
@@ -403,7 +440,10 @@ fn golden_gltf() {
 fn without_camera_or_lights_a_framing_and_the_default_rig() {
     let dir = common::temp_dir("defaults");
     let mut doc = Doc::new();
-    let m = doc.mesh("pyramid", &[Prim { positions: &PYRAMID, indices: Indices::U8(&PYRAMID_FACES), uvs: None, material: None }]);
+    let m = doc.mesh(
+        "pyramid",
+        &[Prim { positions: &PYRAMID, indices: Indices::U8(&PYRAMID_FACES), uvs: None, material: None }],
+    );
     doc.node(&format!(r#"{{"mesh":{m}}}"#), true);
     let path = doc.write_gltf(&dir, "bare");
     let (scene, notes) = load_scene_with_notes(&path, &GltfOptions::default()).unwrap();
@@ -462,7 +502,12 @@ fn triangle_doc() -> Doc {
     let mut doc = Doc::new();
     let m = doc.mesh(
         "tri",
-        &[Prim { positions: &[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], indices: Indices::U16(&[0, 1, 2]), uvs: None, material: None }],
+        &[Prim {
+            positions: &[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+            indices: Indices::U16(&[0, 1, 2]),
+            uvs: None,
+            material: None,
+        }],
     );
     doc.node(&format!(r#"{{"mesh":{m}}}"#), true);
     doc
@@ -488,18 +533,27 @@ fn bad_gltf_files_are_errors_naming_file_and_object() {
     let mut doc = triangle_doc();
     doc.bin[4..8].copy_from_slice(&f32::NAN.to_le_bytes());
     let path = doc.write_glb(&dir, "nan");
-    assert_contains(&error_of(&path, &defaults), &["mesh 0 \"tri\" primitive 0", "accessor 0 (POSITION)", "non-finite", "vertex 0"]);
+    assert_contains(
+        &error_of(&path, &defaults),
+        &["mesh 0 \"tri\" primitive 0", "accessor 0 (POSITION)", "non-finite", "vertex 0"],
+    );
     // An index out of range
     let mut doc = triangle_doc();
     let at = doc.root.buffer_views[1].byte_offset.unwrap().0 as usize + 2;
     doc.bin[at..at + 2].copy_from_slice(&9u16.to_le_bytes());
     let path = doc.write_glb(&dir, "index");
-    assert_contains(&error_of(&path, &defaults), &["mesh 0 \"tri\" primitive 0", "accessor 1 (indices)", "index 9", "3 vertices"]);
+    assert_contains(
+        &error_of(&path, &defaults),
+        &["mesh 0 \"tri\" primitive 0", "accessor 1 (indices)", "index 9", "3 vertices"],
+    );
     // An accessor longer than its buffer view
     let mut doc = triangle_doc();
     doc.root.accessors[0].count = 30u64.into();
     let path = doc.write_glb(&dir, "overrun");
-    assert_contains(&error_of(&path, &defaults), &["mesh 0 \"tri\" primitive 0", "accessor 0 (POSITION)", "buffer view 0"]);
+    assert_contains(
+        &error_of(&path, &defaults),
+        &["mesh 0 \"tri\" primitive 0", "accessor 0 (POSITION)", "buffer view 0"],
+    );
     // A missing image
     let mut doc = triangle_doc();
     doc.root.push(typed::<gltf_json::Image>(r#"{"uri":"missing.png"}"#));
@@ -524,7 +578,8 @@ fn bad_gltf_files_are_errors_naming_file_and_object() {
     assert_contains(&error_of(&dir.join("junk.glb"), &defaults), &["cannot read glTF"]);
     // A TOML scene's [[gltf]] error is located at its file value
     let toml = dir.join("scene.toml");
-    std::fs::write(&toml, "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = 45\n[[gltf]]\nfile = \"nan.glb\"\n").unwrap();
+    std::fs::write(&toml, "[camera]\neye = [0, 1, 5]\nlook_at = [0, 0, 0]\nfov = 45\n[[gltf]]\nfile = \"nan.glb\"\n")
+        .unwrap();
     let e = load_scene(&toml).unwrap_err().to_string();
     assert_contains(&e, &["scene.toml:6:8: ", "nan.glb", "accessor 0 (POSITION)"]);
     std::fs::remove_dir_all(&dir).unwrap();
@@ -536,7 +591,17 @@ fn command_line_renders_gltf_and_exits_2_on_bad_files() {
     let path = feature_doc().write_glb(&dir, "features");
     let out = dir.join("out.png");
     let run = common::raywave()
-        .args(["render", path.to_str().unwrap(), "-o", out.to_str().unwrap(), "--width", "16", "--height", "16", "--no-cache"])
+        .args([
+            "render",
+            path.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--width",
+            "16",
+            "--height",
+            "16",
+            "--no-cache",
+        ])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&run.stdout);

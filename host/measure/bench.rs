@@ -469,7 +469,8 @@ pub(crate) fn mesh_export_name(path: &Path) -> String {
 /// sphere of radius SPHERE_RADIUS about the origin (where the ray sets aim).
 fn fitted_mesh(path: &Path) -> Result<(Vec<Vec3>, Vec<[u32; 3]>)> {
     let mesh = crate::scene::load_mesh_file(path)?;
-    let (lo, hi) = mesh.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+    let (lo, hi) =
+        mesh.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
     let (centre, radius) = ((lo.as_dvec3() + hi.as_dvec3()) * 0.5, (hi.as_dvec3() - lo.as_dvec3()).length() * 0.5);
     ensure!(radius > 0.0 && radius.is_finite(), "{}: the mesh has no extent", path.display());
     let scale = SPHERE_RADIUS as f64 / radius;
@@ -570,7 +571,10 @@ fn rays(args: &RaysArgs) -> Result<()> {
             Ok((mesh_export_name(path), label, positions, indices))
         })],
         None => {
-            ensure!(!args.tris.is_empty() && args.tris.iter().all(|&n| n >= 8), "--tris: each count must be at least 8");
+            ensure!(
+                !args.tris.is_empty() && args.tris.iter().all(|&n| n >= 8),
+                "--tris: each count must be at least 8"
+            );
             args.tris
                 .iter()
                 .map(|&n| -> Box<dyn Fn() -> Result<Workload>> {

@@ -33,9 +33,11 @@ pub fn load_mesh_file(path: &Path) -> Result<Mesh> {
     if is_gltf(path) {
         let scene = super::gltf::load(path, &GltfOptions::default(), &mut Notes::default())?;
         let mut out = Mesh::new(&name, Vec::new(), Vec::new(), 0);
-        let placed = scene.meshes.iter().map(|m| (m, None)).chain(
-            scene.instances.iter().map(|i| (&scene.instance_meshes[i.mesh as usize], Some(&i.transform))),
-        );
+        let placed = scene
+            .meshes
+            .iter()
+            .map(|m| (m, None))
+            .chain(scene.instances.iter().map(|i| (&scene.instance_meshes[i.mesh as usize], Some(&i.transform))));
         for (mesh, transform) in placed {
             let base = out.positions.len() as u32;
             let flip = transform.is_some_and(|m| m.matrix3.determinant() < 0.0);
@@ -45,7 +47,11 @@ pub fn load_mesh_file(path: &Path) -> Result<Mesh> {
             }));
             out.indices.extend(mesh.indices.iter().map(|t| {
                 let [a, b, c] = t.map(|i| i + base);
-                if flip { [a, c, b] } else { [a, b, c] }
+                if flip {
+                    [a, c, b]
+                } else {
+                    [a, b, c]
+                }
             }));
         }
         return Ok(out);
@@ -54,7 +60,9 @@ pub fn load_mesh_file(path: &Path) -> Result<Mesh> {
     let table = MeshTable { file: Spanned::new(0..0, name), material: None, transform: None };
     match obj_meshes(&table, Some(0), &source, None) {
         Ok(mut meshes) => Ok(meshes.remove(0)),
-        Err(crate::error::Error::Scene { msg, .. }) => Err(crate::error::Error::Model { path: path.to_path_buf(), msg }),
+        Err(crate::error::Error::Scene { msg, .. }) => {
+            Err(crate::error::Error::Model { path: path.to_path_buf(), msg })
+        }
         Err(other) => Err(other),
     }
 }
@@ -139,8 +147,8 @@ struct SceneFile {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct GltfTable {
-    file: Spanned<String>,               // .gltf or .glb, relative to the scene file's directory
-    material: Option<Spanned<String>>,   // replaces every material of the file
+    file: Spanned<String>,                      // .gltf or .glb, relative to the scene file's directory
+    material: Option<Spanned<String>>,          // replaces every material of the file
     transform: Option<geometry::TransformList>, // applied after the file's node transforms
 }
 
@@ -191,8 +199,8 @@ struct TrianglesTable {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct MeshTable {
-    file: Spanned<String>, // relative to the scene file's directory
-    material: Option<Spanned<String>>, // [[mesh]] of an OBJ file: absent, its MTL materials
+    file: Spanned<String>,                      // relative to the scene file's directory
+    material: Option<Spanned<String>>,          // [[mesh]] of an OBJ file: absent, its MTL materials
     transform: Option<geometry::TransformList>, // baked into the vertices
 }
 
@@ -266,7 +274,8 @@ impl SceneFile {
         let (mut instance_meshes, mut instances) = (Vec::<Mesh>::new(), Vec::new());
         for table in &self.instance {
             let Some(material) = &table.material else {
-                return Err(source.error(table.file.span(), "an [[instance]] needs `material` (MTL materials apply to [[mesh]])"));
+                return Err(source
+                    .error(table.file.span(), "an [[instance]] needs `material` (MTL materials apply to [[mesh]])"));
             };
             let material = by_name.resolve(material, source)?;
             let path = source.base_dir().join(table.file.get_ref());
@@ -453,7 +462,8 @@ fn obj_meshes(
             return Err(fail(format!("PLY file {} has no materials: give `material`", path.display())));
         };
         let ply = super::ply::read_ply(&bytes).map_err(|e| fail(format!("PLY file {}: {e}", path.display())))?;
-        let mesh = Mesh { name, positions: ply.positions, indices: ply.indices, material, source: Some(path), uvs: ply.uvs };
+        let mesh =
+            Mesh { name, positions: ply.positions, indices: ply.indices, material, source: Some(path), uvs: ply.uvs };
         return Ok(vec![mesh]);
     }
     // Triangulated, one index per vertex, points and lines dropped. Materials (mtllib)
@@ -476,7 +486,9 @@ fn obj_meshes(
                 }),
                 Err(e) => {
                     let why = match e {
-                        crate::error::Error::Io { error, .. } => format!("cannot read MTL file {}: {error}", file.display()),
+                        crate::error::Error::Io { error, .. } => {
+                            format!("cannot read MTL file {}: {error}", file.display())
+                        }
                         other => other.to_string(),
                     };
                     *mtl_problem.lock().expect("no panic holds it") = Some(why);
@@ -1194,7 +1206,10 @@ material = "floor"
         assert_eq!(scene.meshes.len(), 3, "one mesh per material");
         assert_eq!(scene.meshes[0].name, "m.obj: red");
         let red = &scene.materials[scene.meshes[0].material as usize];
-        assert_eq!((red.albedo, red.ambient, red.specular, red.exponent), (Vec3::new(0.8, 0.1, 0.1), Vec3::splat(0.1), Vec3::splat(0.5), 64.0));
+        assert_eq!(
+            (red.albedo, red.ambient, red.specular, red.exponent),
+            (Vec3::new(0.8, 0.1, 0.1), Vec3::splat(0.1), Vec3::splat(0.5), 64.0)
+        );
         let glass = &scene.materials[scene.meshes[1].material as usize];
         assert_eq!(glass.glass.as_ref().map(|g| g.ior), Some(1.33));
         assert_eq!(glass.albedo, Vec3::ZERO);
@@ -1206,7 +1221,10 @@ material = "floor"
         // A missing MTL file, a missing texture: errors at the file value.
         std::fs::write(dir.join("n.obj"), obj.replace("m.mtl", "none.mtl")).unwrap();
         let e = parse_scene(&format!("{CAMERA}[[mesh]]\nfile = \"n.obj\"\n"), &dir.join("scene.toml")).unwrap_err();
-        assert!(e.to_string().contains("scene.toml:6:8: cannot read MTL file") && e.to_string().contains("none.mtl"), "{e}");
+        assert!(
+            e.to_string().contains("scene.toml:6:8: cannot read MTL file") && e.to_string().contains("none.mtl"),
+            "{e}"
+        );
         std::fs::remove_file(dir.join("tex.png")).unwrap();
         let e = parse_scene(&src, &dir.join("scene.toml")).unwrap_err().to_string();
         assert!(e.contains("cannot read image") && e.contains("tex.png"), "{e}");

@@ -131,7 +131,15 @@ pub fn load(path: &Path, options: &GltfOptions, notes: &mut Notes) -> Result<Sce
                 let msg = format!("{}: yfov must be in (0, 180) degrees, got {vfov}", name(c.index, c.name.as_deref()));
                 return Err(fail(msg));
             }
-            scene.camera = Camera { eye: c.eye, look_at: c.eye + c.forward, up: c.up, vfov_degrees: vfov, width, height, jitter: true };
+            scene.camera = Camera {
+                eye: c.eye,
+                look_at: c.eye + c.forward,
+                up: c.up,
+                vfov_degrees: vfov,
+                width,
+                height,
+                jitter: true,
+            };
             notes.summary.push(format!("camera: glTF {}", name(c.index, c.name.as_deref())));
         }
         None => {
@@ -247,8 +255,7 @@ pub(super) fn import(
 ) -> Result<Placed> {
     let fail = |msg: String| Error::Model { path: path.to_path_buf(), msg };
     let bytes = crate::files::read_input(path, "glTF file")?;
-    let raw = gltf::Gltf::from_slice_without_validation(&bytes)
-        .map_err(|e| fail(format!("cannot read glTF: {e}")))?;
+    let raw = gltf::Gltf::from_slice_without_validation(&bytes).map_err(|e| fail(format!("cannot read glTF: {e}")))?;
     for ext in raw.extensions_required() {
         if !MAPPED_EXTENSIONS.contains(&ext) {
             let what = match ext {
@@ -327,7 +334,9 @@ fn read_uri(uri: &str, path: &Path, what: &str) -> std::result::Result<Vec<u8>, 
             .map_err(|e| format!("bad base64 in its data: URI: {e}"));
     }
     if uri.contains("://") {
-        return Err(format!("URI \"{uri}\" is not a relative file (only files beside the glTF and data: URIs are read)"));
+        return Err(format!(
+            "URI \"{uri}\" is not a relative file (only files beside the glTF and data: URIs are read)"
+        ));
     }
     let file = path.parent().unwrap_or(Path::new("")).join(uri_path(uri));
     crate::files::read_input(&file, what).map_err(|e| match e {
@@ -500,7 +509,9 @@ impl Importer<'_> {
             return Err(self.fail(format!("{name}: its node's transform leaves no position or direction")));
         }
         Ok(match light.kind() {
-            Kind::Point => Light { kind: LightKind::Point { position }, intensity: colour * intensity * CANDELA_TO_W_PER_SR },
+            Kind::Point => {
+                Light { kind: LightKind::Point { position }, intensity: colour * intensity * CANDELA_TO_W_PER_SR }
+            }
             Kind::Directional => {
                 Light { kind: LightKind::Directional { direction }, intensity: colour * intensity * LUX_TO_W_PER_M2 }
             }
@@ -524,7 +535,8 @@ impl Importer<'_> {
     /// Adds each primitive of `mesh` placed by `world`: baked, or (shared) an instance.
     fn mesh(&mut self, mesh: &gltf::Mesh, world: &DAffine3, shared: bool) -> Result<()> {
         let mesh_name = object_name("mesh", mesh.index(), mesh.name());
-        let file_name = self.path.file_name().map_or_else(|| self.path.display().to_string(), |n| n.to_string_lossy().into_owned());
+        let file_name =
+            self.path.file_name().map_or_else(|| self.path.display().to_string(), |n| n.to_string_lossy().into_owned());
         for primitive in mesh.primitives() {
             let what = format!("{mesh_name} primitive {}", primitive.index());
             if shared {
@@ -572,10 +584,23 @@ impl Importer<'_> {
 
     /// Checks that an accessor can be read as `expected` data: elements of that shape,
     /// at least one, lying inside its buffer view and buffer.
-    fn check_accessor(&self, accessor: &gltf::Accessor, role: &str, what: &str, types: &[gltf::accessor::DataType], dims: gltf::accessor::Dimensions) -> Result<()> {
+    fn check_accessor(
+        &self,
+        accessor: &gltf::Accessor,
+        role: &str,
+        what: &str,
+        types: &[gltf::accessor::DataType],
+        dims: gltf::accessor::Dimensions,
+    ) -> Result<()> {
         let name = format!("{what}: accessor {} ({role})", accessor.index());
         if !types.contains(&accessor.data_type()) || accessor.dimensions() != dims {
-            let msg = format!("{name} holds {:?} {:?}, expected {:?} of {:?}", accessor.dimensions(), accessor.data_type(), dims, types);
+            let msg = format!(
+                "{name} holds {:?} {:?}, expected {:?} of {:?}",
+                accessor.dimensions(),
+                accessor.data_type(),
+                dims,
+                types
+            );
             return Err(self.fail(msg));
         }
         if accessor.count() == 0 {
@@ -589,7 +614,8 @@ impl Importer<'_> {
         let stride = view.stride().unwrap_or(element);
         let end = accessor.offset() as u64 + stride as u64 * (accessor.count() as u64 - 1) + element as u64;
         if stride < element || end > view.length() as u64 {
-            let msg = format!("{name} ends at byte {end} of buffer view {}, which has {} bytes", view.index(), view.length());
+            let msg =
+                format!("{name} ends at byte {end} of buffer view {}, which has {} bytes", view.index(), view.length());
             return Err(self.fail(msg));
         }
         let buffer = &self.buffers.0[view.buffer().index()];
@@ -620,7 +646,8 @@ impl Importer<'_> {
             None => return Err(self.fail(format!("{what}: accessor {} (POSITION) cannot be read", accessor.index()))),
         };
         if let Some(bad) = positions.iter().position(|p| !p.is_finite()) {
-            let msg = format!("{what}: accessor {} (POSITION) has a non-finite value at vertex {bad}", accessor.index());
+            let msg =
+                format!("{what}: accessor {} (POSITION) has a non-finite value at vertex {bad}", accessor.index());
             return Err(self.fail(msg));
         }
         if primitive.get(&gltf::Semantic::Normals).is_some() {
@@ -642,26 +669,36 @@ impl Importer<'_> {
                 };
                 let flat: Vec<u32> = read.into_u32().collect();
                 if let Some(&bad) = flat.iter().find(|&&i| i as usize >= count) {
-                    let msg = format!("{what}: accessor {} (indices) has index {bad}, out of range: there are {count} vertices", accessor.index());
+                    let msg = format!(
+                        "{what}: accessor {} (indices) has index {bad}, out of range: there are {count} vertices",
+                        accessor.index()
+                    );
                     return Err(self.fail(msg));
                 }
                 flat
             }
             None => (0..count as u32).collect(),
         };
-        let indices: Vec<[u32; 3]> = match mode {
-            Mode::TriangleStrip => (2..flat.len())
-                .map(|i| if i % 2 == 0 { [flat[i - 2], flat[i - 1], flat[i]] } else { [flat[i - 1], flat[i - 2], flat[i]] })
-                .collect(),
-            Mode::TriangleFan => (2..flat.len()).map(|i| [flat[0], flat[i - 1], flat[i]]).collect(),
-            _ => {
-                if flat.len() % 3 != 0 {
-                    let msg = format!("{what}: {} indices is not a whole number of triangles", flat.len());
-                    return Err(self.fail(msg));
+        let indices: Vec<[u32; 3]> =
+            match mode {
+                Mode::TriangleStrip => (2..flat.len())
+                    .map(|i| {
+                        if i % 2 == 0 {
+                            [flat[i - 2], flat[i - 1], flat[i]]
+                        } else {
+                            [flat[i - 1], flat[i - 2], flat[i]]
+                        }
+                    })
+                    .collect(),
+                Mode::TriangleFan => (2..flat.len()).map(|i| [flat[0], flat[i - 1], flat[i]]).collect(),
+                _ => {
+                    if flat.len() % 3 != 0 {
+                        let msg = format!("{what}: {} indices is not a whole number of triangles", flat.len());
+                        return Err(self.fail(msg));
+                    }
+                    flat.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect()
                 }
-                flat.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect()
-            }
-        };
+            };
         if indices.is_empty() {
             return Err(self.fail(format!("{what} has no triangles")));
         }
@@ -673,7 +710,9 @@ impl Importer<'_> {
             None => Vec::new(),
             Some(set) => {
                 let Some(accessor) = primitive.get(&gltf::Semantic::TexCoords(set)) else {
-                    return Err(self.fail(format!("{what}: its material's texture uses TEXCOORD_{set}, which it lacks")));
+                    return Err(
+                        self.fail(format!("{what}: its material's texture uses TEXCOORD_{set}, which it lacks"))
+                    );
                 };
                 let types = [DataType::F32, DataType::U8, DataType::U16];
                 let role = format!("TEXCOORD_{set}");
@@ -684,11 +723,18 @@ impl Importer<'_> {
                 // glTF's (0, 0) is the image's top left, the scene format's its bottom left.
                 let uvs: Vec<[f32; 2]> = read.into_f32().map(|[u, v]| [u, 1.0 - v]).collect();
                 if uvs.len() != count {
-                    let msg = format!("{what}: accessor {} ({role}) has {} elements for {count} vertices", accessor.index(), uvs.len());
+                    let msg = format!(
+                        "{what}: accessor {} ({role}) has {} elements for {count} vertices",
+                        accessor.index(),
+                        uvs.len()
+                    );
                     return Err(self.fail(msg));
                 }
                 if let Some(bad) = uvs.iter().position(|c| !c.iter().all(|x| x.is_finite())) {
-                    let msg = format!("{what}: accessor {} ({role}) has a non-finite value at vertex {bad}", accessor.index());
+                    let msg = format!(
+                        "{what}: accessor {} ({role}) has a non-finite value at vertex {bad}",
+                        accessor.index()
+                    );
                     return Err(self.fail(msg));
                 }
                 uvs
@@ -803,7 +849,9 @@ impl Importer<'_> {
                 let buffer = &self.buffers.0[view.buffer().index()];
                 match buffer.get(view.offset()..view.offset() + view.length()) {
                     Some(b) => b.to_vec(),
-                    None => return Err(self.fail(format!("{name}: buffer view {} lies outside its buffer", view.index()))),
+                    None => {
+                        return Err(self.fail(format!("{name}: buffer view {} lies outside its buffer", view.index())))
+                    }
                 }
             }
             gltf::image::Source::Uri { uri, .. } => {

@@ -36,7 +36,8 @@ pub(super) fn read_ply(bytes: &[u8]) -> Result<PlyMesh, String> {
         }
     }
     let uv_keys = [("u", "v"), ("s", "t"), ("texture_u", "texture_v")];
-    let uv_key = vertices.first().and_then(|v| uv_keys.into_iter().find(|(u, w)| v.contains_key(*u) && v.contains_key(*w)));
+    let uv_key =
+        vertices.first().and_then(|v| uv_keys.into_iter().find(|(u, w)| v.contains_key(*u) && v.contains_key(*w)));
     let mut uvs = Vec::new();
     if let Some((u, w)) = uv_key {
         for (i, v) in vertices.iter().enumerate() {
@@ -107,7 +108,10 @@ mod tests {
     #[test]
     fn bad_files_say_what_is_wrong() {
         let bad_index = ASCII.replace("4 0 1 2 3", "3 0 1 7");
-        assert_eq!(read_ply(bad_index.as_bytes()).err().unwrap(), "face 0 has vertex index 7, out of range: there are 4 vertices");
+        assert_eq!(
+            read_ply(bad_index.as_bytes()).err().unwrap(),
+            "face 0 has vertex index 7, out of range: there are 4 vertices"
+        );
         let nan = ASCII.replace("1 0 0 1 0", "1 nan 0 1 0");
         assert!(read_ply(nan.as_bytes()).is_err());
         assert!(read_ply(b"ply\nformat ascii 1.0\nend_header\n").is_err());

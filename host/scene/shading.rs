@@ -204,7 +204,12 @@ impl TextureSet {
     }
 
     /// Load the image at `path` (an OBJ's `map_Kd`, say); errors are located at `span`.
-    pub(super) fn load_path(&mut self, path: &std::path::Path, span: std::ops::Range<usize>, source: &Source) -> Result<u32> {
+    pub(super) fn load_path(
+        &mut self,
+        path: &std::path::Path,
+        span: std::ops::Range<usize>,
+        source: &Source,
+    ) -> Result<u32> {
         let path = path.to_path_buf();
         if let Some(&i) = self.by_path.get(&path) {
             return Ok(i);
