@@ -616,5 +616,23 @@ fn command_line_renders_gltf_and_exits_2_on_bad_files() {
     assert_eq!(run.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("draco.glb") && stderr.contains("KHR_draco_mesh_compression"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
+    // `bench rays --mesh` races the file's triangles (fitted into the unit sphere) and
+    // exports them for Embree.
+    let export = dir.join("bench");
+    let run = common::raywave()
+        .args(["bench", "rays", "--mesh", path.to_str().unwrap(), "--rays", "4096", "--reps", "1"])
+        .args(["--sets", "coherent", "--export", export.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let triangles = load_scene(&path).unwrap().triangle_count() + PYRAMID_FACES.len() / 3; // its second instance
+    let header = std::fs::read_to_string(export.join("mesh-features-coherent.json")).unwrap();
+    assert!(header.contains(&format!("\"triangles\": {triangles},")), "{header}");
+    let vertices = std::fs::read(export.join("mesh-features.vertices.f32")).unwrap();
+    let radius = vertices
+        .chunks(12)
+        .map(|v| Vec3::from_slice(&bytemuck::pod_collect_to_vec::<u8, f32>(v)).length())
+        .fold(0.0f32, f32::max);
+    assert!(radius <= 1.0 + 1e-5 && radius > 0.5, "fitted into the unit sphere: {radius}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -517,7 +517,7 @@ impl Importer<'_> {
             }
             Kind::Spot { inner_cone_angle, outer_cone_angle } => {
                 let (inner, outer) = (inner_cone_angle.to_degrees(), outer_cone_angle.to_degrees());
-                if !(0.0..=90.0).contains(&inner) || !(outer > 0.0 && outer <= 90.0 && inner <= outer) {
+                if !((0.0..=90.0).contains(&inner) && outer > 0.0 && outer <= 90.0 && inner <= outer) {
                     let msg = format!(
                         "{name}: cone angles must satisfy 0 <= inner <= outer <= pi/2, outer > 0 (got inner {}, outer {})",
                         inner_cone_angle, outer_cone_angle
@@ -692,7 +692,7 @@ impl Importer<'_> {
                     .collect(),
                 Mode::TriangleFan => (2..flat.len()).map(|i| [flat[0], flat[i - 1], flat[i]]).collect(),
                 _ => {
-                    if flat.len() % 3 != 0 {
+                    if !flat.len().is_multiple_of(3) {
                         let msg = format!("{what}: {} indices is not a whole number of triangles", flat.len());
                         return Err(self.fail(msg));
                     }
