@@ -23,11 +23,15 @@ struct Doc {
     bin: Vec<u8>,
 }
 
-/// One primitive: positions, optional indices (by type), optional UVs, material index.
+/// One primitive: positions, optional indices (by type), optional UVs (as TEXCOORD_0, or
+/// as TEXCOORD_1 with zeros in TEXCOORD_0), its mode (4 triangles, 5 strip, 6 fan) and
+/// material index.
 struct Prim<'a> {
     positions: &'a [[f32; 3]],
     indices: Indices<'a>,
     uvs: Option<&'a [[f32; 2]]>,
+    uv_set: u32,
+    mode: u32,
     material: Option<u32>,
 }
 
@@ -80,10 +84,15 @@ impl Doc {
             };
             let mut attributes = format!(r#""POSITION":{pos}"#);
             if let Some(uv) = p.uvs {
+                if p.uv_set == 1 {
+                    let zeros = vec![[0.0f32; 2]; uv.len()];
+                    let a = self.accessor(bytemuck::cast_slice(&zeros), 5126, "VEC2", uv.len());
+                    attributes += &format!(r#","TEXCOORD_0":{a}"#);
+                }
                 let a = self.accessor(bytemuck::cast_slice(uv), 5126, "VEC2", uv.len());
-                attributes += &format!(r#","TEXCOORD_0":{a}"#);
+                attributes += &format!(r#","TEXCOORD_{}":{a}"#, p.uv_set);
             }
-            let mut json = format!(r#"{{"attributes":{{{attributes}}}"#);
+            let mut json = format!(r#"{{"attributes":{{{attributes}}},"mode":{}"#, p.mode);
             if let Some(i) = indices {
                 json += &format!(r#","indices":{i}"#);
             }
@@ -129,6 +138,18 @@ impl Doc {
         std::fs::write(dir.join(&bin_name), &self.bin).unwrap();
         let path = dir.join(format!("{name}.gltf"));
         std::fs::write(&path, gltf_json::serialize::to_vec_pretty(&root).unwrap()).unwrap();
+        path
+    }
+
+    /// Writes `name`.gltf with its buffer inside, as a base64 `data:` URI.
+    fn write_gltf_embedded(&self, dir: &Path, name: &str) -> PathBuf {
+        use base64::Engine as _;
+        let mut root = self.root.clone();
+        let data = base64::engine::general_purpose::STANDARD.encode(&self.bin);
+        let uri = format!("data:application/octet-stream;base64,{data}");
+        root.buffers = vec![typed(&format!(r#"{{"byteLength":{},"uri":"{uri}"}}"#, self.bin.len()))];
+        let path = dir.join(format!("{name}.gltf"));
+        std::fs::write(&path, gltf_json::serialize::to_vec(&root).unwrap()).unwrap();
         path
     }
 
@@ -186,6 +207,9 @@ const MIRROR: [[f32; 3]; 6] =
 /// A vertical textured square in the xy plane.
 const PANEL: [[f32; 3]; 4] = [[-0.4, 0.0, 0.0], [0.4, 0.0, 0.0], [0.4, 0.8, 0.0], [-0.4, 0.8, 0.0]];
 const PANEL_UV: [[f32; 2]; 4] = [[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]];
+/// The panel mesh's second primitive: a square beside it as a triangle strip.
+const STRIP: [[f32; 3]; 4] = [[0.5, 0.0, 0.0], [0.9, 0.0, 0.0], [0.5, 0.4, 0.0], [0.9, 0.4, 0.0]];
+const BRUSHED: [f32; 3] = [0.9, 0.7, 0.3];
 
 const YFOV: f32 = 0.8; // radians
 const SPOT: (f32, f32) = (0.3, 0.6); // inner and outer cone angles, radians
@@ -219,30 +243,62 @@ fn feature_doc() -> Doc {
     doc.root.push(typed::<gltf_json::Image>(&format!(r#"{{"bufferView":{view},"mimeType":"image/png"}}"#)));
     doc.root.push(typed::<gltf_json::texture::Sampler>(r#"{}"#));
     doc.root.push(typed::<gltf_json::Texture>(r#"{"source":0,"sampler":0}"#));
-    let textured =
-        doc.material(r#"{"name":"poster","pbrMetallicRoughness":{"baseColorTexture":{"index":0},"metallicFactor":0}}"#);
+    let textured = doc.material(
+        r#"{"name":"poster","pbrMetallicRoughness":{"baseColorTexture":{"index":0,"texCoord":1},"metallicFactor":0}}"#,
+    );
+    let brushed = doc.material(
+        r#"{"name":"brushed","pbrMetallicRoughness":{"baseColorFactor":[0.9,0.7,0.3,1],"metallicFactor":0.5,"roughnessFactor":0.5}}"#,
+    );
     let floor = doc.mesh(
         "floor",
-        &[Prim { positions: &QUAD, indices: Indices::U16(&[0, 1, 2, 0, 2, 3]), uvs: None, material: Some(lambert) }],
+        &[Prim {
+            positions: &QUAD,
+            indices: Indices::U16(&[0, 1, 2, 0, 2, 3]),
+            uvs: None,
+            uv_set: 0,
+            mode: 4,
+            material: Some(lambert),
+        }],
     );
     let pyramid = doc.mesh(
         "pyramid",
-        &[Prim { positions: &PYRAMID, indices: Indices::U8(&PYRAMID_FACES), uvs: None, material: Some(phong) }],
+        &[Prim {
+            positions: &PYRAMID,
+            indices: Indices::U8(&PYRAMID_FACES),
+            uvs: None,
+            uv_set: 0,
+            mode: 4,
+            material: Some(phong),
+        }],
     );
-    let mirror_mesh =
-        doc.mesh("mirror", &[Prim { positions: &MIRROR, indices: Indices::None, uvs: None, material: Some(mirror) }]);
+    let mirror_mesh = doc.mesh(
+        "mirror",
+        &[Prim { positions: &MIRROR, indices: Indices::None, uvs: None, uv_set: 0, mode: 4, material: Some(mirror) }],
+    );
     let gem = doc.mesh(
         "gem",
-        &[Prim { positions: &OCTAHEDRON, indices: Indices::U16(&OCTAHEDRON_FACES), uvs: None, material: Some(glass) }],
+        &[Prim {
+            positions: &OCTAHEDRON,
+            indices: Indices::U16(&OCTAHEDRON_FACES),
+            uvs: None,
+            uv_set: 0,
+            mode: 4,
+            material: Some(glass),
+        }],
     );
     let panel = doc.mesh(
         "panel",
-        &[Prim {
-            positions: &PANEL,
-            indices: Indices::U32(&[0, 1, 2, 0, 2, 3]),
-            uvs: Some(&PANEL_UV),
-            material: Some(textured),
-        }],
+        &[
+            Prim {
+                positions: &PANEL,
+                indices: Indices::U32(&[0, 1, 2, 0, 2, 3]),
+                uvs: Some(&PANEL_UV),
+                uv_set: 1,
+                mode: 4,
+                material: Some(textured),
+            },
+            Prim { positions: &STRIP, indices: Indices::None, uvs: None, uv_set: 0, mode: 5, material: Some(brushed) },
+        ],
     );
     doc.node(&format!(r#"{{"name":"floor","mesh":{floor},"scale":[2,1,2]}}"#), true);
     doc.node(
@@ -312,6 +368,10 @@ fn feature_toml(dir: &Path) -> PathBuf {
     let flipped: Vec<[f32; 2]> = PANEL_UV.iter().map(|[u, v]| [*u, 1.0 - v]).collect();
     std::fs::write(dir.join("panel.obj"), obj(&PANEL, Some(&flipped), &[[0, 1, 2], [0, 2, 3]])).unwrap();
     std::fs::write(dir.join("poster.png"), checker_png()).unwrap();
+    // A strip's triangles: (0, 1, 2), then (2, 1, 3), keeping the winding.
+    std::fs::write(dir.join("strip.obj"), obj(&STRIP, None, &[[0, 1, 2], [2, 1, 3]])).unwrap();
+    // Phong of metallic 0.5: ks = 0.04 mixed halfway to the base colour.
+    let ks = Vec3::splat(0.04).lerp(Vec3::from(BRUSHED), 0.5);
     let fov = YFOV.to_degrees();
     let (inner, outer) = (SPOT.0.to_degrees(), SPOT.1.to_degrees());
     let point = Vec3::new(1.0, 0.9, 0.8) * 20.0;
@@ -338,6 +398,11 @@ mirror = [0.9, 0.9, 0.7]
 [[material]]
 name = "glass"
 ior = 1.5
+[[material]]
+name = "brushed"
+albedo = {BRUSHED:?}
+specular = [{:?}, {:?}, {:?}]
+exponent = 30
 [[material]]
 name = "poster"
 albedo = [1, 1, 1]
@@ -373,6 +438,10 @@ transform = [{{ translate = [0.5, 0.5, 1] }}]
 file = "panel.obj"
 material = "poster"
 transform = [{{ translate = [-1.25, 0.25, 0.5] }}]
+[[mesh]]
+file = "strip.obj"
+material = "brushed"
+transform = [{{ translate = [-1.25, 0.25, 0.5] }}]
 
 [[instance]]
 file = "pyramid.obj"
@@ -383,7 +452,7 @@ file = "pyramid.obj"
 material = "plastic"
 transform = [{{ matrix = [[0.5, 0, 0, 1], [0, 0.5, 0, 0], [0, 0, 0.5, -0.5], [0, 0, 0, 1]] }}]
 "#,
-        point.x, point.y, point.z
+        ks.x, ks.y, ks.z, point.x, point.y, point.z
     );
     let path = dir.join("features.toml");
     std::fs::write(&path, toml).unwrap();
@@ -408,11 +477,13 @@ fn gltf_scene_renders_as_its_toml_twin_pixel_for_pixel() {
     let dir = common::temp_dir("twin");
     let doc = feature_doc();
     let toml = load_scene(&feature_toml(&dir)).unwrap();
-    for path in [doc.write_gltf(&dir, "features"), doc.write_glb(&dir, "features")] {
+    for path in
+        [doc.write_gltf(&dir, "features"), doc.write_glb(&dir, "features"), doc.write_gltf_embedded(&dir, "embedded")]
+    {
         let (scene, notes) = load_scene_with_notes(&path, &GltfOptions::default()).unwrap();
         assert_eq!(scene.instances.len(), 2, "the pyramid is placed by two nodes: instances of one mesh");
         assert_eq!(scene.instance_meshes.len(), 1);
-        assert_eq!(scene.meshes.len(), 4);
+        assert_eq!(scene.meshes.len(), 5, "the panel mesh has two primitives");
         assert_eq!(scene.lights, toml.lights);
         assert_eq!(scene.camera, toml.camera);
         assert!(notes.summary.iter().any(|l| l.contains("camera 0 \"view\"")), "{:?}", notes.summary);
@@ -442,10 +513,39 @@ fn without_camera_or_lights_a_framing_and_the_default_rig() {
     let mut doc = Doc::new();
     let m = doc.mesh(
         "pyramid",
-        &[Prim { positions: &PYRAMID, indices: Indices::U8(&PYRAMID_FACES), uvs: None, material: None }],
+        &[Prim {
+            positions: &PYRAMID,
+            indices: Indices::U8(&PYRAMID_FACES),
+            uvs: None,
+            uv_set: 0,
+            mode: 4,
+            material: None,
+        }],
     );
     doc.node(&format!(r#"{{"mesh":{m}}}"#), true);
     let path = doc.write_gltf(&dir, "bare");
+    // The same with a JPEG texture in a file whose URI is percent-encoded.
+    let mut textured = Doc::new();
+    let uv: Vec<[f32; 2]> = PYRAMID.iter().map(|p| [p[0] + 0.5, p[2] + 0.5]).collect();
+    let jpeg = textured.material(r#"{"pbrMetallicRoughness":{"baseColorTexture":{"index":0},"metallicFactor":0}}"#);
+    let m = textured.mesh(
+        "pyramid",
+        &[Prim {
+            positions: &PYRAMID,
+            indices: Indices::U8(&PYRAMID_FACES),
+            uvs: Some(&uv),
+            uv_set: 0,
+            mode: 4,
+            material: Some(jpeg),
+        }],
+    );
+    textured.node(&format!(r#"{{"mesh":{m}}}"#), true);
+    textured.root.push(typed::<gltf_json::Image>(r#"{"uri":"my%20tex.jpg"}"#));
+    textured.root.push(typed::<gltf_json::Texture>(r#"{"source":0}"#));
+    image::RgbImage::from_pixel(4, 2, image::Rgb([200, 100, 50])).save(dir.join("my tex.jpg")).unwrap();
+    let jpeg_scene = load_scene(&textured.write_glb(&dir, "jpeg")).unwrap();
+    assert_eq!((jpeg_scene.textures.len(), jpeg_scene.textures[0].width), (1, 4));
+    assert_eq!(jpeg_scene.meshes[0].uvs.len(), PYRAMID.len());
     let (scene, notes) = load_scene_with_notes(&path, &GltfOptions::default()).unwrap();
     assert_eq!(scene.lights.len(), 2);
     assert!(notes.summary.iter().any(|l| l.contains("default framing")), "{:?}", notes.summary);
@@ -470,16 +570,16 @@ fn gltf_in_a_toml_scene_with_transform_and_material_override() {
     let path = dir.join("scene.toml");
     std::fs::write(&path, toml).unwrap();
     let (scene, notes) = load_scene_with_notes(&path, &GltfOptions::default()).unwrap();
-    assert_eq!(scene.meshes.len(), 8);
+    assert_eq!(scene.meshes.len(), 10);
     assert_eq!(scene.instances.len(), 4);
     assert_eq!(scene.lights.len(), 6, "each copy brings its lights");
     // The first copy moved by 10 along x: the floor's corner (-2, 0, -2) is at (8, 0, -2).
     assert_eq!(scene.meshes[0].positions[0], Vec3::new(8.0, 0.0, -2.0));
-    assert_eq!(scene.meshes[4].positions[0], Vec3::new(-2.0, 0.0, -2.0));
+    assert_eq!(scene.meshes[5].positions[0], Vec3::new(-2.0, 0.0, -2.0));
     // The override replaces every material of the second copy.
-    assert!(scene.meshes[4..].iter().all(|m| m.material == 0));
+    assert!(scene.meshes[5..].iter().all(|m| m.material == 0));
     assert!(scene.instances[2..].iter().all(|i| i.material == 0));
-    assert!(scene.meshes[..4].iter().all(|m| m.material != 0));
+    assert!(scene.meshes[..5].iter().all(|m| m.material != 0));
     assert!(notes.warnings.iter().any(|w| w.contains("cameras ignored")), "{:?}", notes.warnings);
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -506,6 +606,8 @@ fn triangle_doc() -> Doc {
             positions: &[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
             indices: Indices::U16(&[0, 1, 2]),
             uvs: None,
+            uv_set: 0,
+            mode: 4,
             material: None,
         }],
     );
