@@ -131,6 +131,14 @@ pub fn load(path: &Path, options: &GltfOptions, notes: &mut Notes) -> Result<Sce
                 let msg = format!("{}: yfov must be in (0, 180) degrees, got {vfov}", name(c.index, c.name.as_deref()));
                 return Err(fail(msg));
             }
+            let placed_well = c.eye.is_finite()
+                && (c.eye + c.forward).is_finite()
+                && c.eye + c.forward != c.eye
+                && c.forward.cross(c.up).length() > 1e-5;
+            if !placed_well {
+                let msg = format!("{}: its node's transform leaves no view direction", name(c.index, c.name.as_deref()));
+                return Err(fail(msg));
+            }
             scene.camera = Camera {
                 eye: c.eye,
                 look_at: c.eye + c.forward,
