@@ -136,7 +136,8 @@ pub fn load(path: &Path, options: &GltfOptions, notes: &mut Notes) -> Result<Sce
                 && c.eye + c.forward != c.eye
                 && c.forward.cross(c.up).length() > 1e-5;
             if !placed_well {
-                let msg = format!("{}: its node's transform leaves no view direction", name(c.index, c.name.as_deref()));
+                let msg =
+                    format!("{}: its node's transform leaves no view direction", name(c.index, c.name.as_deref()));
                 return Err(fail(msg));
             }
             scene.camera = Camera {
