@@ -738,3 +738,69 @@ fn command_line_renders_gltf_and_exits_2_on_bad_files() {
     assert!(radius <= 1.0 + 1e-5 && radius > 0.5, "fitted into the unit sphere: {radius}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn obj_with_mtl_renders_as_its_toml_twin() {
+    // One OBJ file with three MTL materials (Phong, glass, a texture) against three OBJ
+    // files with the documented [[material]] equivalents.
+    let dir = common::temp_dir("mtl");
+    let mtl = "newmtl plastic\nKd 0.2 0.6 0.9\nKs 0.3 0.3 0.3\nNs 20\n\
+               newmtl water\nNi 1.33\nd 0.5\n\
+               newmtl poster\nmap_Kd poster.png\n";
+    std::fs::write(dir.join("things.mtl"), mtl).unwrap();
+    std::fs::write(dir.join("poster.png"), checker_png()).unwrap();
+    let mut obj_text = String::from("mtllib things.mtl\n");
+    let mut base = 0;
+    let mut twins = String::new();
+    let parts: [(&str, &[[f32; 3]], &[[u32; 3]], [f32; 3]); 3] = [
+        ("plastic", &PYRAMID, &triples(&PYRAMID_FACES), [-1.0, 0.0, 0.0]),
+        ("water", &OCTAHEDRON, &triples(&OCTAHEDRON_FACES), [0.5, 0.5, 1.0]),
+        ("poster", &PANEL, &[[0, 1, 2], [0, 2, 3]], [-1.0, 0.2, 0.8]),
+    ];
+    for (name, positions, faces, at) in parts {
+        let moved: Vec<[f32; 3]> = positions.iter().map(|p| [p[0] + at[0], p[1] + at[1], p[2] + at[2]]).collect();
+        let uvs: Vec<[f32; 2]> = positions.iter().map(|p| [p[0] + 0.5, p[1]]).collect();
+        let single = obj(&moved, Some(&uvs), faces);
+        std::fs::write(dir.join(format!("{name}.obj")), &single).unwrap();
+        twins += &format!("[[mesh]]\nfile = \"{name}.obj\"\nmaterial = \"{name}\"\n");
+        // The same lines, renumbered, under usemtl in the one file.
+        obj_text += &format!("usemtl {name}\n");
+        for line in single.lines() {
+            if let Some(face) = line.strip_prefix("f ") {
+                let renumbered: Vec<String> = face
+                    .split(' ')
+                    .map(|v| {
+                        let (a, b) = v.split_once('/').unwrap();
+                        let (a, b): (u32, u32) = (a.parse().unwrap(), b.parse().unwrap());
+                        format!("{}/{}", a + base, b + base)
+                    })
+                    .collect();
+                obj_text += &format!("f {}\n", renumbered.join(" "));
+            } else {
+                obj_text += &format!("{line}\n");
+            }
+        }
+        base += positions.len() as u32;
+    }
+    std::fs::write(dir.join("things.obj"), obj_text).unwrap();
+    let head = "[camera]\neye = [0, 1, 4]\nlook_at = [0, 0.5, 0]\nfov = 50\n\
+                [[light]]\nposition = [2, 3, 2]\nintensity = 20\n\
+                [[material]]\nname = \"floor\"\nalbedo = [0.8, 0.8, 0.8]\n\
+                [[plane]]\npoint = [0, 0, 0]\nnormal = [0, 1, 0]\nmaterial = \"floor\"\n";
+    let with_mtl = dir.join("mtl.toml");
+    std::fs::write(&with_mtl, format!("{head}[[mesh]]\nfile = \"things.obj\"\n")).unwrap();
+    let twin = dir.join("twin.toml");
+    let materials =
+        "[[material]]\nname = \"plastic\"\nalbedo = [0.2, 0.6, 0.9]\nspecular = [0.3, 0.3, 0.3]\nexponent = 20\n\
+                     [[material]]\nname = \"water\"\nior = 1.33\n\
+                     [[material]]\nname = \"poster\"\nalbedo = [1, 1, 1]\ntexture = \"poster.png\"\n";
+    std::fs::write(&twin, format!("{head}{materials}{twins}")).unwrap();
+    let (a, b) = (load_scene(&with_mtl).unwrap(), load_scene(&twin).unwrap());
+    assert_eq!(a.meshes.len(), 3);
+    let image = render(&a, 32, 2);
+    let differing = bits(&image).iter().zip(bits(&render(&b, 32, 2))).filter(|(x, y)| **x != *y).count();
+    assert_eq!(differing, 0, "{differing} channels differ from the TOML twin");
+    let lit = image.pixels.iter().filter(|p| p.iter().any(|&c| c > 0.0)).count();
+    assert!(lit > 32 * 32 / 2, "{lit} lit pixels");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
