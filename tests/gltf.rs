@@ -804,3 +804,42 @@ fn obj_with_mtl_renders_as_its_toml_twin() {
     assert!(lit > 32 * 32 / 2, "{lit} lit pixels");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn ignored_properties_and_extensions_are_named_once_each() {
+    let dir = common::temp_dir("warnings");
+    let mut doc = triangle_doc();
+    let normals = doc.accessor(bytemuck::cast_slice(&[[0.0f32, 0.0, 1.0]; 3]), 5126, "VEC3", 3);
+    doc.root.meshes[0].primitives[0].attributes.insert(
+        gltf_json::validation::Checked::Valid(gltf_json::mesh::Semantic::Normals),
+        gltf_json::Index::new(normals),
+    );
+    doc.root.push(typed::<gltf_json::Image>(r#"{"uri":"unused.png"}"#));
+    doc.root.push(typed::<gltf_json::Texture>(r#"{"source":0}"#));
+    doc.material(
+        r#"{"alphaMode":"BLEND","emissiveFactor":[1,0,0],"normalTexture":{"index":0},
+            "pbrMetallicRoughness":{"baseColorFactor":[1,1,1,0.5],"metallicFactor":0},
+            "extensions":{"KHR_materials_ior":{"ior":1.4}}}"#,
+    );
+    doc.root.meshes[0].primitives[0].material = Some(gltf_json::Index::new(0));
+    doc.use_extension("KHR_materials_ior");
+    doc.use_extension("KHR_texture_transform");
+    // The same mesh twice: its warnings are still said once.
+    doc.node(r#"{"mesh":0,"translation":[2,0,0]}"#, true);
+    let path = doc.write_glb(&dir, "ignored");
+    let (scene, notes) = load_scene_with_notes(&path, &GltfOptions::default()).unwrap();
+    assert_eq!(scene.instances.len(), 2);
+    for part in [
+        "extension KHR_texture_transform ignored",
+        "vertex normals (NORMAL) ignored",
+        "material 0: alpha (alphaMode Blend, base alpha 0.5; surfaces are opaque) ignored",
+        "material 0: normalTexture ignored",
+        "material 0: emission (emissiveFactor, emissiveTexture) ignored",
+        "material 0: KHR_materials_ior without transmission ignored",
+    ] {
+        let hits = notes.warnings.iter().filter(|w| w.contains(part)).count();
+        assert_eq!(hits, 1, "{part:?} in {:#?}", notes.warnings);
+    }
+    assert!(notes.warnings.iter().all(|w| w.starts_with(&path.display().to_string())), "{:#?}", notes.warnings);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -802,7 +802,7 @@ impl Importer<'_> {
             ignored.push("KHR_materials_ior without transmission".into());
         }
         if a < 1.0 || material.alpha_mode() != gltf::material::AlphaMode::Opaque {
-            ignored.push(format!("alpha (alphaMode {:?}, base alpha {a}): surfaces are opaque", material.alpha_mode()));
+            ignored.push(format!("alpha (alphaMode {:?}, base alpha {a}; surfaces are opaque)", material.alpha_mode()));
         }
         if pbr.metallic_roughness_texture().is_some() {
             ignored.push("metallicRoughnessTexture".into());
