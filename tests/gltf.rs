@@ -523,6 +523,8 @@ fn without_camera_or_lights_a_framing_and_the_default_rig() {
         }],
     );
     doc.node(&format!(r#"{{"mesh":{m}}}"#), true);
+    // Without the POSITION bounds glTF requires: accepted with a warning.
+    (doc.root.accessors[0].min, doc.root.accessors[0].max) = (None, None);
     let path = doc.write_gltf(&dir, "bare");
     // The same with a JPEG texture in a file whose URI is percent-encoded.
     let mut textured = Doc::new();
@@ -550,6 +552,7 @@ fn without_camera_or_lights_a_framing_and_the_default_rig() {
     assert_eq!(scene.lights.len(), 2);
     assert!(notes.summary.iter().any(|l| l.contains("default framing")), "{:?}", notes.summary);
     assert!(notes.summary.iter().any(|l| l.contains("default rig")), "{:?}", notes.summary);
+    assert!(notes.warnings.iter().any(|w| w.contains("without min/max")), "{:?}", notes.warnings);
     assert_eq!(scene.camera.look_at, Vec3::new(0.0, 0.5, 0.0));
     // The default material is white Lambert (glTF's default: base 1, metallic 1, roughness 1).
     assert_eq!(scene.materials[0].albedo, Vec3::ONE);

@@ -286,8 +286,28 @@ pub(super) fn import(
         }
     }
     let blob = raw.blob;
-    let document =
-        gltf::Document::from_json(raw.document.into_json()).map_err(|e| fail(format!("cannot read glTF: {e}")))?;
+    let mut json = raw.document.into_json();
+    // glTF 2.0 requires POSITION accessors to carry min and max, which the loader does not
+    // use (it bounds the data it reads): files from exporters that omit them are read, with
+    // a warning, rather than refused by the crate's validation.
+    let positions = gltf::json::validation::Checked::Valid(gltf::json::mesh::Semantic::Positions);
+    let unbounded: Vec<usize> = json
+        .meshes
+        .iter()
+        .flat_map(|m| &m.primitives)
+        .filter_map(|p| p.attributes.get(&positions).map(|a| a.value()))
+        .filter(|&a| json.accessors.get(a).is_some_and(|a| a.min.is_none() || a.max.is_none()))
+        .collect();
+    for &a in &unbounded {
+        let accessor = &mut json.accessors[a];
+        let zero = || gltf::json::Value::from(vec![0.0; 3]);
+        accessor.min = accessor.min.take().or_else(|| Some(zero()));
+        accessor.max = accessor.max.take().or_else(|| Some(zero()));
+    }
+    if !unbounded.is_empty() {
+        notes.warn(format!("{}: POSITION accessors without min/max (required by glTF 2.0) accepted", path.display()));
+    }
+    let document = gltf::Document::from_json(json).map_err(|e| fail(format!("cannot read glTF: {e}")))?;
     let buffers = load_buffers(&document, blob, path)?;
     // Accessors are read through the gltf crate, which can overflow on lengths no valid
     // file has; that is a bad file, reported like any other.
