@@ -755,7 +755,9 @@ fn obj_with_mtl_renders_as_its_toml_twin() {
     let mut obj_text = String::from("mtllib things.mtl\n");
     let mut base = 0;
     let mut twins = String::new();
-    let parts: [(&str, &[[f32; 3]], &[[u32; 3]], [f32; 3]); 3] = [
+    // (material, positions, triangles, offset)
+    type Part<'a> = (&'a str, &'a [[f32; 3]], &'a [[u32; 3]], [f32; 3]);
+    let parts: [Part; 3] = [
         ("plastic", &PYRAMID, &triples(&PYRAMID_FACES), [-1.0, 0.0, 0.0]),
         ("water", &OCTAHEDRON, &triples(&OCTAHEDRON_FACES), [0.5, 0.5, 1.0]),
         ("poster", &PANEL, &[[0, 1, 2], [0, 2, 3]], [-1.0, 0.2, 0.8]),
