@@ -678,6 +678,11 @@ fn bad_gltf_files_are_errors_naming_file_and_object() {
     assert_contains(&error_of(&path, &GltfOptions { camera: Some(3) }), &["--camera 3", "1 camera"]);
     let (_, notes) = load_scene_with_notes(&path, &defaults).unwrap();
     assert!(notes.warnings.iter().any(|w| w.contains("orthographic")), "{:?}", notes.warnings);
+    // A node that is its own child
+    let mut doc = triangle_doc();
+    doc.root.nodes[0].children = Some(vec![gltf_json::Index::new(0)]);
+    let path = doc.write_glb(&dir, "cycle");
+    assert_contains(&error_of(&path, &defaults), &["node 0"]);
     // Not glTF at all, and a .glb without its BIN chunk
     std::fs::write(dir.join("junk.glb"), b"glTF\x02\0\0\0junk").unwrap();
     assert_contains(&error_of(&dir.join("junk.glb"), &defaults), &["cannot read glTF"]);
@@ -829,8 +834,9 @@ fn ignored_properties_and_extensions_are_named_once_each() {
     doc.root.meshes[0].primitives[0].material = Some(gltf_json::Index::new(0));
     doc.use_extension("KHR_materials_ior");
     doc.use_extension("KHR_texture_transform");
-    // The same mesh twice: its warnings are still said once.
+    // The same mesh twice: its warnings are still said once; a zero scale hides a third.
     doc.node(r#"{"mesh":0,"translation":[2,0,0]}"#, true);
+    doc.node(r#"{"name":"hidden","mesh":0,"scale":[0,0,0]}"#, true);
     let path = doc.write_glb(&dir, "ignored");
     let (scene, notes) = load_scene_with_notes(&path, &GltfOptions::default()).unwrap();
     assert_eq!(scene.instances.len(), 2);
@@ -841,6 +847,7 @@ fn ignored_properties_and_extensions_are_named_once_each() {
         "material 0: normalTexture ignored",
         "material 0: emission (emissiveFactor, emissiveTexture) ignored",
         "material 0: KHR_materials_ior without transmission ignored",
+        "node 2 \"hidden\": transform is singular",
     ] {
         let hits = notes.warnings.iter().filter(|w| w.contains(part)).count();
         assert_eq!(hits, 1, "{part:?} in {:#?}", notes.warnings);
