@@ -11,7 +11,7 @@
 
 mod common;
 
-use common::Rng;
+use common::{heavy, report, Rng};
 use glam::{DAffine3, DVec3, Vec3};
 use raywave::bvh::BvhPreset;
 use raywave::scene::default_scene::icosphere;
@@ -20,32 +20,9 @@ use raywave::scene::{
     Sphere, TriangleTest,
 };
 use raywave::{Hit, Ray, SpawnTo, Tracer};
-use std::sync::Mutex;
-
-fn heavy() -> bool {
-    std::env::var("RAYWAVE_HEAVY").is_ok_and(|v| v == "1")
-}
 
 /// The epsilon the comparison runs use: the classic fixed tmin.
 const EPSILON: RayOrigin = RayOrigin::Epsilon(raywave::scene::DEFAULT_RAY_EPSILON);
-
-static REPORT_LOCK: Mutex<()> = Mutex::new(());
-
-/// Print a section of the report; with RAYWAVE_REPORT=FILE, also replace that section of
-/// FILE (between `<!-- name -->` and `<!-- /name -->`, which must be there).
-fn report(name: &str, markdown: &str) {
-    let _guard = REPORT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
-    eprintln!("== {name}\n{markdown}");
-    let Ok(path) = std::env::var("RAYWAVE_REPORT") else { return };
-    let path = common::root().join(path);
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let (open, close) = (format!("<!-- {name} -->\n"), format!("<!-- /{name} -->"));
-    let start = text.find(&open).unwrap_or_else(|| panic!("{} has no {open}", path.display())) + open.len();
-    let end = text[start..].find(&close).unwrap_or_else(|| panic!("{} has no {close}", path.display())) + start;
-    let counts = if heavy() { "RAYWAVE_HEAVY=1 counts" } else { "default (CI) counts" };
-    let body = format!("{markdown}\n_Measured with the {counts}._\n");
-    std::fs::write(&path, format!("{}{body}{}", &text[..start], &text[end..])).unwrap();
-}
 
 fn v3(a: [f32; 3]) -> DVec3 {
     Vec3::from(a).as_dvec3()

@@ -332,3 +332,27 @@ pub fn compare_with_reference<P: PartialEq + std::fmt::Debug>(
         }
     }
 }
+
+/// Whether RAYWAVE_HEAVY=1 asks for the full counts of the robustness suites.
+pub fn heavy() -> bool {
+    std::env::var("RAYWAVE_HEAVY").is_ok_and(|v| v == "1")
+}
+
+static REPORT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Print a section of a report; with RAYWAVE_REPORT=FILE, also replace that section of
+/// FILE (between `<!-- name -->` and `<!-- /name -->`, which must be there) by `markdown`
+/// and a line naming the counts it was measured with (`heavy`).
+pub fn report(name: &str, markdown: &str) {
+    let _guard = REPORT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    eprintln!("== {name}\n{markdown}");
+    let Ok(path) = std::env::var("RAYWAVE_REPORT") else { return };
+    let path = root().join(path);
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let (open, close) = (format!("<!-- {name} -->\n"), format!("<!-- /{name} -->"));
+    let start = text.find(&open).unwrap_or_else(|| panic!("{} has no {open}", path.display())) + open.len();
+    let end = text[start..].find(&close).unwrap_or_else(|| panic!("{} has no {close}", path.display())) + start;
+    let counts = if heavy() { "RAYWAVE_HEAVY=1 counts" } else { "default (CI) counts" };
+    let body = format!("{markdown}\n_Measured with the {counts}._\n");
+    std::fs::write(&path, format!("{}{body}{}", &text[..start], &text[end..])).unwrap();
+}
