@@ -5,11 +5,14 @@
 //!   cold-start, Whitted, instancing and shape benchmarks;
 //! - `precision`, `scaling`, `specialisation`: the `bench precision`, `bench scaling` and
 //!   `bench composition` studies;
+//! - [`extremes`]: the ray families of issue 11 (far, tiny, grazing, badly scaled) with
+//!   their higher-precision references and scoring (`tests/extremes.rs`);
 //! - [`tradeoff`]: the speed-for-accuracy sweep (`raywave tradeoff`, `bench tradeoff`);
 //! - `workloads`: what they share (UV spheres, ray sets, timing a tracer, medians, tables,
 //!   plots). It imports none of the others.
 
 pub mod bench;
+pub mod extremes;
 mod precision;
 mod scaling;
 mod specialisation;
