@@ -14,9 +14,10 @@
 mod common;
 
 use common::{heavy, report};
-use glam::{DAffine3, DVec3};
+use glam::{DAffine3, DVec3, Vec3};
 use raywave::measure::extremes::{self, Family, Mode, Obj, Score};
 use raywave::scene::ShapeKind;
+use raywave::Ray;
 
 /// Scores every family in every mode, writes the section `extremes-NAME`, and fails
 /// (listing each family and mode that misses the goal, with example rays) unless both
@@ -151,4 +152,48 @@ fn family_8_self_hits_at_the_extremes() {
     families.extend(far_shapes(true).into_iter().filter(|f| f.spawn));
     families.push(far_planes(true));
     check("self-hits", &families, true);
+}
+
+fn ray(o: DVec3, d: DVec3) -> Ray {
+    common::to_ray(o, d)
+}
+
+/// The reference and the naive formulas on cases decided by hand (CPU only).
+#[test]
+fn the_reference_agrees_with_simple_cases() {
+    let objs = [Obj::Sphere { c: Vec3::new(1e7, 0.0, 0.0), r: 1.0 }];
+    let e = extremes::expected(&objs, 0, &ray(DVec3::new(1e7 - 3.0, 0.0, 0.0), DVec3::X), Mode::F32);
+    assert!(!e.ambiguous);
+    let h = e.hit.unwrap();
+    assert_eq!((h.t, h.normal), (2.0, -DVec3::X));
+    let b = [Obj::Shape { kind: ShapeKind::Box, m: DAffine3::from_translation(DVec3::new(1e6, 0.0, 0.0)) }];
+    let h = extremes::expected(&b, 0, &ray(DVec3::new(1e6, 5.0, 0.5), -DVec3::Y), Mode::F32).hit.unwrap();
+    assert_eq!((h.t, h.normal), (4.0, DVec3::Y));
+    // Exactly through the box's edge: the reference cannot tell the faces apart.
+    assert!(extremes::expected(&b, 0, &ray(DVec3::new(1e6 + 1.0, 5.0, 1.0), -DVec3::Y), Mode::F32).ambiguous);
+    let n = extremes::naive(&b, &ray(DVec3::new(1e6, 5.0, 0.5), -DVec3::Y), 0.0).unwrap().unwrap();
+    assert_eq!((n.2, n.3), (4.0, Vec3::Y));
+    // A plane 1e-7 below the origin, straight down: t = 1e-7 exactly (as f32 inputs).
+    let p = [Obj::Plane { p: Vec3::new(1e6, 0.0, 0.0), n: Vec3::Y }];
+    let h = extremes::expected(&p, 0, &ray(DVec3::new(1e6, 1e-7, 0.0), -DVec3::Y), Mode::F32).hit.unwrap();
+    assert_eq!(h.t, 1e-7f32 as f64);
+}
+
+/// Rays aimed at each kind's object hit it in the reference, with finite unit normals.
+#[test]
+fn aimed_rays_hit_every_kind_in_the_reference() {
+    for obj in extremes::every_kind(DAffine3::IDENTITY) {
+        let mut rng = extremes::Rng::new(3);
+        let objs = std::slice::from_ref(&obj);
+        let mut hits = 0;
+        for _ in 0..50 {
+            let o = rng.unit() * 4.0;
+            let p = extremes::aim_at(&obj, &mut rng);
+            if let Some(h) = extremes::expected(objs, 0, &ray(o, p - o), Mode::F32).hit {
+                hits += 1;
+                assert!(h.t.is_finite() && h.normal.is_normalized(), "{}: {h:?}", obj.kind_name());
+            }
+        }
+        assert!(hits >= 40, "{}: {hits} of 50 aimed rays hit", obj.kind_name());
+    }
 }

@@ -889,12 +889,12 @@ impl Rng {
         Rng(SplitMix64(seed))
     }
 
-    pub fn next(&mut self) -> f64 {
+    pub fn uniform(&mut self) -> f64 {
         (self.0.next_u64() >> 11) as f64 / (1u64 << 53) as f64
     }
 
     pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.next()
+        lo + (hi - lo) * self.uniform()
     }
 
     pub fn unit(&mut self) -> DVec3 {
@@ -1003,8 +1003,9 @@ pub fn every_kind(m: DAffine3) -> Vec<Obj> {
     ]
 }
 
-/// A point to aim at on object `obj` (object frame of `m`, then world).
-fn aim_at(obj: &Obj, rng: &mut Rng) -> DVec3 {
+/// A random point to aim at on object `obj` (chosen in its object frame, then moved to
+/// the world).
+pub fn aim_at(obj: &Obj, rng: &mut Rng) -> DVec3 {
     let inside = |rng: &mut Rng, r: f64| loop {
         let p = DVec3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
         if p.length_squared() <= 1.0 {
@@ -1015,8 +1016,8 @@ fn aim_at(obj: &Obj, rng: &mut Rng) -> DVec3 {
         Obj::Sphere { c, r } => c.as_dvec3() + inside(rng, 0.95 * *r as f64),
         Obj::Plane { p, .. } => p.as_dvec3() + DVec3::new(rng.range(-1.0, 1.0), 0.0, rng.range(-1.0, 1.0)),
         Obj::Mesh { v, tris } => {
-            let tri = tris[(rng.next() * tris.len() as f64) as usize % tris.len()].map(|k| v[k as usize].as_dvec3());
-            let (a, b) = (rng.next(), rng.next());
+            let tri = tris[(rng.uniform() * tris.len() as f64) as usize % tris.len()].map(|k| v[k as usize].as_dvec3());
+            let (a, b) = (rng.uniform(), rng.uniform());
             let (a, b) = if a + b > 1.0 { (1.0 - a, 1.0 - b) } else { (a, b) };
             tri[0] + (tri[1] - tri[0]) * a + (tri[2] - tri[0]) * b
         }
@@ -1273,7 +1274,7 @@ pub fn needles(triangles: usize, per: usize, seed: u64) -> Vec<Family> {
         for tri in &aims {
             let centre = (tri[0] + tri[1] + tri[2]) / 3.0;
             for _ in 0..per {
-                let (x, y) = (rng.next(), rng.next());
+                let (x, y) = (rng.uniform(), rng.uniform());
                 let (x, y) = if x + y > 1.0 { (1.0 - x, 1.0 - y) } else { (x, y) };
                 let p = tri[0] + (tri[1] - tri[0]) * x + (tri[2] - tri[0]) * y;
                 let n = (tri[1] - tri[0]).cross(tri[2] - tri[0]).normalize();
@@ -1605,50 +1606,4 @@ pub fn table_rows(name: &str, scores: &[(Mode, Score)]) -> String {
 /// column, and (implied) never worse than the naive formula.
 pub fn meets_goal(s: &Score) -> bool {
     s.refused.is_none() && s.failures() == 0
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_reference_agrees_with_simple_cases() {
-        let objs = [Obj::Sphere { c: Vec3::new(1e7, 0.0, 0.0), r: 1.0 }];
-        let r = ray(DVec3::new(1e7 - 3.0, 0.0, 0.0), DVec3::X);
-        let e = expected(&objs, 0, &r, Mode::F32);
-        assert!(!e.ambiguous);
-        assert_eq!(e.hit.unwrap().t, 2.0);
-        assert_eq!(e.hit.unwrap().normal, -DVec3::X);
-        let b = [Obj::Shape { kind: ShapeKind::Box, m: DAffine3::from_translation(DVec3::new(1e6, 0.0, 0.0)) }];
-        let r = ray(DVec3::new(1e6, 5.0, 0.5), -DVec3::Y);
-        let h = expected(&b, 0, &r, Mode::F32).hit.unwrap();
-        assert_eq!((h.t, h.normal), (4.0, DVec3::Y));
-        // Through the box's edge: ambiguous.
-        let r = ray(DVec3::new(1e6 + 1.0, 5.0, 1.0), -DVec3::Y);
-        assert!(expected(&b, 0, &r, Mode::F32).ambiguous);
-        // The naive box agrees away from edges.
-        let r = ray(DVec3::new(1e6, 5.0, 0.5), -DVec3::Y);
-        let n = naive(&b, &r, 0.0).unwrap().unwrap();
-        assert_eq!((n.2, n.3), (4.0, Vec3::Y));
-    }
-
-    #[test]
-    fn torus_cone_and_implicit_references_hit_where_aimed() {
-        let m = DAffine3::IDENTITY;
-        for obj in every_kind(m) {
-            let mut rng = Rng::new(3);
-            let mut hits = 0;
-            for _ in 0..50 {
-                let o = rng.unit() * 4.0;
-                let p = aim_at(&obj, &mut rng);
-                let (h, _) = closest(std::slice::from_ref(&obj), o, p - o);
-                if let Some(h) = h {
-                    hits += 1;
-                    let q = o + h.t * (p - o);
-                    assert!(q.is_finite() && h.normal.is_normalized(), "{}: {h:?}", obj.kind_name());
-                }
-            }
-            assert!(hits >= 40, "{}: {hits} of 50 aimed rays hit", obj.kind_name());
-        }
-    }
 }
