@@ -46,7 +46,9 @@ fn check(name: &str, families: &[Family], self_hits_only: bool) {
                         s.wrong_hit_miss, s.t_off, s.wrong_object, s.normal_off, s.nan, s.self_hits, s.scale_differs, s.rays, s.ambiguous
                     )
                 });
-                failures.push(format!("{} in {}: {why}\n    {}", fam.name, mode.name(), s.examples.join("\n    ")));
+                let ks =
+                    if s.differing_ks.is_empty() { String::new() } else { format!(" (by k: {:?})", s.differing_ks) };
+                failures.push(format!("{} in {}: {why}{ks}\n    {}", fam.name, mode.name(), s.examples.join("\n    ")));
             }
         }
     }

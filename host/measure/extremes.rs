@@ -1309,6 +1309,8 @@ pub struct Score {
     /// Rays whose answer differs from their k = 0 twin's beyond t scaled by 2^-k
     /// (direction-scale family only).
     pub scale_differs: Option<usize>,
+    /// The scale exponents k whose rays differ from their k = 0 twin, with how many.
+    pub differing_ks: std::collections::BTreeMap<i32, usize>,
     /// Why the mode refused the family (f64 on kinds it does not cover).
     pub refused: Option<String>,
     /// The textbook does not cover a kind of this family.
@@ -1382,6 +1384,7 @@ fn score_answers(fam: &Family, mode: Mode, answers: &[Answer], nans: &[bool], sc
             };
             if !same {
                 *score.scale_differs.get_or_insert(0) += 1;
+                *score.differing_ks.entry(k).or_insert(0) += 1;
                 if score.examples.len() < 6 {
                     score.examples.push(format!(
                         "2^{k}: o = {:?} d = {:?}: k = 0 gave {base:?}, 2^{k} gave {ans:?}",
