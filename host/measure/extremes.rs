@@ -873,12 +873,15 @@ pub struct FamilyRay {
 }
 
 /// A family: a name (its row in the table), objects and rays. `spawn` asks for the
-/// self-hit count (the objects are convex: a mirror ray never meets them again).
+/// self-hit count (the objects are convex: a mirror ray never meets them again);
+/// `separate` traces each object's rays in a scene of its own (infinite planes would
+/// otherwise catch each other's rays), the figures summed.
 pub struct Family {
     pub name: String,
     pub objs: Vec<Obj>,
     pub rays: Vec<FamilyRay>,
     pub spawn: bool,
+    pub separate: bool,
 }
 
 /// Uniform numbers from the shared splitmix64.
@@ -955,7 +958,7 @@ pub fn far_spheres(spheres: usize, per: usize, seed: u64) -> Family {
         let cd = c.as_dvec3();
         rays.extend(rays_at(&mut rng, per, i, cd, 1.0, 1.0, |rng| cd + rng.unit()));
     }
-    Family { name: "far spheres (r 1 at 1e2..1e7)".into(), objs, rays, spawn: true }
+    Family { name: "far spheres (r 1 at 1e2..1e7)".into(), objs, rays, spawn: true, separate: false }
 }
 
 /// Family 2: spheres of radius 10^-2..10^-8 within a few radii of the origin; with
@@ -975,7 +978,7 @@ pub fn tiny_spheres(spheres: usize, per: usize, seed: u64, at_one: bool) -> Fami
         rays.extend(rays_at(&mut rng, per, i, cd, rd, rd, |rng| cd + rng.unit() * rd));
     }
     let name = if at_one { "tiny spheres (r 1e-7..1e-2 at 1..2)" } else { "tiny spheres (r 1e-8..1e-2 at 0..3 r)" };
-    Family { name: name.into(), objs, rays, spawn: true }
+    Family { name: name.into(), objs, rays, spawn: true, separate: false }
 }
 
 /// Every kind of object the scene format has, of size about 1, placed by `m` (for the
@@ -1062,7 +1065,13 @@ pub fn direction_scale(obj: Obj, per: usize, ks: &[i32], seed: u64) -> Family {
             rays.push(FamilyRay { ray: Ray { dir, ..b.ray }, target: 0, scaled_from: Some((i, k)) });
         }
     }
-    Family { name: format!("direction scale 2^k: {}", obj.kind_name()), objs: vec![obj], rays, spawn: false }
+    Family {
+        name: format!("direction scale 2^k: {}", obj.kind_name()),
+        objs: vec![obj],
+        rays,
+        spawn: false,
+        separate: false,
+    }
 }
 
 /// A transform to place a shape: a random rotation whose inverse (world to object, what
@@ -1083,7 +1092,7 @@ pub fn far_shape(make: impl Fn(DAffine3) -> Obj, per: usize, seed: u64, rotated:
     let obj = make(m);
     let rays = rays_at(&mut rng, per, 0, t, 1.0, 2.5, |rng| aim_at(&obj, rng));
     let name = format!("{} at 1e6{}", obj.kind_name(), if rotated { ", rotated" } else { "" });
-    Family { name, objs: vec![obj], rays, spawn: true }
+    Family { name, objs: vec![obj], rays, spawn: true, separate: false }
 }
 
 /// The unit box [-1, 1]^3 as 12 triangles moved by m, vertices rounded to f32 (the
@@ -1144,7 +1153,7 @@ pub fn far_planes(planes: usize, per: usize, seed: u64) -> Family {
             rays.push(FamilyRay { ray: ray(o, d), target: i, scaled_from: None });
         }
     }
-    Family { name: "planes 1e-7 above at 1e6".into(), objs, rays, spawn: true }
+    Family { name: "planes 1e-7 above at 1e6".into(), objs, rays, spawn: true, separate: true }
 }
 
 /// Rays grazing a flat face at 10^-7..3*10^-7 rad: from `p - L u + L theta n` along
@@ -1178,7 +1187,7 @@ pub fn grazing(per: usize, seed: u64) -> Vec<Family> {
     };
     let mut out = Vec::new();
     let mut family = |name: &str, obj: Obj, rays: Vec<FamilyRay>| {
-        out.push(Family { name: format!("grazing: {name}"), objs: vec![obj], rays, spawn: false });
+        out.push(Family { name: format!("grazing: {name}"), objs: vec![obj], rays, spawn: false, separate: false });
     };
     let rays = grazing_rays(&mut rng, per, |rng| {
         let (x, z) = (rng.range(-0.9, 0.9), rng.range(-0.9, 0.9));
@@ -1283,7 +1292,7 @@ pub fn needles(triangles: usize, per: usize, seed: u64) -> Vec<Family> {
             }
         }
         let name = if sliver { "sliver triangles (2^-12 off collinear)" } else { "needle triangles (edge 2^-12)" };
-        out.push(Family { name: name.into(), objs: vec![Obj::Mesh { v, tris }], rays, spawn: false });
+        out.push(Family { name: name.into(), objs: vec![Obj::Mesh { v, tris }], rays, spawn: false, separate: false });
     }
     out
 }
@@ -1320,6 +1329,35 @@ pub struct Score {
 }
 
 impl Score {
+    /// Adds another part's figures (a `separate` family's scenes) to these.
+    pub fn add(&mut self, o: Score) {
+        self.rays += o.rays;
+        self.ambiguous += o.ambiguous;
+        self.wrong_hit_miss += o.wrong_hit_miss;
+        self.t_off += o.t_off;
+        self.wrong_object += o.wrong_object;
+        self.normal_off += o.normal_off;
+        self.nan += o.nan;
+        self.wrong_within_rounding += o.wrong_within_rounding;
+        self.spawned += o.spawned;
+        let sum = |a: Option<usize>, b: Option<usize>| {
+            if a.is_none() && b.is_none() {
+                None
+            } else {
+                Some(a.unwrap_or(0) + b.unwrap_or(0))
+            }
+        };
+        self.self_hits = sum(self.self_hits, o.self_hits);
+        self.scale_differs = sum(self.scale_differs, o.scale_differs);
+        for (k, n) in o.differing_ks {
+            *self.differing_ks.entry(k).or_insert(0) += n;
+        }
+        self.refused = self.refused.take().or(o.refused);
+        self.not_applicable |= o.not_applicable;
+        let room = 6usize.saturating_sub(self.examples.len());
+        self.examples.extend(o.examples.into_iter().take(room));
+    }
+
     /// The rays counted wrong in any column (NaN, self-hits and scale differences included).
     pub fn failures(&self) -> usize {
         self.wrong_hit_miss
@@ -1448,6 +1486,16 @@ fn mirror(d: DVec3, n: DVec3) -> DVec3 {
 /// from every correct, unambiguous hit and its re-hits of the object left are counted
 /// (`Tracer::spawn`; the naive mode: origin the hit point, tmin 1e-4 / |d|, the textbook).
 pub fn score(ctx: &Context, fam: &Family, mode: Mode) -> Score {
+    if fam.separate && fam.objs.len() > 1 {
+        let mut total = Score::default();
+        for (i, obj) in fam.objs.iter().enumerate() {
+            let rays = fam.rays.iter().filter(|r| r.target == i).map(|r| FamilyRay { target: 0, ..*r }).collect();
+            let one =
+                Family { name: fam.name.clone(), objs: vec![obj.clone()], rays, spawn: fam.spawn, separate: false };
+            total.add(score(ctx, &one, mode));
+        }
+        return total;
+    }
     let mut score = Score::default();
     let rays: Vec<Ray> = fam.rays.iter().map(|r| r.ray).collect();
     if mode == Mode::Naive {
