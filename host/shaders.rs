@@ -429,8 +429,8 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
     // Bisection steps a root finder may take in `real` (f64 needs more to reach its
     // resolution; 0 leaves each f32 finder its own count).
     let _ = writeln!(header, "const REAL_BISECTIONS: u32 = {}u;", if f.f64 { 128 } else { 0 });
-    // Spheres decide their uncertain rays again in f64 (lib/sphere.wgsl).
-    let _ = writeln!(header, "const SPHERE_WIDE_CHECK: bool = {};", wide_f64 && !f.f64);
+    // Spheres and cones decide their uncertain rays again in f64 (lib/sphere.wgsl, cone.wgsl).
+    let _ = writeln!(header, "const WIDE_CHECK: bool = {};", wide_f64 && !f.f64);
     // The watertight test's edge functions U, V, W from the sheared vertices, each product
     // and difference in f64 when the fallback is on (rounded back: the sign survives).
     let _ = write!(
@@ -575,6 +575,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                     .replace("tri_leaf", "blas_leaf")
                     .replace("tri_delta_t", "blas_delta_t")
                     .replace("tri_plane_t", "blas_plane_t")
+                    .replace("vec3<wide>(ray.origin), vec3<wide>(ray.dir)", "blas_origin_wide, blas_dir_wide")
                     .replace("tri_prims", "blas_prims")
                     .replace("KIND_TRI", "KIND_INST");
                 modules.push((format!("{test}[blas]"), blas_test));

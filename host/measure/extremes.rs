@@ -497,7 +497,9 @@ fn implicit_crossings(o: DVec3, d: DVec3) -> Vec<Crossing> {
 fn triangle_crossing(o: DVec3, d: DVec3, v: [DVec3; 3]) -> Option<Crossing> {
     let (a, b, c) = (v[0] - o, v[1] - o, v[2] - o);
     let s = [d.dot(b.cross(c)), d.dot(c.cross(a)), d.dot(a.cross(b))];
-    let inside = s.iter().all(|&x| x > 0.0) || s.iter().all(|&x| x < 0.0);
+    // Edges and vertices belong to the triangle (a closed mesh has no gap there); a ray
+    // in the triangle's plane (all three zero) does not cross it.
+    let inside = (s.iter().all(|&x| x >= 0.0) || s.iter().all(|&x| x <= 0.0)) && s.iter().any(|&x| x != 0.0);
     if !inside {
         return None;
     }
@@ -518,13 +520,13 @@ fn crossings(obj: &Obj, o: DVec3, d: DVec3) -> Vec<(Crossing, u32)> {
             .map(|c| (Crossing { n: c.n.normalize(), ..c }, 0))
             .collect(),
         Obj::Plane { p, n } => {
-            // The plane as the renderer stores it: its normal normalised in f32 (glam).
-            let n = n.normalize().as_dvec3();
+            // The plane as the scene gives it: through p, normal n (any length).
+            let n = n.as_dvec3();
             let den = ddot(n, d);
             if den == 0.0 {
                 return vec![];
             }
-            vec![(Crossing { t: ddot(n, p.as_dvec3() - o) / den, n, part: 0, sens: 0.0 }, 0)]
+            vec![(Crossing { t: ddot(n, p.as_dvec3() - o) / den, n: n.normalize(), part: 0, sens: 0.0 }, 0)]
         }
         Obj::Mesh { v, tris } => tris
             .iter()
@@ -670,7 +672,10 @@ pub fn expected(objs: &[Obj], target: usize, ray: &Ray, mode: Mode) -> Expected 
             key(&closest(objs, o2, d).0) != key(&hit)
         })
     };
-    let ambiguous = shifted(AMBIGUITY_ULPS * U64 * distance);
+    // The shift is at least a few f64 ulps of the origin's own coordinates: below that,
+    // o + shift rounds back to o far from the world origin, and nothing would be probed.
+    let floor = 4.0 * U64 * 2.0 * o.abs().max_element();
+    let ambiguous = shifted((AMBIGUITY_ULPS * U64 * distance).max(floor));
     let marginal = ambiguous || (mode != Mode::F64 && shifted(AMBIGUITY_ULPS * mode.roundoff() * distance));
     let coincident = match (hit, second) {
         (Some(h), Some(s)) => (s.t - h.t).abs() <= mode.t_tolerance(&h),
@@ -1566,7 +1571,14 @@ pub fn score(ctx: &Context, fam: &Family, mode: Mode) -> Score {
             if e.ambiguous || !h.is_hit() || index_of(h.object) != Some(r.obj) {
                 continue;
             }
-            let w = mirror(Vec3::from(fr.ray.dir).as_dvec3(), r.normal);
+            // A ray that started inside a convex object meets it from within, and the
+            // mirror ray meets it again, rightly: only hits from outside are spawned.
+            let d = Vec3::from(fr.ray.dir).as_dvec3();
+            let open = matches!(fam.objs[r.obj], Obj::Plane { .. } | Obj::Shape { kind: ShapeKind::Disk, .. });
+            if !open && d.dot(r.normal) >= 0.0 {
+                continue;
+            }
+            let w = mirror(d, r.normal);
             from.push(*h);
             to.push(SpawnTo::Direction(w.as_vec3().to_array()));
         }

@@ -74,6 +74,26 @@ fn placed_shape(m: &DAffine3, kind: u32, object: u32, material: u32, param: f32)
     layout::Shape { to_object0, to_object1, to_object2, to_world0, to_world1, to_world2, kind, object, material, param }
 }
 
+/// The largest f32 at most x (x finite and within f32's range).
+fn f32_below(x: f64) -> f32 {
+    let f = x as f32;
+    if (f as f64) > x {
+        f.next_down()
+    } else {
+        f
+    }
+}
+
+/// The smallest f32 at least x (x finite and within f32's range).
+fn f32_above(x: f64) -> f32 {
+    let f = x as f32;
+    if (f as f64) < x {
+        f.next_up()
+    } else {
+        f
+    }
+}
+
 /// v scaled by the power of two that puts its largest component in [1, 2): exact, so the
 /// direction is the one given, and no product of its components overflows or underflows.
 fn power_of_two_scaled(v: Vec3) -> Vec3 {
@@ -239,8 +259,10 @@ impl SceneData {
             let boxes: Vec<_> = spheres
                 .iter()
                 .map(|s| {
-                    let c = Vec3::from(s.center);
-                    (arr(c - s.radius), arr(c + s.radius))
+                    // c -+ r rounded outwards: to nearest, a sphere below the f32 spacing
+                    // at its centre (r 1e-7 at 1) could be cut off by its own box.
+                    let (c, r) = (Vec3::from(s.center).as_dvec3(), s.radius as f64);
+                    ((c - r).to_array().map(f32_below), (c + r).to_array().map(f32_above))
                 })
                 .collect();
             let flat = bvh::build(&boxes, preset);

@@ -12,9 +12,21 @@ fn cone_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: r
     let ts = -dot(o, d) / dot(d, d);
     let p = o + ts * d;
     let h = 1.0 - p.y;
-    let a = d.x * d.x + d.z * d.z - 0.25 * d.y * d.y;
-    let b = p.x * d.x + p.z * d.z + 0.25 * h * d.y;
-    let c = p.x * p.x + p.z * p.z - 0.25 * h * h;
+    var a = d.x * d.x + d.z * d.z - 0.25 * d.y * d.y;
+    var b = p.x * d.x + p.z * d.z + 0.25 * h * d.y;
+    var c = p.x * p.x + p.z * p.z - 0.25 * h * h;
+    // A ray near the body (c within 2^-8 of its terms: one running along a generator, or
+    // spawned off it) has its coefficients formed again in `wide` (WIDE_CHECK, where the
+    // device has f64): the point p rounded to f32 lies off the ray by eps |p|, a large
+    // part of such a ray's distance from the surface, and c cancels.
+    if WIDE_CHECK && abs(c) <= 0.00390625 * (p.x * p.x + p.z * p.z + 0.25 * h * h) {
+        let dw = vec3<wide>(d);
+        let pw = vec3<wide>(o) + wide(ts) * dw;
+        let hw = 1.0 - pw.y;
+        a = real(dw.x * dw.x + dw.z * dw.z - 0.25 * dw.y * dw.y);
+        b = real(pw.x * dw.x + pw.z * dw.z + 0.25 * hw * dw.y);
+        c = real(pw.x * pw.x + pw.z * pw.z - 0.25 * hw * hw);
+    }
     let disc = b * b - a * c;
     if disc >= 0.0 {
         let root = sqrt(disc);
@@ -28,17 +40,15 @@ fn cone_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: r
         // (the role of pbrt-v4's interval roots, 6.8.4).
         let dq = real_gamma(3.0) * (b * b + abs(a * c)) / (2.0 * max(root, 1e-30)) + real_gamma(4.0) * (abs(b) + root);
         let rel = dq / max(abs(q), 1e-30) + real_gamma(4.0);
-        if abs(p.y + s0 * d.y) <= 1.0 {
+        if shape_in_slab(o.y, d.y, ts + s0) {
             best = shape_nearer(best, ts + s0, 0u, max(tmin, abs(s0) * rel + real_gamma(2.0) * abs(ts)), tmax);
         }
-        if abs(p.y + s1 * d.y) <= 1.0 {
+        if shape_in_slab(o.y, d.y, ts + s1) {
             best = shape_nearer(best, ts + s1, 0u, max(tmin, abs(s1) * rel + real_gamma(2.0) * abs(ts)), tmax);
         }
     }
     let t = (-1.0 - o.y) / d.y;
-    let x = o.x + t * d.x;
-    let z = o.z + t * d.z;
-    if x * x + z * z <= 1.0 {
+    if shape_in_unit_disk(o, d, t) {
         best = shape_nearer(best, t, 1u, tmin, tmax);
     }
     return best;

@@ -10,15 +10,18 @@ fn cylinder_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, para
     let a = d.x * d.x + d.z * d.z;
     if a > 0.0 {
         let b = o.x * d.x + o.z * d.z; // half the linear coefficient
-        let c = o.x * o.x + o.z * o.z - 1.0;
+        // In `wide` (exact for f32 coordinates in f64): near the body, x^2 + z^2 - 1
+        // cancels, and its f32 rounding (eps of the squares) was a large part of a ray's
+        // distance from the body when the ray runs along it.
+        let c = real(wide(o.x) * wide(o.x) + wide(o.z) * wide(o.z) - 1.0);
         let l = o.xz - (b / a) * d.xz;
         let disc = a * (1.0 - dot(l, l));
         if disc >= 0.0 {
             let t = shape_quadratic_roots(a, b, c, disc);
-            if abs(o.y + t.x * d.y) <= 1.0 {
+            if shape_in_slab(o.y, d.y, t.x) {
                 best = shape_nearer(best, t.x, 0u, tmin, tmax);
             }
-            if abs(o.y + t.y * d.y) <= 1.0 {
+            if shape_in_slab(o.y, d.y, t.y) {
                 best = shape_nearer(best, t.y, 0u, tmin, tmax);
             }
         }
@@ -26,9 +29,7 @@ fn cylinder_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, para
     for (var cap = 1u; cap <= 2u; cap += 1u) {
         let y = select(real(-1.0), real(1.0), cap == 1u);
         let t = (y - o.y) / d.y;
-        let x = o.x + t * d.x;
-        let z = o.z + t * d.z;
-        if x * x + z * z <= 1.0 {
+        if shape_in_unit_disk(o, d, t) {
             best = shape_nearer(best, t, cap, tmin, tmax);
         }
     }

@@ -4,9 +4,7 @@
 
 fn disk_intersect(o: vec3<real>, d: vec3<real>, tmin: real, tmax: real, param: real) -> ShapeHit {
     let t = -o.y / d.y;
-    let x = o.x + t * d.x;
-    let z = o.z + t * d.z;
-    if x * x + z * z <= 1.0 {
+    if shape_in_unit_disk(o, d, t) {
         return shape_nearer(shape_miss(), t, 0u, tmin, tmax);
     }
     return shape_miss();

@@ -39,6 +39,22 @@ fn shape_quadratic_roots(a: real, b: real, c: real, disc: real) -> vec2<real> {
     return vec2<real>(t0, select(c / q, t0, q == 0.0));
 }
 
+// Whether o + t d lies in [-1, 1], as (o - 1) + t d <= 0 <= (o + 1) + t d: o -+ 1 is exact
+// where o is near the bound (Sterbenz), where o + t d would round to the bound itself (a
+// ray grazing a cap from just above it took the body's root above the cap).
+fn shape_in_slab(o: real, d: real, t: real) -> bool {
+    return (o - 1.0) + t * d <= 0.0 && (o + 1.0) + t * d >= 0.0;
+}
+
+// Whether the point of o + t d in a cap's or disk's plane lies in the unit disk about the
+// y axis, x^2 + z^2 <= 1, in `wide` (f64 where the device has it): the point's f32
+// rounding and the squares' were a large part of the margin of a ray grazing the rim.
+fn shape_in_unit_disk(o: vec3<real>, d: vec3<real>, t: real) -> bool {
+    let x = wide(o.x) + wide(t) * wide(d.x);
+    let z = wide(o.z) + wide(t) * wide(d.z);
+    return x * x + z * z <= 1.0;
+}
+
 fn shape_miss() -> ShapeHit {
     return ShapeHit(0.0, SHAPE_NO_PART);
 }
@@ -72,17 +88,23 @@ fn shape_dir_to_object(s: Shape, d: vec3<f32>) -> vec3<f32> {
     return affine_dir(Affine(s.to_object0, s.to_object1, s.to_object2), d);
 }
 
-// The same two maps in the tests' `real` arithmetic (f64 in the f64 mode), for points and
-// directions already in it (a CSG tree's nodes each map the ray again).
+// The same two maps for the tests, computed in `wide` (f64 where the device has it) and
+// rounded once to `real`: each object-space coordinate is then right to its own last
+// place, where f32's dot products left eps of |p - T| in it (a ray from just off a
+// rotated disk's plane, its o.y a small difference of large terms, lost t's digits).
+// Points and directions come in `real` (a CSG tree's nodes each map the ray again).
 fn shape_point_to_object_real(s: Shape, p: vec3<real>) -> vec3<real> {
-    let t_hi = vec3<real>(vec3<f32>(s.to_world0.w, s.to_world1.w, s.to_world2.w));
-    let t_lo = vec3<real>(vec3<f32>(s.to_object0.w, s.to_object1.w, s.to_object2.w));
-    let local = (p - t_hi) - t_lo;
-    return shape_dir_to_object_real(s, local);
+    let t_hi = vec3<wide>(vec3<f32>(s.to_world0.w, s.to_world1.w, s.to_world2.w));
+    let t_lo = vec3<wide>(vec3<f32>(s.to_object0.w, s.to_object1.w, s.to_object2.w));
+    return vec3<real>(shape_linear_wide(s, (vec3<wide>(p) - t_hi) - t_lo));
 }
 
 fn shape_dir_to_object_real(s: Shape, d: vec3<real>) -> vec3<real> {
-    return vec3<real>(dot(vec3<real>(s.to_object0.xyz), d), dot(vec3<real>(s.to_object1.xyz), d), dot(vec3<real>(s.to_object2.xyz), d));
+    return vec3<real>(shape_linear_wide(s, vec3<wide>(d)));
+}
+
+fn shape_linear_wide(s: Shape, v: vec3<wide>) -> vec3<wide> {
+    return vec3<wide>(dot(vec3<wide>(s.to_object0.xyz), v), dot(vec3<wide>(s.to_object1.xyz), v), dot(vec3<wide>(s.to_object2.xyz), v));
 }
 
 // (M^-1)^T n: the rows of M^-1 weighted by n's components.

@@ -4,7 +4,7 @@
 // The arithmetic is `real`: f32, or f64 in the f64 precision mode. In f32, a ray whose
 // r^2 - |l|^2 lies within that difference's rounding bound (a silhouette ray, or any ray
 // from far away: l's rounding grows with |o - c|) is decided again in `wide` arithmetic
-// (SPHERE_WIDE_CHECK, where the device has f64), as the watertight triangle test redoes
+// (WIDE_CHECK, where the device has f64), as the watertight triangle test redoes
 // its exactly-zero edge functions: only those rays pay for it.
 
 // The roots (t0, t1) of the sphere's quadratic, in `wide` arithmetic, and its
@@ -42,7 +42,10 @@ fn sphere_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<functio
         // products, the quotient and the product, each rounded).
         let el = real_gamma(10.0) * (max(max(abs(oc.x), abs(oc.y)), abs(oc.z)) + abs(b / a) * dmax);
         let bound = 3.5 * sqrt(ll) * el + 3.0 * el * el + real_gamma(3.0) * (ll + r * r);
-        if SPHERE_WIDE_CHECK && abs(r * r - ll) <= bound {
+        // Also an origin near the surface (a ray spawned off it, or one from just above
+        // a tiny sphere): c = |o - c|^2 - r^2 cancels, and t = c / q with it.
+        let near = abs(c) <= 0.00390625 * (dot(oc, oc) + r * r);
+        if WIDE_CHECK && (abs(r * r - ll) <= bound || near) {
             let w = sphere_roots_wide(vec3<wide>(ray.origin) - vec3<wide>(s.center), vec3<wide>(ray.dir), wide(s.radius));
             disc = real(w.z);
             t0 = real(w.x);

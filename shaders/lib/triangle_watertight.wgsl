@@ -35,7 +35,7 @@ fn tri_delta_t(ax: real, ay: real, bx: real, by: real, cx: real, cy: real, z: ve
 // cancellation in det = u + v + w. In `wide` arithmetic (f64 where the device has it:
 // the edges, from the vertices as stored, and their products are then exact, and t is
 // rounded once to f32).
-fn tri_plane_t(tri: Triangle, origin: vec3<f32>, dir: vec3<f32>) -> f32 {
+fn tri_plane_t(tri: Triangle, origin: vec3<wide>, dir: vec3<wide>) -> f32 {
     let v0 = vec3<wide>(tri.v0);
     let v1 = vec3<wide>(tri.v1);
     let v2 = vec3<wide>(tri.v2);
@@ -53,7 +53,7 @@ fn tri_plane_t(tri: Triangle, origin: vec3<f32>, dir: vec3<f32>) -> f32 {
         n = cross(e2, e0);
         p = v0;
     }
-    return f32(dot(n, p - vec3<wide>(origin)) / dot(n, vec3<wide>(dir)));
+    return f32(dot(n, p - origin) / dot(n, dir));
 }
 
 // Tests triangles first..first+count; returns true when any_hit and one was hit. The
@@ -115,7 +115,8 @@ fn tri_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function, 
             continue; // not conservatively beyond the origin: at most rounding away from it
         }
         // The hit is decided; its distance is the plane's (tri_plane_t), where that is finite.
-        let tp = tri_plane_t(tri, ray.origin, ray.dir);
+        // (An instance's BLAS passes its object-space ray as computed in `wide`.)
+        let tp = tri_plane_t(tri, vec3<wide>(ray.origin), vec3<wide>(ray.dir));
         if record_hit(hit, select(t, tp, tp > 0.0 && tp < f32_infinity()), ray.tmin, i, KIND_TRI) {
             (*hit).u = f32(v * inv_det);
             (*hit).v = f32(w * inv_det);
