@@ -8,6 +8,7 @@ use crate::layout::{Hit, PassParams, Ray};
 use crate::render::{bind_list, CompileStats, GpuScene, SceneData, StageKernels};
 use crate::scene::Scene;
 use crate::shaders::Stage;
+use std::ops::Range;
 use std::time::Duration;
 
 /// Rays per submission: keeps every buffer well under lavapipe's 128 MiB storage range.
@@ -106,7 +107,7 @@ impl Tracer {
 
     /// Closest hits and the device time of the intersect dispatches alone.
     pub fn trace_timed(&self, rays: &[Ray]) -> Result<(Vec<Hit>, Duration)> {
-        self.chunked(rays, Query::Closest, |hits, _| hits)
+        self.chunked(rays, Query::Closest, |hits, _| hits.to_vec())
     }
 
     /// Whether anything blocks each ray within (tmin, tmax).
@@ -115,7 +116,50 @@ impl Tracer {
     }
 
     pub fn occluded_timed(&self, rays: &[Ray]) -> Result<(Vec<bool>, Duration)> {
-        self.chunked(rays, Query::Any, |_, occluded| occluded.into_iter().map(|w| w != 0).collect())
+        self.chunked(rays, Query::Any, |_, occluded| occluded.iter().map(|&w| w != 0).collect())
+    }
+
+    /// Closest hits of `n` rays that are never gathered in host vectors: `fill(range,
+    /// rays)` writes rays `range` of the caller's into the upload buffer in place, and
+    /// `take(range, hits)` reads their hits where they were read back (one upload, one
+    /// readback: what the Python package does with numpy arrays). In submissions of at
+    /// most `CHUNK` rays, each calling `fill` then `take` once; returns the device time.
+    pub fn trace_with(
+        &self,
+        n: usize,
+        mut fill: impl FnMut(Range<usize>, &mut [Ray]),
+        mut take: impl FnMut(Range<usize>, &[Hit]),
+    ) -> Result<Duration> {
+        self.ranges(n, Query::Closest, &mut fill, &mut |range, hits, _| take(range, hits))
+    }
+
+    /// Any-hit queries as [`Tracer::trace_with`]: `take(range, occluded)` gets one word a
+    /// ray, nonzero when something blocks it within (tmin, tmax).
+    pub fn occluded_with(
+        &self,
+        n: usize,
+        mut fill: impl FnMut(Range<usize>, &mut [Ray]),
+        mut take: impl FnMut(Range<usize>, &[u32]),
+    ) -> Result<Duration> {
+        self.ranges(n, Query::Any, &mut fill, &mut |range, _, occluded| take(range, occluded))
+    }
+
+    /// `query` over `n` rays in submissions of at most `CHUNK`.
+    fn ranges(
+        &self,
+        n: usize,
+        query: Query,
+        fill: &mut dyn FnMut(Range<usize>, &mut [Ray]),
+        take: &mut dyn FnMut(Range<usize>, &[Hit], &[u32]),
+    ) -> Result<Duration> {
+        let mut time = Duration::ZERO;
+        for start in (0..n).step_by(CHUNK) {
+            let range = start..(start + CHUNK).min(n);
+            let (_, t) =
+                self.run(range.len(), query, |rays| fill(range.clone(), rays), |h, o| take(range.clone(), h, o))?;
+            time += t;
+        }
+        Ok(time)
     }
 
     /// `query` over `rays` in submissions of at most `CHUNK`, each one's results taken by
@@ -124,22 +168,30 @@ impl Tracer {
         &self,
         rays: &[Ray],
         query: Query,
-        pick: impl Fn(Vec<Hit>, Vec<u32>) -> Vec<T>,
+        pick: impl Fn(&[Hit], &[u32]) -> Vec<T>,
     ) -> Result<(Vec<T>, Duration)> {
         let mut out = Vec::with_capacity(rays.len());
         let mut time = Duration::ZERO;
         for chunk in rays.chunks(CHUNK) {
-            let (hits, occluded, t) = self.run(chunk, query)?;
-            out.extend(pick(hits, occluded));
+            let (picked, t) = self.run(chunk.len(), query, |dst| dst.copy_from_slice(chunk), &pick)?;
+            out.extend(picked);
             time += t;
         }
         Ok((out, time))
     }
 
-    fn run(&self, rays: &[Ray], query: Query) -> Result<(Vec<Hit>, Vec<u32>, Duration)> {
+    /// One submission of `n` rays, written by `fill` into the upload buffer; `take` gets
+    /// the hits (closest) or the occlusion words (any) where they were read back.
+    fn run<R>(
+        &self,
+        n: usize,
+        query: Query,
+        fill: impl FnOnce(&mut [Ray]),
+        take: impl FnOnce(&[Hit], &[u32]) -> R,
+    ) -> Result<(R, Duration)> {
         let ctx = &self.ctx;
-        let ray_buf = Buffer::from_slice(ctx, rays, "query rays")?;
-        let n = rays.len();
+        let mut ray_buf = Buffer::<Ray>::new(ctx, n, "query rays")?;
+        ray_buf.write_with(ctx, n, fill)?;
         let mut hits = Buffer::<Hit>::new(ctx, if query == Query::Closest { n } else { 0 }, "query hits")?;
         let mut occluded = Buffer::<u32>::new(ctx, if query == Query::Any { n } else { 0 }, "query occluded")?;
         let extra: [(&str, &dyn Bind); 3] = [("rays", &ray_buf), ("hits", &hits), ("occluded", &occluded)];
@@ -148,10 +200,11 @@ impl Tracer {
         let mut rec = Recording::new(ctx)?;
         rec.dispatch(kernel, &buffers, &PassParams { count: n as u32, ..Default::default() }, n as u32)?;
         let time = rec.submit()?;
-        Ok(match query {
-            Query::Closest => (hits.read(ctx)?, Vec::new(), time),
-            Query::Any => (Vec::new(), occluded.read(ctx)?, time),
-        })
+        let picked = match query {
+            Query::Closest => hits.read_with(ctx, |h| take(h, &[]))?,
+            Query::Any => occluded.read_with(ctx, |o| take(&[], o))?,
+        };
+        Ok((picked, time))
     }
 }
 

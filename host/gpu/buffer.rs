@@ -97,7 +97,8 @@ impl RawBuffer {
 pub struct Buffer<T: Pod> {
     pub(super) raw: RawBuffer,
     len: usize,
-    _t: PhantomData<T>,
+    // A handle to device memory holding Ts, never a T itself: Send and Sync whatever T is.
+    _t: PhantomData<fn() -> T>,
 }
 
 impl<T: Pod> Buffer<T> {
@@ -141,6 +142,41 @@ impl<T: Pod> Buffer<T> {
         let mut staging = RawBuffer::new(ctx, bytes.len() as u64, BufferLocation::Upload, "staging upload")?;
         staging.mapped().expect("upload buffers are host-visible")[..bytes.len()].copy_from_slice(bytes);
         ctx.copy_now(&staging, &self.raw, bytes.len() as u64)
+    }
+
+    /// Overwrite the buffer's first `len` elements with what `fill` writes into them, in
+    /// place: directly into the device memory when it is host-visible, else into a
+    /// staging buffer (so a caller's data in another layout, e.g. numpy arrays, is
+    /// written once, with no copy in between). The slice's contents are undefined before.
+    pub fn write_with(&mut self, ctx: &Context, len: usize, fill: impl FnOnce(&mut [T])) -> Result<()> {
+        assert!(len <= self.len, "write of {len} elements into a buffer of {}", self.len);
+        let bytes = len * size_of::<T>();
+        if bytes == 0 {
+            return Ok(());
+        }
+        if let Some(mapped) = self.raw.mapped() {
+            fill(bytemuck::cast_slice_mut(&mut mapped[..bytes]));
+            return Ok(());
+        }
+        let mut staging = RawBuffer::new(ctx, bytes as u64, BufferLocation::Upload, "staging upload")?;
+        fill(bytemuck::cast_slice_mut(&mut staging.mapped().expect("upload buffers are host-visible")[..bytes]));
+        ctx.copy_now(&staging, &self.raw, bytes as u64)
+    }
+
+    /// Hand the whole buffer's contents to `take` where they lie (mapped device memory, or
+    /// a staging buffer), without collecting them into a Vec. Call after the submission
+    /// that wrote it.
+    pub fn read_with<R>(&mut self, ctx: &Context, take: impl FnOnce(&[T]) -> R) -> Result<R> {
+        let bytes = self.len * size_of::<T>();
+        if bytes == 0 {
+            return Ok(take(&[]));
+        }
+        if let Some(mapped) = self.raw.mapped() {
+            return Ok(take(bytemuck::cast_slice(&mapped[..bytes])));
+        }
+        let mut staging = RawBuffer::new(ctx, bytes as u64, BufferLocation::Readback, "staging readback")?;
+        ctx.copy_now(&self.raw, &staging, bytes as u64)?;
+        Ok(take(bytemuck::cast_slice(&staging.mapped().expect("readback buffers are host-visible")[..bytes])))
     }
 
     /// Read the whole buffer back to the host. Call after the submission that wrote it.

@@ -133,8 +133,11 @@ impl Kernel {
     }
 }
 
-/// Something a kernel can bind: any typed buffer.
-pub trait Bind {
+/// Something a kernel can bind: any typed buffer. Send and Sync, so that a scene on the
+/// device (and a `Tracer` holding it) may be used from other threads, as the Python
+/// package does with the GIL released (the queue and the allocator are behind mutexes,
+/// and every submission records into its own command pool).
+pub trait Bind: Send + Sync {
     fn raw(&self) -> &RawBuffer;
 }
 
