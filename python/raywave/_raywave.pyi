@@ -1,0 +1,144 @@
+"""Type stubs of raywave's extension module (python/src/lib.rs)."""
+
+from os import PathLike
+from typing import Callable, Dict, List, Optional, Sequence, Union
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Progress = Callable[[int, int], object]
+"""Called as progress(done, total) between chunks of work."""
+
+FloatArray = npt.NDArray[np.float32]
+Limit = Union[float, npt.NDArray[np.float32]]
+Vec3 = Sequence[float]
+
+class Scene:
+    """A scene: spheres, planes and triangle meshes (and, from a TOML file, every shape,
+    material and light of docs/scene-format.md).
+
+    Object ids (hits["object"]) number the spheres first, then the planes, then the
+    meshes, each in the order added (for a file: docs/query.md)."""
+
+    def __init__(self) -> None:
+        """An empty scene: one grey diffuse material, no lights, the default camera."""
+    @staticmethod
+    def load(path: Union[str, PathLike[str]]) -> Scene:
+        """Load a TOML scene file. ValueError (with file:line:col) for errors in it,
+        FileNotFoundError when it is not there."""
+    @staticmethod
+    def default() -> Scene:
+        """The built-in default scene (`raywave render` without a file)."""
+    @staticmethod
+    def from_mesh(vertices: npt.ArrayLike, indices: npt.ArrayLike) -> Scene:
+        """One triangle mesh: vertices (V, 3) float32 or float64, indices (F, 3) of an
+        integer dtype, counter-clockwise seen from the front."""
+    @staticmethod
+    def from_spheres(centers: npt.ArrayLike, radii: npt.ArrayLike) -> Scene:
+        """Spheres: centers (N, 3), radii (N,) > 0, float32 or float64."""
+    @staticmethod
+    def from_planes(points: npt.ArrayLike, normals: npt.ArrayLike) -> Scene:
+        """Infinite planes: a point on each (N, 3) and its normal (N, 3), any length > 0."""
+    def add_mesh(self, vertices: npt.ArrayLike, indices: npt.ArrayLike) -> int:
+        """Add a mesh; returns its index among the meshes."""
+    def add_spheres(self, centers: npt.ArrayLike, radii: npt.ArrayLike) -> int:
+        """Add spheres; returns the index of the first among the spheres."""
+    def add_planes(self, points: npt.ArrayLike, normals: npt.ArrayLike) -> int:
+        """Add planes; returns the index of the first among the planes."""
+    def set_camera(
+        self,
+        eye: Vec3,
+        look_at: Vec3,
+        up: Optional[Vec3] = None,
+        fov: Optional[float] = None,
+        width: Optional[int] = None,
+        height: Optional[int] = None,
+    ) -> None:
+        """Place the camera render() uses: vertical field of view in degrees."""
+    def add_light(self, position: Vec3, intensity: Union[float, Vec3]) -> None:
+        """Add a point light of intensity in W/sr (one number or r, g, b)."""
+    @property
+    def object_count(self) -> int: ...
+    @property
+    def triangle_count(self) -> int: ...
+
+class Tracer:
+    """A scene on a Vulkan device with its query kernels (BVH built, uploaded and
+    compiled at construction, with the GIL released)."""
+
+    def __init__(
+        self,
+        scene: Scene,
+        device: Union[None, int, str] = None,
+        precision: str = "f32",
+        ray_origin: str = "error-bounds",
+        bvh_layout: str = "bvh2",
+    ) -> None:
+        """device: None (the best), an index or part of a name (raywave.devices());
+        precision "f32" or "f64" (devices with shaderFloat64); ray_origin
+        "error-bounds", "epsilon" or "epsilon=VALUE" (how spawn() leaves surfaces);
+        bvh_layout "bvh2" or "cwbvh"."""
+    def trace(
+        self,
+        origins: FloatArray,
+        directions: FloatArray,
+        tmin: Limit = 0.0,
+        tmax: Limit = float("inf"),
+        progress: Optional[Progress] = None,
+    ) -> Dict[str, np.ndarray]:
+        """Closest hits. origins, directions: float32 (N, 3), C-contiguous, no NaN
+        (directions need not be unit: t is in units of their length); tmin, tmax: a
+        number or float32 (N,). Returns t (N,) float32, object (N,) int32, prim (N,)
+        int32 (triangle index in its mesh, else 0), point, normal, error (N, 3) float32
+        (error: a conservative bound on the point's floating-point error), uv (N, 2)
+        float32 (barycentrics on triangles). A miss: t inf, object and prim -1, NaN in
+        the rest. TypeError for a wrong dtype, ValueError for a wrong shape, a
+        non-contiguous array or a NaN."""
+    def occluded(
+        self,
+        origins: FloatArray,
+        directions: FloatArray,
+        tmin: Limit = 0.0,
+        tmax: Limit = float("inf"),
+        progress: Optional[Progress] = None,
+    ) -> npt.NDArray[np.bool_]:
+        """Any hit: whether something blocks each ray within (tmin, tmax)."""
+    def spawn(
+        self,
+        hits: Dict[str, np.ndarray],
+        directions: Optional[FloatArray] = None,
+        points: Optional[FloatArray] = None,
+    ) -> Dict[str, np.ndarray]:
+        """The rays the renderer spawns from trace()'s hits, towards directions (to
+        infinity) or points (t = 1 there, stopping short): exactly one of the two.
+        Returns origins, directions (N, 3), tmin, tmax (N,); a miss gives an empty ray
+        (tmin 1 > tmax 0)."""
+    @property
+    def device(self) -> str: ...
+    @property
+    def bvh_build_seconds(self) -> float: ...
+    @property
+    def compile_seconds(self) -> float: ...
+    @property
+    def scene_bytes(self) -> int: ...
+
+def render(
+    scene: Scene,
+    spp: Optional[int] = None,
+    width: Optional[int] = None,
+    height: Optional[int] = None,
+    seed: Optional[int] = None,
+    max_depth: Optional[int] = None,
+    device: Union[None, int, str] = None,
+    progress: Optional[Progress] = None,
+) -> npt.NDArray[np.float32]:
+    """Render to linear radiance, shape (height, width, 3) float32, rows top to bottom;
+    settings default to the scene's. progress(done, total) after each sample pass."""
+
+def devices() -> List[Dict[str, object]]:
+    """The Vulkan devices, in the order device= indexes them."""
+
+def validation_error_count() -> int:
+    """Errors the Khronos validation layer reported (RAYWAVE_VALIDATION=1 enables it)."""
