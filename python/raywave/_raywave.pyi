@@ -116,6 +116,9 @@ class Tracer:
         Returns origins, directions (N, 3), tmin, tmax (N,); a miss gives an empty ray
         (tmin 1 > tmax 0)."""
     @property
+    def last_device_seconds(self) -> float:
+        """Device time of the last trace/occluded call's dispatches, in seconds."""
+    @property
     def device(self) -> str: ...
     @property
     def bvh_build_seconds(self) -> float: ...

@@ -546,6 +546,14 @@ impl PyScene {
 struct PyTracer {
     tracer: raywave::Tracer,
     device: String,
+    /// Device time of the last trace or occluded call's dispatches, in seconds.
+    last_device_seconds: Mutex<f64>,
+}
+
+impl PyTracer {
+    fn set_device_time(&self, t: std::time::Duration) {
+        *self.last_device_seconds.lock().unwrap_or_else(|e| e.into_inner()) = t.as_secs_f64();
+    }
 }
 
 /// Where one query's hits go: the result arrays, borrowed while the GIL is released.
@@ -609,7 +617,7 @@ impl PyTracer {
         scene.settings.bvh_layout = bvh_layout.parse::<BvhLayout>().map_err(|e| setting("bvh_layout", e))?;
         let ctx = context(py, device_choice(device)?)?;
         let tracer = py.detach(|| raywave::Tracer::new(&ctx, &scene, BvhPreset::default())).map_err(to_py)?;
-        Ok(PyTracer { tracer, device: ctx.info().name.clone() })
+        Ok(PyTracer { tracer, device: ctx.info().name.clone(), last_device_seconds: Mutex::new(0.0) })
     }
 
     /// The closest hit of each ray: origins and directions are float32 arrays of shape
@@ -652,16 +660,17 @@ impl PyTracer {
             };
             let src = rays.slices()?;
             let tracer = &self.tracer;
+            let mut device = std::time::Duration::ZERO;
             in_chunks(py, n, progress, |range| {
                 let first = range.start;
-                tracer
-                    .trace_with(
-                        range.len(),
-                        |r, dst| src.fill(first + r.start, dst),
-                        |r, hits| out.put(first + r.start, hits),
-                    )
-                    .map(|_| ())
+                device += tracer.trace_with(
+                    range.len(),
+                    |r, dst| src.fill(first + r.start, dst),
+                    |r, hits| out.put(first + r.start, hits),
+                )?;
+                Ok(())
             })?;
+            self.set_device_time(device);
         }
         let dict = PyDict::new(py);
         dict.set_item("t", t)?;
@@ -694,20 +703,21 @@ impl PyTracer {
             let out = w.as_slice_mut()?;
             let src = rays.slices()?;
             let tracer = &self.tracer;
+            let mut device = std::time::Duration::ZERO;
             in_chunks(py, n, progress, |range| {
                 let first = range.start;
-                tracer
-                    .occluded_with(
-                        range.len(),
-                        |r, dst| src.fill(first + r.start, dst),
-                        |r, words| {
-                            for (k, &w) in words.iter().enumerate() {
-                                out[first + r.start + k] = w != 0;
-                            }
-                        },
-                    )
-                    .map(|_| ())
+                device += tracer.occluded_with(
+                    range.len(),
+                    |r, dst| src.fill(first + r.start, dst),
+                    |r, words| {
+                        for (k, &w) in words.iter().enumerate() {
+                            out[first + r.start + k] = w != 0;
+                        }
+                    },
+                )?;
+                Ok(())
             })?;
+            self.set_device_time(device);
         }
         Ok(blocked)
     }
@@ -806,6 +816,13 @@ impl PyTracer {
         dict.set_item("tmin", tmin)?;
         dict.set_item("tmax", tmax)?;
         Ok(dict)
+    }
+
+    /// Seconds the device spent in the last trace or occluded call's dispatches (the
+    /// rest of the call's time is argument checks, conversion and transfers).
+    #[getter]
+    fn last_device_seconds(&self) -> f64 {
+        *self.last_device_seconds.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// The device's name.
