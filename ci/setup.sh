@@ -10,8 +10,9 @@ SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO=sudo; fi
 export DEBIAN_FRONTEND=noninteractive
 
-# procps: `kill`, with which tests/reliability.rs signals a render.
-packages="libvulkan1 vulkan-tools vulkan-validationlayers gcc g++ ca-certificates procps"
+# procps: `kill`, with which tests/reliability.rs signals a render. python3-venv and
+# python3-pip: the virtual environment ci/python.sh builds the Python package in.
+packages="libvulkan1 vulkan-tools vulkan-validationlayers gcc g++ ca-certificates procps python3 python3-venv python3-pip"
 codename=$(. /etc/os-release 2>/dev/null && echo "${VERSION_CODENAME:-}")
 
 if [ "$codename" = bookworm ]; then

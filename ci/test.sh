@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up (ci/setup.sh) and run the whole test suite on lavapipe with the Khronos
-# validation layer on: any validation error fails the test that caused it. The GPU
-# tests then run once more on Debian 12's own, older lavapipe (Mesa 22.3).
+# validation layer on: any validation error fails the test that caused it. Then the
+# Python package's tests (ci/python.sh: built into target/pyenv, pytest python/tests).
+# The GPU tests then run once more on Debian 12's own, older lavapipe (Mesa 22.3).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash ci/setup.sh
@@ -10,6 +11,8 @@ export RAYWAVE_VALIDATION=1
 export RAYWAVE_NO_CACHE=1
 cargo fmt --check
 cargo test --locked -- --test-threads=2
+echo "== the Python package: build into target/pyenv, pytest python/tests"
+bash ci/python.sh
 echo "== the GPU tests again on Debian 12's lavapipe"
 # One test at a time: in one of about twenty runs, Mesa 22.3.6 crashed (SIGSEGV) in the
 # query tests with two test threads each driving its own Vulkan device at once; it never
