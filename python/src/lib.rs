@@ -458,7 +458,7 @@ impl PyScene {
         if points.len() != normals.len() {
             return Err(PyValueError::new_err(format!("{} points for {} normals", points.len(), normals.len())));
         }
-        if let Some(i) = normals.iter().position(|n| !(n.length() > 0.0) || !n.length().is_finite()) {
+        if let Some(i) = normals.iter().position(|n| n.length() == 0.0 || !n.length().is_finite()) {
             return Err(PyValueError::new_err(format!("normals[{i}] has no direction (length 0)")));
         }
         let first = self.scene.planes.len();
@@ -493,7 +493,8 @@ impl PyScene {
             return Err(PyValueError::new_err(format!("fov must be in (0, 180) degrees, got {fov}")));
         }
         let view = look_at - eye;
-        if !(view.length() > 0.0) || !(view.cross(up).length() > 0.0) {
+        let side = view.cross(up).length();
+        if view.length() == 0.0 || side == 0.0 || !side.is_finite() {
             return Err(PyValueError::new_err("eye, look_at and up must span a view: eye != look_at, up not along it"));
         }
         (c.eye, c.look_at, c.up, c.vfov_degrees) = (eye, look_at, up, fov);
@@ -768,8 +769,7 @@ impl PyTracer {
         }
         no_nan(to, name, 3)?;
         let mut hit_list = Vec::with_capacity(n);
-        for i in 0..n {
-            let id = object[i];
+        for (i, &id) in object.iter().enumerate() {
             if id < -1 {
                 return Err(PyValueError::new_err(format!(
                     "hits[\"object\"][{i}] is {id}: -1 (a miss) or an object id"
