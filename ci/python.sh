@@ -20,7 +20,7 @@ fi
 if [ ! -x "$venv/bin/python" ]; then
   "$python" -m venv "$venv"
 fi
-"$venv/bin/python" -m pip install -q --disable-pip-version-check maturin numpy pytest
+"$venv/bin/python" -m pip install -q --disable-pip-version-check maturin numpy pytest mypy
 # embreex has wheels for CPython 3.8-3.13 on x86-64 Linux; without one its tests skip.
 if ! "$venv/bin/python" -m pip install -q --disable-pip-version-check embreex; then
   echo "ci/python.sh: embreex did not install for $("$venv/bin/python" -V): the Embree tests will be skipped"

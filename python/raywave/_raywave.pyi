@@ -1,20 +1,22 @@
 """Type stubs of raywave's extension module (python/src/lib.rs)."""
 
 from os import PathLike
-from typing import Callable, Dict, List, Optional, Sequence, Union
+from typing import Callable, Dict, List, Optional, Sequence, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
+__all__ = ["Scene", "Tracer", "__version__", "devices", "render", "validation_error_count"]
 
-Progress = Callable[[int, int], object]
+_Progress = Callable[[int, int], object]
 """Called as progress(done, total) between chunks of work."""
 
-FloatArray = npt.NDArray[np.float32]
-Limit = Union[float, npt.NDArray[np.float32]]
-Vec3 = Sequence[float]
+_FloatArray = npt.NDArray[np.float32]
+_Limit = Union[float, npt.NDArray[np.float32]]
+_Vec3 = Sequence[float]
 
+@final
 class Scene:
     """A scene: spheres, planes and triangle meshes (and, from a TOML file, every shape,
     material and light of docs/scene-format.md).
@@ -49,48 +51,49 @@ class Scene:
         """Add planes; returns the index of the first among the planes."""
     def set_camera(
         self,
-        eye: Vec3,
-        look_at: Vec3,
-        up: Optional[Vec3] = None,
+        eye: _Vec3,
+        look_at: _Vec3,
+        up: Optional[_Vec3] = None,
         fov: Optional[float] = None,
         width: Optional[int] = None,
         height: Optional[int] = None,
     ) -> None:
         """Place the camera render() uses: vertical field of view in degrees."""
-    def add_light(self, position: Vec3, intensity: Union[float, Vec3]) -> None:
+    def add_light(self, position: _Vec3, intensity: Union[float, _Vec3]) -> None:
         """Add a point light of intensity in W/sr (one number or r, g, b)."""
     @property
     def object_count(self) -> int: ...
     @property
     def triangle_count(self) -> int: ...
 
+@final
 class Tracer:
     """A scene on a Vulkan device with its query kernels (BVH built, uploaded and
     compiled at construction, with the GIL released)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         scene: Scene,
         device: Union[None, int, str] = None,
         precision: str = "f32",
         ray_origin: str = "error-bounds",
         bvh_layout: str = "bvh2",
-    ) -> None:
+    ) -> Tracer:
         """device: None (the best), an index or part of a name (raywave.devices());
         precision "f32" or "f64" (devices with shaderFloat64); ray_origin
         "error-bounds", "epsilon" or "epsilon=VALUE" (how spawn() leaves surfaces);
         bvh_layout "bvh2" or "cwbvh"."""
     def trace(
         self,
-        origins: FloatArray,
-        directions: FloatArray,
-        tmin: Limit = 0.0,
-        tmax: Limit = float("inf"),
-        progress: Optional[Progress] = None,
+        origins: _FloatArray,
+        directions: _FloatArray,
+        tmin: Optional[_Limit] = None,
+        tmax: Optional[_Limit] = None,
+        progress: Optional[_Progress] = None,
     ) -> Dict[str, np.ndarray]:
         """Closest hits. origins, directions: float32 (N, 3), C-contiguous, no NaN
         (directions need not be unit: t is in units of their length); tmin, tmax: a
-        number or float32 (N,). Returns t (N,) float32, object (N,) int32, prim (N,)
+        number or float32 (N,), None meaning 0 and inf. Returns t (N,) float32, object (N,) int32, prim (N,)
         int32 (triangle index in its mesh, else 0), point, normal, error (N, 3) float32
         (error: a conservative bound on the point's floating-point error), uv (N, 2)
         float32 (barycentrics on triangles). A miss: t inf, object and prim -1, NaN in
@@ -98,18 +101,18 @@ class Tracer:
         non-contiguous array or a NaN."""
     def occluded(
         self,
-        origins: FloatArray,
-        directions: FloatArray,
-        tmin: Limit = 0.0,
-        tmax: Limit = float("inf"),
-        progress: Optional[Progress] = None,
+        origins: _FloatArray,
+        directions: _FloatArray,
+        tmin: Optional[_Limit] = None,
+        tmax: Optional[_Limit] = None,
+        progress: Optional[_Progress] = None,
     ) -> npt.NDArray[np.bool_]:
         """Any hit: whether something blocks each ray within (tmin, tmax)."""
     def spawn(
         self,
         hits: Dict[str, np.ndarray],
-        directions: Optional[FloatArray] = None,
-        points: Optional[FloatArray] = None,
+        directions: Optional[_FloatArray] = None,
+        points: Optional[_FloatArray] = None,
     ) -> Dict[str, np.ndarray]:
         """The rays the renderer spawns from trace()'s hits, towards directions (to
         infinity) or points (t = 1 there, stopping short): exactly one of the two.
@@ -135,7 +138,7 @@ def render(
     seed: Optional[int] = None,
     max_depth: Optional[int] = None,
     device: Union[None, int, str] = None,
-    progress: Optional[Progress] = None,
+    progress: Optional[_Progress] = None,
 ) -> npt.NDArray[np.float32]:
     """Render to linear radiance, shape (height, width, 3) float32, rows top to bottom;
     settings default to the scene's. progress(done, total) after each sample pass."""
