@@ -178,15 +178,19 @@ def test_progress_and_gil_released():
 
     spinner = threading.Thread(target=spin)
     spinner.start()
-    start_ticks = ticks[0]
+    start_ticks, start = ticks[0], time.perf_counter()
     try:
         hits = tracer.trace(o, d, progress=lambda done_, total: calls.append((done_, total)))
     finally:
+        elapsed = time.perf_counter() - start
         done.set()
         spinner.join()
     assert calls == [(1 << 20, n), (n, n)]
     assert np.all(hits["t"] == 4)
-    assert ticks[0] - start_ticks > 10, "the GIL was held while tracing"
+    # The spinner ticks about every millisecond while it holds the GIL for a moment; a
+    # trace holding the GIL would leave it a tick or two per chunk (at the callbacks).
+    if elapsed > 0.05:
+        assert ticks[0] - start_ticks > 10, f"the GIL was held while tracing ({elapsed:.2f} s)"
 
 
 def test_threads_share_a_tracer():
