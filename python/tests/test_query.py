@@ -1,6 +1,5 @@
 """Tracer.trace / occluded / spawn equal `raywave query` bit for bit on the same rays."""
 
-import struct
 import threading
 import time
 
