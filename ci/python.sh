@@ -4,8 +4,9 @@
 # Run by ci/test.sh after ci/setup.sh (which installs python3-venv); standalone:
 #   bash ci/python.sh [PYTEST ARGS...]
 # PYTHON names the interpreter (default python3). The package builds in the debug
-# profile into the root's target directory, so the dependencies that the root's own
-# build compiled are reused.
+# profile into the root's target directory: the first build compiles most dependencies a
+# second time all the same (PyO3's macros need other features of syn, and the change
+# spreads), minutes; later builds are incremental.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
