@@ -24,6 +24,11 @@ pub enum SpawnTo {
     Point([f32; 3]),
 }
 
+/// Writes rays `range` of a caller's into the upload buffer (`Tracer::trace_with`).
+type FillRays<'a> = dyn FnMut(Range<usize>, &mut [Ray]) + 'a;
+/// Reads the hits (closest) or the occlusion words (any) of rays `range`.
+type TakeResults<'a> = dyn FnMut(Range<usize>, &[Hit], &[u32]) + 'a;
+
 /// A scene on the device with its intersect kernels (closest hit and any hit) and its
 /// spawn kernel.
 pub struct Tracer {
@@ -145,13 +150,7 @@ impl Tracer {
     }
 
     /// `query` over `n` rays in submissions of at most `CHUNK`.
-    fn ranges(
-        &self,
-        n: usize,
-        query: Query,
-        fill: &mut dyn FnMut(Range<usize>, &mut [Ray]),
-        take: &mut dyn FnMut(Range<usize>, &[Hit], &[u32]),
-    ) -> Result<Duration> {
+    fn ranges(&self, n: usize, query: Query, fill: &mut FillRays<'_>, take: &mut TakeResults<'_>) -> Result<Duration> {
         let mut time = Duration::ZERO;
         for start in (0..n).step_by(CHUNK) {
             let range = start..(start + CHUNK).min(n);
