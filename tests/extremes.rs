@@ -57,102 +57,52 @@ fn check(name: &str, families: &[Family], self_hits_only: bool) {
     assert!(failures.is_empty(), "{} family/mode pairs miss the goal:\n{}", failures.len(), failures.join("\n"));
 }
 
-fn counts(light: usize, full: usize) -> usize {
-    if heavy() {
-        full
-    } else {
-        light
-    }
-}
-
-/// The families 1, 2, 4 and 5, with or without spawned rays (family 8).
-fn far_spheres(spawn: bool) -> Family {
-    Family { spawn, ..extremes::far_spheres(counts(8, 100), counts(16, 200), 11) }
-}
-
-fn tiny_spheres(spawn: bool) -> Vec<Family> {
-    [false, true]
-        .into_iter()
-        .map(|at_one| Family { spawn, ..extremes::tiny_spheres(counts(8, 100), counts(16, 200), 12, at_one) })
-        .collect()
-}
-
-fn far_shapes(spawn: bool) -> Vec<Family> {
-    let kinds: [fn(DAffine3) -> Obj; 8] = [
-        |m| Obj::Shape { kind: ShapeKind::Box, m },
-        |m| Obj::Shape { kind: ShapeKind::Disk, m },
-        |m| Obj::Shape { kind: ShapeKind::Cylinder, m },
-        |m| Obj::Shape { kind: ShapeKind::Cone, m },
-        |m| Obj::Shape { kind: ShapeKind::Torus { major_radius: 1.0, minor_radius: 0.375 }, m },
-        |m| Obj::Shape { kind: ShapeKind::Sphere, m: m * DAffine3::from_scale(DVec3::new(1.0, 0.5, 2.0)) },
-        |m| Obj::Csg { m },
-        extremes::box_triangles,
-    ];
-    let mut out = Vec::new();
-    for rotated in [false, true] {
-        for (i, make) in kinds.iter().enumerate() {
-            let fam = extremes::far_shape(make, counts(24, 2000), 40 + i as u64, rotated);
-            // A mirror ray may meet a torus again: no self-hit count there.
-            let convex = !matches!(fam.objs[0], Obj::Shape { kind: ShapeKind::Torus { .. }, .. });
-            out.push(Family { spawn: spawn && convex, ..fam });
-        }
-    }
-    out
-}
-
-fn far_planes(spawn: bool) -> Family {
-    Family { spawn, ..extremes::far_planes(counts(2, 8), counts(32, 1000), 13) }
+fn suite(spawn: bool) -> extremes::Suite {
+    extremes::Suite::new(heavy(), spawn)
 }
 
 #[test]
 fn family_1_far_spheres() {
-    check("far-spheres", &[far_spheres(false)], false);
+    check("far-spheres", &[suite(false).far_spheres], false);
 }
 
 #[test]
 fn family_2_tiny_spheres() {
-    check("tiny-spheres", &tiny_spheres(false), false);
+    check("tiny-spheres", &suite(false).tiny_spheres, false);
 }
 
 #[test]
 fn family_3_direction_scale_for_every_kind() {
-    let step = if heavy() { 10 } else { 20 };
-    let ks: Vec<i32> = std::iter::once(0).chain((-100..=100).step_by(step).filter(|&k| k != 0)).collect();
-    let m = DAffine3::from_translation(DVec3::new(0.25, -0.5, 0.125));
-    let families: Vec<Family> = extremes::every_kind(m)
-        .into_iter()
-        .enumerate()
-        .map(|(i, obj)| extremes::direction_scale(obj, counts(8, 100), &ks, 30 + i as u64))
-        .collect();
-    check("direction-scale", &families, false);
+    check("direction-scale", &suite(false).direction_scale, false);
 }
 
 #[test]
 fn family_4_unit_shapes_at_a_million() {
-    check("far-shapes", &far_shapes(false), false);
+    check("far-shapes", &suite(false).far_shapes, false);
 }
 
 #[test]
 fn family_5_planes_seen_from_just_above() {
-    check("planes", &[far_planes(false)], false);
+    check("planes", &[suite(false).planes], false);
 }
 
 #[test]
 fn family_6_grazing_rays_on_every_face_kind() {
-    check("grazing", &extremes::grazing(counts(16, 1000), 14), false);
+    check("grazing", &suite(false).grazing, false);
 }
 
 #[test]
 fn family_7_needle_and_sliver_triangles() {
-    check("needles", &extremes::needles(counts(8, 100), counts(8, 100), 15), false);
+    check("needles", &suite(false).needles, false);
 }
 
 #[test]
 fn family_8_self_hits_at_the_extremes() {
-    let mut families = vec![far_spheres(true)];
-    families.extend(tiny_spheres(true));
-    families.extend(far_shapes(true).into_iter().filter(|f| f.spawn));
-    families.push(far_planes(true));
+    let s = suite(true);
+    let mut families = vec![s.far_spheres];
+    families.extend(s.tiny_spheres);
+    families.extend(s.far_shapes.into_iter().filter(|f| f.spawn));
+    families.push(s.planes);
     check("self-hits", &families, true);
 }
 

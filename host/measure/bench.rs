@@ -43,6 +43,10 @@ enum BenchCommand {
     /// f32 against f64 ray-primitive tests on the same rays: time, disagreements, and the
     /// distribution of hit-point differences.
     Precision(super::precision::PrecisionArgs),
+    /// The extremes suite (far, tiny, grazing and badly scaled rays) in every precision,
+    /// ray-origin and triangle-test setting: its wrong answers against its device time,
+    /// with the Pareto front (robustness.md, robustness.png).
+    Robustness(super::robustness::RobustnessArgs),
     /// 1,000 instances of one UV sphere (a two-level BVH): scene bytes, bytes per
     /// instance, BVH build time and closest-hit throughput.
     Instances(InstancesArgs),
@@ -196,6 +200,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Instances(a) => instances(a),
         BenchCommand::Shapes(a) => shapes(a),
         BenchCommand::Precision(a) => super::precision::precision(a),
+        BenchCommand::Robustness(a) => super::robustness::run(a),
         BenchCommand::Tradeoff(a) => super::tradeoff::bench(a),
         BenchCommand::Composition(a) => super::specialisation::run(a),
         BenchCommand::Scaling(a) => super::scaling::run(a),

@@ -32,7 +32,7 @@ use crate::gpu::Context;
 use crate::layout::{Hit, Ray};
 use crate::scene::{
     Ball, Blob, Camera, Csg, CsgNode, CsgOp, Implicit, Instance, Material, Mesh, ObjectRef, Plane, Precision,
-    RenderSettings, Scene, Shape, ShapeKind, Sphere,
+    RayOrigin, RenderSettings, Scene, Shape, ShapeKind, Sphere, TriangleTest,
 };
 use crate::{SpawnTo, Tracer};
 use glam::{DAffine3, DMat3, DVec3, Vec3};
@@ -1302,6 +1302,76 @@ pub fn needles(triangles: usize, per: usize, seed: u64) -> Vec<Family> {
     out
 }
 
+/// Every family of the suite, at the test's default counts or (`heavy`) its large ones;
+/// with `spawn`, the families 1, 2, 4 and 5 spawn mirror rays from their hits (family 8).
+pub struct Suite {
+    pub far_spheres: Family,
+    pub tiny_spheres: Vec<Family>,
+    pub direction_scale: Vec<Family>,
+    pub far_shapes: Vec<Family>,
+    pub planes: Family,
+    pub grazing: Vec<Family>,
+    pub needles: Vec<Family>,
+}
+
+impl Suite {
+    pub fn new(heavy: bool, spawn: bool) -> Suite {
+        let counts = |light: usize, full: usize| if heavy { full } else { light };
+        let tiny_spheres = [false, true]
+            .into_iter()
+            .map(|at_one| Family { spawn, ..tiny_spheres(counts(8, 100), counts(16, 200), 12, at_one) })
+            .collect();
+        let step = if heavy { 10 } else { 20 };
+        let ks: Vec<i32> = std::iter::once(0).chain((-100..=100).step_by(step).filter(|&k| k != 0)).collect();
+        let m = DAffine3::from_translation(DVec3::new(0.25, -0.5, 0.125));
+        let direction_scale = every_kind(m)
+            .into_iter()
+            .enumerate()
+            .map(|(i, obj)| direction_scale(obj, counts(8, 100), &ks, 30 + i as u64))
+            .collect();
+        let kinds: [fn(DAffine3) -> Obj; 8] = [
+            |m| Obj::Shape { kind: ShapeKind::Box, m },
+            |m| Obj::Shape { kind: ShapeKind::Disk, m },
+            |m| Obj::Shape { kind: ShapeKind::Cylinder, m },
+            |m| Obj::Shape { kind: ShapeKind::Cone, m },
+            |m| Obj::Shape { kind: ShapeKind::Torus { major_radius: 1.0, minor_radius: 0.375 }, m },
+            |m| Obj::Shape { kind: ShapeKind::Sphere, m: m * DAffine3::from_scale(DVec3::new(1.0, 0.5, 2.0)) },
+            |m| Obj::Csg { m },
+            box_triangles,
+        ];
+        let mut far_shapes = Vec::new();
+        for rotated in [false, true] {
+            for (i, make) in kinds.iter().enumerate() {
+                let fam = far_shape(make, counts(24, 2000), 40 + i as u64, rotated);
+                // A mirror ray may meet a torus again: no self-hit count there.
+                let convex = !matches!(fam.objs[0], Obj::Shape { kind: ShapeKind::Torus { .. }, .. });
+                far_shapes.push(Family { spawn: spawn && convex, ..fam });
+            }
+        }
+        Suite {
+            far_spheres: Family { spawn, ..far_spheres(counts(8, 100), counts(16, 200), 11) },
+            tiny_spheres,
+            direction_scale,
+            far_shapes,
+            planes: Family { spawn, ..far_planes(counts(2, 8), counts(32, 1000), 13) },
+            grazing: grazing(counts(16, 1000), 14),
+            needles: needles(counts(8, 100), counts(8, 100), 15),
+        }
+    }
+
+    /// All families, each once (with `spawn`, the spawning ones spawn).
+    pub fn all(self) -> Vec<Family> {
+        let mut out = vec![self.far_spheres];
+        out.extend(self.tiny_spheres);
+        out.extend(self.direction_scale);
+        out.extend(self.far_shapes);
+        out.push(self.planes);
+        out.extend(self.grazing);
+        out.extend(self.needles);
+        out
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // Scoring
 
@@ -1331,6 +1401,8 @@ pub struct Score {
     pub not_applicable: bool,
     /// A few failing rays, described.
     pub examples: Vec<String>,
+    /// Device time of the family's traces (closest hit, and the spawned rays' trace).
+    pub seconds: f64,
 }
 
 impl Score {
@@ -1359,6 +1431,7 @@ impl Score {
         }
         self.refused = self.refused.take().or(o.refused);
         self.not_applicable |= o.not_applicable;
+        self.seconds += o.seconds;
         let room = 6usize.saturating_sub(self.examples.len());
         self.examples.extend(o.examples.into_iter().take(room));
     }
@@ -1491,13 +1564,26 @@ fn mirror(d: DVec3, n: DVec3) -> DVec3 {
 /// from every correct, unambiguous hit and its re-hits of the object left are counted
 /// (`Tracer::spawn`; the naive mode: origin the hit point, tmin 1e-4 / |d|, the textbook).
 pub fn score(ctx: &Context, fam: &Family, mode: Mode) -> Score {
+    score_with(ctx, fam, mode, &Knobs::default())
+}
+
+/// The renderer settings that `score_with` varies beside the precision (the mode's).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Knobs {
+    pub ray_origin: RayOrigin,
+    pub triangle_test: TriangleTest,
+}
+
+/// `score` with these settings; the device time of the traces (and spawns) is added to
+/// `Score::seconds`.
+pub fn score_with(ctx: &Context, fam: &Family, mode: Mode, knobs: &Knobs) -> Score {
     if fam.separate && fam.objs.len() > 1 {
         let mut total = Score::default();
         for (i, obj) in fam.objs.iter().enumerate() {
             let rays = fam.rays.iter().filter(|r| r.target == i).map(|r| FamilyRay { target: 0, ..*r }).collect();
             let one =
                 Family { name: fam.name.clone(), objs: vec![obj.clone()], rays, spawn: fam.spawn, separate: false };
-            total.add(score(ctx, &one, mode));
+            total.add(score_with(ctx, &one, mode, knobs));
         }
         return total;
     }
@@ -1538,7 +1624,9 @@ pub fn score(ctx: &Context, fam: &Family, mode: Mode) -> Score {
         return score;
     }
     let precision = if mode == Mode::F64 { Precision::F64 } else { Precision::F32 };
-    let (scene, ids) = scene_of(&fam.objs, precision);
+    let (mut scene, ids) = scene_of(&fam.objs, precision);
+    scene.settings.ray_origin = knobs.ray_origin;
+    scene.settings.triangle_test = knobs.triangle_test;
     let tracer = match Tracer::new(ctx, &scene, BvhPreset::default()) {
         Ok(t) => t,
         Err(e) => {
@@ -1547,8 +1635,17 @@ pub fn score(ctx: &Context, fam: &Family, mode: Mode) -> Score {
             return score;
         }
     };
-    let hits = match tracer.trace(&rays) {
-        Ok(h) => h,
+    // The first dispatch pays the driver's compile (seconds on lavapipe): not timed.
+    if let Err(e) = tracer.trace(&rays[..rays.len().min(32)]) {
+        score.rays = rays.len();
+        score.refused = Some(e.to_string());
+        return score;
+    }
+    let hits = match tracer.trace_timed(&rays) {
+        Ok((h, time)) => {
+            score.seconds += time.as_secs_f64();
+            h
+        }
         Err(e) => {
             score.rays = rays.len();
             score.refused = Some(e.to_string());
@@ -1586,8 +1683,9 @@ pub fn score(ctx: &Context, fam: &Family, mode: Mode) -> Score {
             score.self_hits = Some(0);
             return score;
         }
-        match tracer.spawn(&from, &to).and_then(|s| Ok((tracer.trace(&s)?, s))) {
-            Ok((again, spawned)) => {
+        match tracer.spawn(&from, &to).and_then(|s| Ok((tracer.trace_timed(&s)?, s))) {
+            Ok(((again, time), spawned)) => {
+                score.seconds += time.as_secs_f64();
                 score.spawned = from.len();
                 score.nan += spawned
                     .iter()

@@ -7,6 +7,9 @@
 //!   `bench composition` studies;
 //! - [`extremes`]: the ray families of issue 11 (far, tiny, grazing, badly scaled) with
 //!   their higher-precision references and scoring (`tests/extremes.rs`);
+//! - `robustness`: the same trade on the robustness axis, the extremes suite's wrong
+//!   answers against its time per precision, ray origin and triangle test (`bench
+//!   robustness`, `tradeoff --robustness`);
 //! - [`tradeoff`]: the speed-for-accuracy sweep (`raywave tradeoff`, `bench tradeoff`);
 //! - `workloads`: what they share (UV spheres, ray sets, timing a tracer, medians, tables,
 //!   plots). It imports none of the others.
@@ -14,6 +17,7 @@
 pub mod bench;
 pub mod extremes;
 mod precision;
+mod robustness;
 mod scaling;
 mod specialisation;
 pub mod tradeoff;

@@ -274,6 +274,11 @@ pub struct TradeoffArgs {
     /// No progress lines on stderr.
     #[arg(short, long)]
     pub quiet: bool,
+    /// Also run the extremes suite in every precision, ray-origin and triangle-test
+    /// setting and draw its wrong answers against its time as a second panel (and a
+    /// second table in tradeoff.md).
+    #[arg(long)]
+    pub robustness: bool,
 }
 
 /// The settings of a sweep: the reference, its noise floor (the reference again with
@@ -573,9 +578,18 @@ pub fn markdown(rows: &[Measurement], pixels: u64) -> String {
 /// Pareto front joined and drawn in red. The reference itself is not a point (its error is
 /// 0 by definition); its noise floor is. PNG bytes.
 pub fn plot(rows: &[Measurement], title: &str) -> Result<Vec<u8>> {
+    plot_with(rows, title, None)
+}
+
+/// `plot`, with the robustness panel (super::robustness) to its right when given.
+pub fn plot_with(
+    rows: &[Measurement],
+    title: &str,
+    robustness: Option<&[super::robustness::Point]>,
+) -> Result<Vec<u8>> {
     use plotters::prelude::*;
     register_font();
-    let (w, h) = (1200u32, 800u32);
+    let (w, h) = (if robustness.is_some() { 2400u32 } else { 1200u32 }, 800u32);
     let mut buffer = vec![0u8; (w * h * 3) as usize];
     let points: Vec<(f64, f64, &Measurement)> = rows
         .iter()
@@ -596,8 +610,12 @@ pub fn plot(rows: &[Measurement], title: &str) -> Result<Vec<u8>> {
         }
     };
     {
-        let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&e))?;
+        let whole = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
+        whole.fill(&WHITE).map_err(|e| err(&e))?;
+        let (root, right) = whole.split_horizontally(1200);
+        if let Some(points) = robustness {
+            super::robustness::draw(&right, points, "wrong answers at the extremes against time")?;
+        }
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 22))
             .margin(20)
@@ -668,7 +686,7 @@ pub fn plot(rows: &[Measurement], title: &str) -> Result<Vec<u8>> {
             .label_font(("sans-serif", 15))
             .draw()
             .map_err(|e| err(&e))?;
-        root.present().map_err(|e| err(&e))?;
+        whole.present().map_err(|e| err(&e))?;
     }
     encode_plot(w, h, buffer)
 }
@@ -708,9 +726,17 @@ pub fn run_scene(ctx: &Context, scene: &Scene, name: &str, args: &TradeoffArgs) 
         KNOBS.iter().map(|k| format!("{}={}", k.name, (k.current)(&plan[0]))).collect::<Vec<_>>().join(" ")
     );
     let csv_path = write("tradeoff.csv", csv(&rows).as_bytes())?;
-    let md_path = write("tradeoff.md", (heading + &markdown(&rows, pixels)).as_bytes())?;
-    let plot_path =
-        write("tradeoff.png", &plot(&rows, &format!("{name}: error against time, {}x{}", r.width, r.height))?)?;
+    let robustness = args.robustness.then(|| super::robustness::measure(ctx, args.quiet)).transpose()?;
+    let mut md = heading + &markdown(&rows, pixels);
+    if let Some(points) = &robustness {
+        md.push_str(
+            "\n\nThe extremes suite (docs/robustness.md) in every precision, ray-origin and triangle-test setting:\n\n",
+        );
+        md.push_str(&super::robustness::markdown(points));
+    }
+    let md_path = write("tradeoff.md", md.as_bytes())?;
+    let title = format!("{name}: error against time, {}x{}", r.width, r.height);
+    let plot_path = write("tradeoff.png", &plot_with(&rows, &title, robustness.as_deref())?)?;
     crate::output::save(&reference, &out.join("reference.png"))?;
     Ok(Report { rows, csv: csv_path, markdown: md_path, plot: plot_path })
 }
@@ -770,6 +796,7 @@ pub fn bench(args: &FolderArgs) -> Result<()> {
         reps: args.reps,
         device: args.device.clone(),
         quiet: args.quiet,
+        robustness: false,
     };
     run_folder(&args.scenes, &sweep)
 }
@@ -870,6 +897,7 @@ mod tests {
             reps: 1,
             device: None,
             quiet: true,
+            robustness: false,
         }
     }
 

@@ -64,11 +64,9 @@ impl Uploader<'_> {
 
 impl GpuScene {
     pub fn upload(ctx: &Context, data: &SceneData) -> Result<GpuScene> {
-        if data.precision == crate::scene::Precision::F64 {
-            if !ctx.info().shader_float64 {
-                let msg = format!("precision f64 needs shaderFloat64, which device \"{}\" lacks", ctx.info().name);
-                return Err(crate::error::Error::Unsupported(msg));
-            }
+        if data.precision == crate::scene::Precision::F64 && !ctx.info().shader_float64 {
+            let msg = format!("precision f64 needs shaderFloat64, which device \"{}\" lacks", ctx.info().name);
+            return Err(crate::error::Error::Unsupported(msg));
         }
         let mut up = Uploader { ctx, arrays: Vec::new(), splits: Vec::new() };
         // A BVH whose root is a leaf has no nodes; kernels never read the buffer then (it
