@@ -1382,7 +1382,7 @@ mod tests {
         // Planes and spheres use `wide` where the device has f64.
         let spheres = Features { spheres: tri, planes: 1, device_f64: true, ..Default::default() };
         let s = source(&spheres);
-        assert!(s.contains("alias wide = f64;") && s.contains("vec3<wide>(p.point) - o"));
+        assert!(s.contains("alias wide = f64;") && s.contains("vec3<wide>(p.point) - vec3<wide>(ray.origin)"));
         compile(&compose(Stage::Intersect, &spheres).unwrap()).unwrap();
     }
 

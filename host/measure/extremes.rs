@@ -171,10 +171,7 @@ pub fn scene_of(objs: &[Obj], precision: Precision) -> (Scene, Vec<u32>) {
                 s.csgs.push(Csg {
                     root: CsgNode::Op {
                         op: CsgOp::Intersection,
-                        left: Box::new(CsgNode::Shape {
-                            kind: ShapeKind::Box,
-                            transform: *m * DAffine3::from_scale(DVec3::splat(0.8)),
-                        }),
+                        left: Box::new(CsgNode::Shape { kind: ShapeKind::Box, transform: csg_box_placement(m) }),
                         right: Box::new(CsgNode::Shape { kind: ShapeKind::Sphere, transform: *m }),
                     },
                     material: 0,
@@ -287,6 +284,14 @@ fn linear(m: &DAffine3) -> (DMat3, DVec3) {
     (m.matrix3.inverse(), m.translation)
 }
 
+/// The CSG family's box child, m scaled by 0.8, moved to the map whose inverse is its f32
+/// rounding (the renderer stores that inverse, so the question stays exactly posed).
+fn csg_box_placement(m: &DAffine3) -> DAffine3 {
+    let placed = *m * DAffine3::from_scale(DVec3::splat(0.8));
+    let stored = placed.matrix3.inverse().as_mat3().as_dmat3();
+    DAffine3::from_mat3_translation(stored.inverse(), placed.translation.as_vec3().as_dvec3())
+}
+
 /// (o, d) in the object frame of m: M^-1 (o - T), M^-1 d, with o - T exact.
 fn to_object(m: &DAffine3, o: DVec3, d: DVec3) -> (DVec3, DVec3, DMat3) {
     let (inv, t) = linear(m);
@@ -384,9 +389,9 @@ fn cone_crossings(o: DVec3, d: DVec3) -> Vec<Crossing> {
     out
 }
 
-/// Real roots in [lo, hi] of sum c[i] s^i, by isolation through the derivative's roots and
-/// bisection in f64 (as tests/common's `poly_roots`).
-fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
+/// Real roots in [lo, hi] of the polynomial with coefficients `c` (c[i] of s^i), by
+/// isolation through the derivative's roots (monotone pieces) and bisection in f64.
+pub fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
     let eval = |s: f64| c.iter().rev().fold(0.0, |acc, &k| acc * s + k);
     let mut splits = vec![lo];
     if c.len() > 2 {
@@ -565,8 +570,12 @@ fn crossings(obj: &Obj, o: DVec3, d: DVec3) -> Vec<(Crossing, u32)> {
                 })
                 .collect()
         }
-        Obj::Csg { m } => shaped(m, &|o, d| {
-            let (b, s) = (box_crossings(o, d, 0.8), sphere_crossings(o, d, 1.0));
+        Obj::Csg { m } => {
+            // Each child in its own frame (t is the same in every frame): the box's is the
+            // one its stored f32 M^-1 holds exactly (csg_box_placement).
+            let b: Vec<Crossing> =
+                shaped(&csg_box_placement(m), &|o, d| box_crossings(o, d, 1.0)).into_iter().map(|(c, _)| c).collect();
+            let s: Vec<Crossing> = shaped(m, &|o, d| sphere_crossings(o, d, 1.0)).into_iter().map(|(c, _)| c).collect();
             if b.len() < 2 || s.len() < 2 {
                 return vec![];
             }
@@ -575,9 +584,9 @@ fn crossings(obj: &Obj, o: DVec3, d: DVec3) -> Vec<(Crossing, u32)> {
             if enter.t > leave.t {
                 vec![]
             } else {
-                vec![enter, leave]
+                vec![(enter, 0), (leave, 0)]
             }
-        }),
+        }
         Obj::Blob { m } => {
             let rho = (1.0 - BLOB_THRESHOLD.cbrt()).sqrt();
             shaped(m, &|o, d| sphere_crossings(o, d, rho))

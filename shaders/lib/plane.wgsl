@@ -3,17 +3,29 @@
 // normal as the scene gives them, never an f32 offset dot(n, point), whose rounding (of
 // the order of |point| and of the normal's normalisation) moves the plane by more than an
 // origin spawned just above it, far from the world origin, lies off it. The arithmetic is
-// `wide` (f64 where the device has it: point - o and the products are then exact, and
-// the sum rounds once), or `real` in the f64 mode. A ray parallel to a plane gives t =
-// +-inf or NaN, which no comparison accepts.
+// `real` (f32, or f64 in the f64 mode), and `wide` where the numerator's terms cancel
+// (f64 where the device has it: point - o and the products are then exact, and the sum
+// rounds once). A ray parallel to a plane gives t = +-inf or NaN, which no comparison
+// accepts.
 
 fn plane_all(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
-    let o = vec3<wide>(ray.origin);
-    let d = vec3<wide>(ray.dir);
     for (var i = 0u; i < PLANE_COUNT; i += 1u) {
         let p = plane_prims_at(i);
-        let n = vec3<wide>(p.normal);
-        let t = f32(dot(n, vec3<wide>(p.point) - o) / dot(n, d));
+        // In f32 first: the numerator and the denominator keep their digits unless their
+        // terms cancel (an origin near the plane far from its point, or a ray grazing it,
+        // under a tilted normal; never for an axis normal, whose one term is the whole
+        // sum), and then they are formed in `wide`.
+        let to_point = vec3<real>(p.point) - vec3<real>(ray.origin);
+        let n = vec3<real>(p.normal);
+        let dir = vec3<real>(ray.dir);
+        let num = dot(n, to_point);
+        let den = dot(n, dir);
+        var t = f32(num / den);
+        let cancels = abs(num) < 0.5 * dot(abs(n), abs(to_point)) || abs(den) < 0.5 * dot(abs(n), abs(dir));
+        if WIDE_CHECK && cancels {
+            let nw = vec3<wide>(p.normal);
+            t = f32(dot(nw, vec3<wide>(p.point) - vec3<wide>(ray.origin)) / dot(nw, vec3<wide>(ray.dir)));
+        }
         if record_hit(hit, t, ray.tmin, i, KIND_PLANE) && any_hit {
             return true;
         }

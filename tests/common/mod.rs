@@ -200,42 +200,8 @@ pub fn torus_line_roots(o: DVec3, d: DVec3, big: f64, small: f64) -> Vec<f64> {
     poly_roots(&c, -h, h).iter().map(|s| t0 + s / dl).collect()
 }
 
-/// Real roots in [lo, hi] of the polynomial with coefficients `c` (c[i] of s^i), by
-/// isolation through the derivative's roots (monotone pieces) and bisection in f64.
-pub fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
-    let eval = |s: f64| c.iter().rev().fold(0.0, |acc, &k| acc * s + k);
-    let mut splits = vec![lo];
-    if c.len() > 2 {
-        let derivative: Vec<f64> = c.iter().enumerate().skip(1).map(|(i, &k)| i as f64 * k).collect();
-        splits.extend(poly_roots(&derivative, lo, hi));
-    }
-    splits.push(hi);
-    let mut roots = vec![];
-    for w in splits.windows(2) {
-        let (mut a, mut b) = (w[0], w[1]);
-        let (fa, fb) = (eval(a), eval(b));
-        if fa == 0.0 {
-            roots.push(a);
-            continue;
-        }
-        if (fa < 0.0) == (fb < 0.0) {
-            continue;
-        }
-        for _ in 0..200 {
-            let m = 0.5 * (a + b);
-            if m == a || m == b {
-                break;
-            }
-            if (eval(m) < 0.0) == (fa < 0.0) {
-                a = m;
-            } else {
-                b = m;
-            }
-        }
-        roots.push(0.5 * (a + b));
-    }
-    roots
-}
+/// Real roots in [lo, hi] of a polynomial (the extremes suite's reference serves here too).
+pub use raywave::measure::extremes::poly_roots;
 
 /// Whether the ray (o, d) passes within `delta` of a silhouette or of an edge between parts:
 /// some sideways shift of its origin by delta (8 directions about d) changes the reference's
