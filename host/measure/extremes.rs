@@ -31,8 +31,8 @@ use crate::bvh::BvhPreset;
 use crate::gpu::Context;
 use crate::layout::{Hit, Ray};
 use crate::scene::{
-    Ball, Blob, Camera, Csg, CsgNode, CsgOp, Implicit, Instance, Material, Mesh, ObjectRef, Plane, Precision,
-    RayOrigin, RenderSettings, Scene, Shape, ShapeKind, Sphere, TriangleTest,
+    Ball, Blob, Csg, CsgNode, CsgOp, Implicit, Instance, Mesh, ObjectRef, Plane, Precision, RayOrigin, Scene, Shape,
+    ShapeKind, Sphere, TriangleTest,
 };
 use crate::{SpawnTo, Tracer};
 use glam::{DAffine3, DMat3, DVec3, Vec3};
@@ -116,30 +116,8 @@ impl Obj {
 
 /// A family's scene: the objects, built as a `Scene` (one grey material) by [`scene_of`].
 pub fn scene_of(objs: &[Obj], precision: Precision) -> (Scene, Vec<u32>) {
-    let mut s = Scene {
-        camera: Camera {
-            eye: Vec3::Z,
-            look_at: Vec3::ZERO,
-            up: Vec3::Y,
-            vfov_degrees: 45.0,
-            width: 4,
-            height: 4,
-            jitter: false,
-        },
-        lights: vec![],
-        materials: vec![Material::diffuse("m", Vec3::splat(0.5))],
-        spheres: vec![],
-        planes: vec![],
-        meshes: vec![],
-        shapes: vec![],
-        csgs: vec![],
-        blobs: vec![],
-        implicits: vec![],
-        textures: Vec::new(),
-        instance_meshes: vec![],
-        instances: vec![],
-        settings: RenderSettings { precision, ..RenderSettings::default() },
-    };
+    let mut s = Scene::empty();
+    s.settings.precision = precision;
     let mut refs = Vec::new();
     for o in objs {
         refs.push(match o {

@@ -547,6 +547,35 @@ pub enum ObjectRef {
 type IdBlock = (usize, fn(usize) -> ObjectRef);
 
 impl Scene {
+    /// A scene with one grey material (`m`), a 4x4 camera at (0, 0, 1) and nothing else:
+    /// for scenes built in code (tests, the extremes suite), which add their objects.
+    pub fn empty() -> Scene {
+        Scene {
+            camera: Camera {
+                eye: Vec3::Z,
+                look_at: Vec3::ZERO,
+                up: Vec3::Y,
+                vfov_degrees: 45.0,
+                width: 4,
+                height: 4,
+                jitter: false,
+            },
+            lights: vec![],
+            materials: vec![Material::diffuse("m", Vec3::splat(0.5))],
+            spheres: vec![],
+            planes: vec![],
+            meshes: vec![],
+            shapes: vec![],
+            csgs: vec![],
+            blobs: vec![],
+            implicits: vec![],
+            textures: Vec::new(),
+            instance_meshes: vec![],
+            instances: vec![],
+            settings: RenderSettings::default(),
+        }
+    }
+
     /// Object ids run through the kinds in this order, each kind's objects in file order:
     /// (how many there are, the reference to the i-th).
     fn id_blocks(&self) -> [IdBlock; 8] {

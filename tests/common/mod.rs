@@ -5,7 +5,7 @@ use glam::{DQuat, DVec3, Vec3};
 use raywave::gpu::{validation_error_count, Context, ContextOptions};
 use raywave::output::Image;
 use raywave::render::camera_params;
-use raywave::scene::{Camera, Material, RenderSettings, Scene};
+use raywave::scene::Scene;
 use raywave::{Hit, Ray};
 use std::path::{Path, PathBuf};
 
@@ -130,30 +130,7 @@ impl Rng {
 
 /// A scene with one grey material, a 4x4 camera and nothing else: tests add objects.
 pub fn empty_scene() -> Scene {
-    Scene {
-        camera: Camera {
-            eye: Vec3::Z,
-            look_at: Vec3::ZERO,
-            up: Vec3::Y,
-            vfov_degrees: 45.0,
-            width: 4,
-            height: 4,
-            jitter: false,
-        },
-        lights: vec![],
-        materials: vec![Material::diffuse("m", Vec3::splat(0.5))],
-        spheres: vec![],
-        planes: vec![],
-        meshes: vec![],
-        shapes: vec![],
-        csgs: vec![],
-        blobs: vec![],
-        implicits: vec![],
-        textures: Vec::new(),
-        instance_meshes: vec![],
-        instances: vec![],
-        settings: RenderSettings::default(),
-    }
+    Scene::empty()
 }
 
 /// The pixel-centre camera ray of pixel (x, y), in f64, as generate.wgsl builds it.
