@@ -404,25 +404,42 @@ pub fn poly_roots(c: &[f64], lo: f64, hi: f64) -> Vec<f64> {
     roots
 }
 
-fn torus_crossings(o: DVec3, d: DVec3, big: f64, small: f64) -> Vec<Crossing> {
+/// The line o + t d against the ring torus (R = big, r = small) about the y axis: the
+/// quartic in s, the distance along d / |d| from the line's closest approach p to the
+/// centre (well scaled, |s| <= 1.05 (R + r) inside the bounding sphere), and its real roots
+/// there, isolated by `poly_roots` in f64.
+pub struct TorusLine {
+    pub p: DVec3,
+    pub dn: DVec3,
+    pub dl: f64,
+    pub t0: f64, // t of p
+    pub quartic: [f64; 5],
+    pub roots: Vec<f64>, // s of each crossing, ascending
+}
+
+pub fn torus_line(o: DVec3, d: DVec3, big: f64, small: f64) -> TorusLine {
     let dl = d.length();
     let dn = d / dl;
     let t0 = -o.dot(dn) / dl;
     let p = o + t0 * d;
-    let bound = 1.05 * (big + small);
-    if p.length_squared() >= bound * bound {
-        return vec![];
-    }
-    let h = (bound * bound - p.length_squared()).sqrt();
-    let m = p.dot(dn);
-    let e = p.length_squared() + big * big - small * small;
-    let a2 = dn.x * dn.x + dn.z * dn.z;
-    let a1 = 2.0 * (p.x * dn.x + p.z * dn.z);
-    let a0 = p.x * p.x + p.z * p.z;
+    let bound = 1.05 * (big + small); // strictly outside the outer equator
+    let (m, e) = (p.dot(dn), p.length_squared() + big * big - small * small);
+    let (a2, a1, a0) = (dn.x * dn.x + dn.z * dn.z, 2.0 * (p.x * dn.x + p.z * dn.z), p.x * p.x + p.z * p.z);
     let r2 = 4.0 * big * big;
-    let c = [e * e - r2 * a0, 4.0 * m * e - r2 * a1, 4.0 * m * m + 2.0 * e - r2 * a2, 4.0 * m, 1.0];
+    let quartic = [e * e - r2 * a0, 4.0 * m * e - r2 * a1, 4.0 * m * m + 2.0 * e - r2 * a2, 4.0 * m, 1.0];
+    let roots = if p.length_squared() >= bound * bound {
+        vec![]
+    } else {
+        let h = (bound * bound - p.length_squared()).sqrt();
+        poly_roots(&quartic, -h, h)
+    };
+    TorusLine { p, dn, dl, t0, quartic, roots }
+}
+
+fn torus_crossings(o: DVec3, d: DVec3, big: f64, small: f64) -> Vec<Crossing> {
+    let TorusLine { p, dn, dl, t0, quartic: c, roots } = torus_line(o, d, big, small);
     let deriv = |s: f64| c.iter().enumerate().skip(1).map(|(i, &k)| i as f64 * k * s.powi(i as i32 - 1)).sum::<f64>();
-    poly_roots(&c, -h, h)
+    roots
         .into_iter()
         .map(|s| {
             let q = p + s * dn;

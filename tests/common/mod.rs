@@ -158,26 +158,12 @@ pub fn no_nan(hit: &Hit) -> bool {
 /// distance s along the unit direction from the closest approach to the centre, solved
 /// in f64 by `poly_roots`.
 pub fn torus_line_roots(o: DVec3, d: DVec3, big: f64, small: f64) -> Vec<f64> {
-    let dl = d.length();
-    let dn = d / dl;
-    let p = o - o.dot(dn) * dn;
-    let t0 = -o.dot(dn) / dl;
-    let bound = 1.05 * (big + small); // strictly outside the outer equator
-    if p.length_squared() >= bound * bound {
-        return vec![];
-    }
-    let h = (bound * bound - p.length_squared()).sqrt();
-    let m = p.dot(dn);
-    let e = p.length_squared() + big * big - small * small;
-    let a2 = dn.x * dn.x + dn.z * dn.z;
-    let a1 = 2.0 * (p.x * dn.x + p.z * dn.z);
-    let a0 = p.x * p.x + p.z * p.z;
-    let r2 = 4.0 * big * big;
-    let c = [e * e - r2 * a0, 4.0 * m * e - r2 * a1, 4.0 * m * m + 2.0 * e - r2 * a2, 4.0 * m, 1.0];
-    poly_roots(&c, -h, h).iter().map(|s| t0 + s / dl).collect()
+    let line = raywave::measure::extremes::torus_line(o, d, big, small);
+    line.roots.iter().map(|s| line.t0 + s / line.dl).collect()
 }
 
 /// Real roots in [lo, hi] of a polynomial (the extremes suite's reference serves here too).
+#[allow(unused_imports)] // not every test binary uses it
 pub use raywave::measure::extremes::poly_roots;
 
 /// Whether the ray (o, d) passes within `delta` of a silhouette or of an edge between parts:
