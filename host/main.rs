@@ -361,6 +361,9 @@ fn render(args: RenderArgs) -> Result<()> {
             stats.deepest,
             stats.mrays_per_second()
         );
+        let first: Vec<String> =
+            renderer.first_dispatches().iter().map(|(name, t)| format!("{name} {}", ms(*t))).collect();
+        println!("  first dispatch of each kernel (on lavapipe, its compile): {}", first.join(", "));
         println!(
             "  GPU memory: scene {:.2} MiB, queues {:.2} MiB | total {}",
             stats.scene_bytes as f64 / 1048576.0,

@@ -651,14 +651,16 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                 let _ = writeln!(header, "fn emit_no_shadow_rays(i: u32) {{\n{slots}}}");
                 let _ = writeln!(
                     header,
-                    "fn shade_lights(i: u32, hit: Hit, m: Material, n: vec3<f32>, d: vec3<f32>, weight: vec3<f32>) {{\n    emit_no_shadow_rays(i);\n}}"
+                    "fn shade_lights(i: u32, hit: Hit, m: Material, n: vec3<f32>, d: vec3<f32>, weight: vec3<f32>, lit: bool) {{\n    emit_no_shadow_rays(i);\n}}"
                 );
             }
             if sh.glass {
                 modules.push(lib("lib/fresnel.wgsl"));
                 modules.push(lib("lib/glass.wgsl"));
             } else {
-                header.push_str("fn spawn_glass(i: u32, pixel: u32, p: PointError, ng: vec3<f32>, n: vec3<f32>, d: vec3<f32>, front: bool, ior: f32, weight: vec3<f32>) {}\n");
+                header.push_str(
+                    "fn spawn_glass(d: vec3<f32>, n: vec3<f32>, front: bool, ior: f32, weight: vec3<f32>) {}\n",
+                );
             }
         }
         Stage::Accumulate => {

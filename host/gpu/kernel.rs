@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 use ash::vk;
 use bytemuck::Pod;
 use std::ffi::CString;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 /// A compute pipeline whose interface is `bindings` storage buffers at set 0, bindings
@@ -21,6 +21,10 @@ pub struct Kernel {
     pub workgroup_size: u32,
     /// Time vkCreateComputePipelines took (the driver's compile, on most drivers).
     pub create_time: Duration,
+    /// Submission to completion of this kernel's first dispatch, submitted on its own:
+    /// on drivers that compile at the first dispatch (lavapipe), nearly all of it is
+    /// that compile. Unset until the kernel has run.
+    first_dispatch: OnceLock<Duration>,
 }
 
 impl Drop for Kernel {
@@ -128,6 +132,7 @@ impl Kernel {
                 push_bytes,
                 workgroup_size,
                 create_time,
+                first_dispatch: OnceLock::new(),
             })
         }
     }
@@ -137,6 +142,14 @@ impl Kernel {
 /// device (and a `Tracer` holding it) may be used from other threads, as the Python
 /// package does with the GIL released (the queue and the allocator are behind mutexes,
 /// and every submission records into its own command pool).
+impl Kernel {
+    /// Submission to completion of the first dispatch of this kernel (see the field), or
+    /// None before it has run.
+    pub fn first_dispatch(&self) -> Option<Duration> {
+        self.first_dispatch.get().copied()
+    }
+}
+
 pub trait Bind: Send + Sync {
     fn raw(&self) -> &RawBuffer;
 }
@@ -160,6 +173,8 @@ pub struct Recording {
     descriptor_pool: vk::DescriptorPool,
     dispatches: u32,
     descriptors: u32,
+    commands: u32,     // recorded since the last flush
+    flushed: Duration, // submission to completion of the flushed parts
 }
 
 impl Drop for Recording {
@@ -211,6 +226,8 @@ impl Recording {
                 descriptor_pool,
                 dispatches: 0,
                 descriptors: 0,
+                commands: 0,
+                flushed: Duration::ZERO,
             };
             let cmd = d
                 .allocate_command_buffers(
@@ -263,8 +280,15 @@ impl Recording {
         if self.descriptors + kernel.bindings > MAX_DESCRIPTORS {
             return Err(Error::Unsupported(format!("more than {MAX_DESCRIPTORS} buffer bindings in one submission")));
         }
+        // A kernel's first dispatch goes alone in a submission of its own, so that its
+        // time (on lavapipe, the compile) is measured apart from the work around it.
+        let first = kernel.first_dispatch.get().is_none();
+        if first && self.commands > 0 {
+            self.flush()?;
+        }
         self.dispatches += 1;
         self.descriptors += kernel.bindings;
+        self.commands += 1;
         let groups = threads.div_ceil(kernel.workgroup_size);
         let (gx, gy) = if groups <= MAX_GROUPS_X { (groups, 1) } else { (MAX_GROUPS_X, groups.div_ceil(MAX_GROUPS_X)) };
         let d = &self.ctx.inner.device;
@@ -315,6 +339,10 @@ impl Recording {
                 | vk::AccessFlags::TRANSFER_READ
                 | vk::AccessFlags::TRANSFER_WRITE,
         );
+        if first {
+            let took = self.flush()?;
+            let _ = kernel.first_dispatch.set(took);
+        }
         Ok(())
     }
 
@@ -324,6 +352,7 @@ impl Recording {
         unsafe {
             self.ctx.inner.device.cmd_fill_buffer(self.cmd, buffer.raw().buffer, 0, vk::WHOLE_SIZE, word);
         }
+        self.commands += 1;
         self.barrier(
             vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
             vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
@@ -334,12 +363,12 @@ impl Recording {
         let region = [vk::BufferCopy::default().size(bytes)];
         // SAFETY: recording state; both buffers are at least `bytes` long.
         unsafe { self.ctx.inner.device.cmd_copy_buffer(self.cmd, src.buffer, dst.buffer, &region) };
+        self.commands += 1;
         self.barrier(vk::PipelineStageFlags::COMPUTE_SHADER, vk::AccessFlags::SHADER_READ);
     }
 
-    /// Submit and wait; returns the time from submission to completion.
-    pub fn submit(self) -> Result<Duration> {
-        self.barrier(vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ);
+    /// End the command buffer, submit it and wait.
+    fn submit_and_wait(&self) -> Result<Duration> {
         let inner = &self.ctx.inner;
         let d = &inner.device;
         // SAFETY: the command buffer is complete; the fence is waited on and destroyed here.
@@ -359,6 +388,33 @@ impl Recording {
             d.destroy_fence(fence, None);
             result.map(|_| elapsed)
         }
+    }
+
+    /// Submit what is recorded so far, wait, and go on recording into the same command
+    /// buffer; returns the time from submission to completion.
+    fn flush(&mut self) -> Result<Duration> {
+        let took = self.submit_and_wait()?;
+        self.flushed += took;
+        self.commands = 0;
+        let d = &self.ctx.inner.device;
+        // SAFETY: the submission has completed, so the command buffer may be reset.
+        unsafe {
+            d.reset_command_pool(self.pool, vk::CommandPoolResetFlags::empty())
+                .map_err(vk_call("vkResetCommandPool"))?;
+            d.begin_command_buffer(
+                self.cmd,
+                &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT),
+            )
+            .map_err(vk_call("vkBeginCommandBuffer"))?;
+        }
+        Ok(took)
+    }
+
+    /// Submit and wait; returns the time from submission to completion (of every part,
+    /// where first dispatches were submitted on their own).
+    pub fn submit(self) -> Result<Duration> {
+        self.barrier(vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ);
+        Ok(self.flushed + self.submit_and_wait()?)
     }
 }
 

@@ -275,6 +275,16 @@ impl Renderer {
             .collect()
     }
 
+    /// Each kernel that has run, with the time of its first dispatch, submitted on its own
+    /// (on lavapipe, which compiles at the first dispatch, nearly all of it is the compile).
+    pub fn first_dispatches(&self) -> Vec<(&str, Duration)> {
+        [&self.generate, &self.intersect, &self.shade, &self.accumulate, &self.compact]
+            .iter()
+            .flat_map(|k| &k.kernels)
+            .filter_map(|k| Some((k.name.as_str(), k.first_dispatch()?)))
+            .collect()
+    }
+
     pub fn render(&mut self, options: &RenderOptions) -> Result<(Image, RenderStats)> {
         options.check()?;
         let ctx = &self.ctx;
