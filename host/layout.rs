@@ -310,7 +310,7 @@ pub struct CameraParams {
 }
 const _: () = assert!(size_of::<CameraParams>() == 64);
 
-/// Push constants of every kernel: the pass being run. repr(C), Pod, 32 bytes.
+/// Push constants of every kernel: the pass being run. repr(C), Pod, 36 bytes.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct PassParams {
@@ -322,8 +322,15 @@ pub struct PassParams {
     pub max_depth: u32,  // rays at this depth spawn no mirror or glass rays
     pub min_weight: f32, // secondary rays of a lower weight (max channel) are dropped
     pub tile_first: u32, // index of the tile's first pixel
+    pub query: u32,      // intersect stage: QUERY_CLOSEST or QUERY_ANY
 }
-const _: () = assert!(size_of::<PassParams>() == 32);
+const _: () = assert!(size_of::<PassParams>() == 36);
+
+/// `PassParams::query` of the intersect kernel: the closest hit of each ray into `hits`.
+pub const QUERY_CLOSEST: u32 = 0;
+/// `PassParams::query` of the intersect kernel: whether anything blocks each ray, into
+/// `occluded` (shadow rays).
+pub const QUERY_ANY: u32 = 1;
 
 /// A shared struct's WGSL name, Rust size, and (member, offset) list.
 pub type StructLayout = (&'static str, usize, Vec<(&'static str, usize)>);
@@ -387,7 +394,7 @@ pub fn shared_structs() -> Vec<StructLayout> {
             to_world2
         }),
         layout!(CameraParams { eye, width, forward, height, right, jitter, up, pad0 }),
-        layout!(PassParams { count, sample, seed, offset, depth, max_depth, min_weight, tile_first }),
+        layout!(PassParams { count, sample, seed, offset, depth, max_depth, min_weight, tile_first, query }),
     ]
 }
 

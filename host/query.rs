@@ -4,7 +4,7 @@
 use crate::bvh::BvhPreset;
 use crate::error::Result;
 use crate::gpu::{Bind, Buffer, Context, ContextOptions, Recording};
-use crate::layout::{Hit, PassParams, Ray};
+use crate::layout::{Hit, PassParams, Ray, QUERY_ANY, QUERY_CLOSEST};
 use crate::render::{bind_list, CompileStats, GpuScene, SceneData, StageKernels};
 use crate::scene::Scene;
 use crate::shaders::Stage;
@@ -57,7 +57,7 @@ impl Tracer {
         // Queries answer plain visibility: no shading options reach the intersect stage.
         let mut features = gpu.features.clone();
         features.shading.transmit_shadows = false;
-        let intersect = StageKernels::new(ctx, Stage::Intersect, &features, &["closest", "occlusion"], &mut compile)?;
+        let intersect = StageKernels::new(ctx, Stage::Intersect, &features, &["intersect"], &mut compile)?;
         let spawn = StageKernels::new(ctx, Stage::Spawn, &features, &["spawn"], &mut compile)?;
         Ok(Tracer { ctx: ctx.clone(), scene: gpu, intersect, spawn, compile, bvh_build: data.bvh_build_time() })
     }
@@ -195,9 +195,10 @@ impl Tracer {
         let mut occluded = Buffer::<u32>::new(ctx, if query == Query::Any { n } else { 0 }, "query occluded")?;
         let extra: [(&str, &dyn Bind); 3] = [("rays", &ray_buf), ("hits", &hits), ("occluded", &occluded)];
         let buffers = bind_list(&self.intersect.composition.bindings, &self.scene, &extra);
-        let kernel = &self.intersect.kernels[if query == Query::Closest { 0 } else { 1 }];
+        let which = if query == Query::Closest { QUERY_CLOSEST } else { QUERY_ANY };
         let mut rec = Recording::new(ctx)?;
-        rec.dispatch(kernel, &buffers, &PassParams { count: n as u32, ..Default::default() }, n as u32)?;
+        let params = PassParams { count: n as u32, query: which, ..Default::default() };
+        rec.dispatch(&self.intersect.kernels[0], &buffers, &params, n as u32)?;
         let time = rec.submit()?;
         let picked = match query {
             Query::Closest => hits.read_with(ctx, |h| take(h, &[]))?,

@@ -507,10 +507,11 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
         Stage::Generate => modules.push(lib("lib/rng.wgsl")),
         Stage::Intersect => {
             modules.push(lib("lib/ray.wgsl"));
-            let mut closest =
-                String::from("fn trace_closest(world: Ray) -> Hit {\n    let e = ray_scale_exponent(world.dir);\n    let ray = ray_scaled(world, e);\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
-            let mut any =
-                String::from("fn trace_any(world: Ray) -> bool {\n    let ray = ray_scaled(world, ray_scale_exponent(world.dir));\n    var hit = no_hit();\n    hit.t = ray.tmax;\n");
+            // One traversal of every kind for both queries (any_hit a runtime value, so the
+            // kernel holds one copy of it); trace_closest and trace_any for other callers.
+            let mut trace = String::from(
+                "fn trace(world: Ray, any_hit: bool) -> Hit {\n    let e = ray_scale_exponent(world.dir);\n    let ray = ray_scaled(world, e);\n    var hit = no_hit();\n    hit.t = ray.tmax;\n",
+            );
             let mut finalize = String::from("    switch hit.object {\n");
             let kinds = [
                 ("tri", "lib/triangle.wgsl", "KIND_TRI", f.triangles.is_some()),
@@ -535,8 +536,10 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                 };
                 let template = source(file).expect("embedded").replace("KIND", kind);
                 modules.push((format!("{file}[{kind}]"), template));
-                let _ = writeln!(closest, "    {traverse}(ray, false, &hit);");
-                let _ = writeln!(any, "    if {traverse}(ray, true, &hit) {{\n        return true;\n    }}");
+                let _ = writeln!(
+                    trace,
+                    "    if {traverse}(ray, any_hit, &hit) {{\n        return any_hit_found();\n    }}"
+                );
                 let _ =
                     writeln!(finalize, "        case {tag}: {{\n            {kind}_finalize(ray, &hit);\n        }}");
             }
@@ -560,8 +563,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                 header.push_str(&shape_dispatch(&present, csg));
                 let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", "shape");
                 modules.push(("lib/bvh.wgsl[shape]".to_string(), template));
-                let _ = writeln!(closest, "    traverse_shape(ray, false, &hit);");
-                let _ = writeln!(any, "    if traverse_shape(ray, true, &hit) {{\n        return true;\n    }}");
+                trace.push_str("    if traverse_shape(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
                 let _ = writeln!(
                     finalize,
                     "        case KIND_SHAPE: {{\n            shape_finalize(ray, &hit);\n        }}"
@@ -584,26 +586,28 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                     modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
                 }
                 modules.push(lib("lib/instance.wgsl"));
-                let _ = writeln!(closest, "    traverse_inst(ray, false, &hit);");
-                let _ = writeln!(any, "    if traverse_inst(ray, true, &hit) {{\n        return true;\n    }}");
+                trace.push_str("    if traverse_inst(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
                 let _ =
                     writeln!(finalize, "        case KIND_INST: {{\n            inst_finalize(ray, &hit);\n        }}");
             }
             if f.planes > 0 {
                 modules.push(lib("lib/plane.wgsl"));
-                let _ = writeln!(closest, "    plane_all(ray, false, &hit);");
-                let _ = writeln!(any, "    if plane_all(ray, true, &hit) {{\n        return true;\n    }}");
+                trace.push_str("    if plane_all(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
                 let _ = writeln!(
                     finalize,
                     "        case KIND_PLANE: {{\n            plane_finalize(ray, &hit);\n        }}"
                 );
             }
             finalize.push_str("        default: {}\n    }\n");
-            closest.push_str(&finalize);
-            closest.push_str("    hit.t = ldexp(hit.t, -e);\n    return hit;\n}\n");
-            any.push_str("    return false;\n}\n");
-            header.push_str(&closest);
-            header.push_str(&any);
+            trace.push_str("    if any_hit {\n        return no_hit();\n    }\n");
+            trace.push_str(&finalize);
+            trace.push_str("    hit.t = ldexp(hit.t, -e);\n    return hit;\n}\n");
+            trace.push_str(concat!(
+                "fn any_hit_found() -> Hit {\n    var hit = no_hit();\n    hit.object = 0u;\n    return hit;\n}\n",
+                "fn trace_closest(ray: Ray) -> Hit {\n    return trace(ray, false);\n}\n",
+                "fn trace_any(ray: Ray) -> bool {\n    return trace(ray, true).object != NO_HIT;\n}\n",
+            ));
+            header.push_str(&trace);
         }
         Stage::Shade => {
             match sh.environment {

@@ -10,7 +10,7 @@ use super::{bind_list, camera_params, CompileStats, GpuScene, SceneData, StageKe
 use crate::bvh::BvhPreset;
 use crate::error::{Error, Result};
 use crate::gpu::{Bind, Buffer, Context, Recording};
-use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray};
+use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray, QUERY_ANY};
 use crate::output::Image;
 use crate::scene::{Scene, MAX_RAY_DEPTH};
 use crate::shaders::Stage;
@@ -194,8 +194,7 @@ impl Renderer {
         let f = gpu.features.clone();
         let mut compile = CompileStats::default();
         let generate = StageKernels::new(ctx, Stage::Generate, &f, &["generate"], &mut compile)?;
-        let entries: &[&str] =
-            if f.shading.transmit_shadows { &["closest", "occlusion", "transmit"] } else { &["closest", "occlusion"] };
+        let entries: &[&str] = if f.shading.transmit_shadows { &["intersect", "transmit"] } else { &["intersect"] };
         let intersect = StageKernels::new(ctx, Stage::Intersect, &f, entries, &mut compile)?;
         let shade = StageKernels::new(ctx, Stage::Shade, &f, &["shade"], &mut compile)?;
         let accumulate = StageKernels::new(ctx, Stage::Accumulate, &f, &["accumulate"], &mut compile)?;
@@ -413,9 +412,9 @@ impl Renderer {
                         // The occlusion entry reads the shadow queue from its start.
                         let mut shadow = named;
                         shadow[0] = ("rays", &shadow_rays);
-                        let ps = PassParams { count: m * lights, offset: 0, ..p };
+                        let ps = PassParams { count: m * lights, offset: 0, query: QUERY_ANY, ..p };
                         rec.dispatch(
-                            &self.intersect.kernels[if transmit { 2 } else { 1 }],
+                            &self.intersect.kernels[if transmit { 1 } else { 0 }],
                             &bind_list(&self.intersect.composition.bindings, &self.scene, &shadow),
                             &ps,
                             m * lights,

@@ -200,7 +200,11 @@ struct PassParams {
     max_depth: u32,
     min_weight: f32,
     tile_first: u32, // first pixel of the tile
+    query: u32, // intersect stage: QUERY_CLOSEST or QUERY_ANY
 }
+
+const QUERY_CLOSEST: u32 = 0u;
+const QUERY_ANY: u32 = 1u;
 
 const NO_HIT: u32 = 0xffffffffu;
 const LEAF_BIT: u32 = 0x80000000u;
