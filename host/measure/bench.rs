@@ -912,8 +912,30 @@ impl Drop for TempDir {
 /// Seconds from spawning `raywave render` (640x480, 1 spp, default scene) to its exit with
 /// the PNG written. `cache` becomes XDG_CACHE_HOME (raywave's SPIR-V cache) and holds
 /// Mesa's shader cache; `no_cache` sets RAYWAVE_NO_CACHE=1.
-fn timed_render(exe: &Path, png: &Path, cache: &Path, no_cache: bool, device: Option<&str>) -> Result<f64> {
+fn timed_render(exe: &Path, png: &Path, cache: &Path, no_cache: bool, device: Option<&str>) -> Result<Timed> {
     timed_render_with(exe, png, cache, no_cache, false, device)
+}
+
+/// One spawned render: process spawn to exit, and the first dispatch of each kernel (ms)
+/// as its summary printed it.
+struct Timed {
+    seconds: f64,
+    first_dispatch: Vec<(String, f64)>,
+}
+
+/// The kernels' first dispatches from a render summary's line "first dispatch of each
+/// kernel (...): Stage::entry 12.3 ms, ...".
+fn parse_first_dispatches(stdout: &str) -> Vec<(String, f64)> {
+    let Some(line) = stdout.lines().find(|l| l.contains("first dispatch of each kernel")) else {
+        return Vec::new();
+    };
+    let list = line.split_once("): ").map_or("", |(_, l)| l);
+    list.split(", ")
+        .filter_map(|item| {
+            let (name, value) = item.strip_suffix(" ms")?.rsplit_once(' ')?;
+            Some((name.to_string(), value.parse().ok()?))
+        })
+        .collect()
 }
 
 /// `timed_render`, with Mesa's on-disk shader cache turned off when `mesa_off`
@@ -925,13 +947,13 @@ fn timed_render_with(
     no_cache: bool,
     mesa_off: bool,
     device: Option<&str>,
-) -> Result<f64> {
+) -> Result<Timed> {
     if png.exists() {
         std::fs::remove_file(png).with_context(|| format!("removing {}", png.display()))?;
     }
     let mut cmd = Command::new(exe);
     cmd.arg("render").arg("-o").arg(png);
-    cmd.args(["--width", "640", "--height", "480", "--spp", "1", "--quiet"]);
+    cmd.args(["--width", "640", "--height", "480", "--spp", "1"]);
     if let Some(d) = device {
         cmd.args(["--device", d]);
     }
@@ -948,12 +970,12 @@ fn timed_render_with(
     }
     let start = Instant::now();
     let output = cmd.output().with_context(|| format!("running {}", exe.display()))?;
-    let elapsed = start.elapsed().as_secs_f64();
+    let seconds = start.elapsed().as_secs_f64();
     if !output.status.success() {
         bail!("`raywave render` failed ({}): {}", output.status, String::from_utf8_lossy(&output.stderr).trim());
     }
     ensure!(png.is_file(), "`raywave render` exited without writing {}", png.display());
-    Ok(elapsed)
+    Ok(Timed { seconds, first_dispatch: parse_first_dispatches(&String::from_utf8_lossy(&output.stdout)) })
 }
 
 fn cold_start(args: &ColdStartArgs) -> Result<()> {
@@ -993,6 +1015,9 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
         args.runs
     );
     println!();
+    let seconds = |runs: &[Timed]| runs.iter().map(|r| r.seconds).collect::<Vec<_>>();
+    let (cold_runs, warm_runs) = (&cold, &warm);
+    let (cold, warm, own, none) = (seconds(&cold), seconds(&warm), seconds(&own), seconds(&none));
     let row = |name: &str, t: &[f64]| vec![name.to_string(), ms(median(t)), ms(min(t)), ms(max(t))];
     print_table(
         &["caches", "median ms", "min ms", "max ms"], // process spawn to exit, PNG written
@@ -1005,12 +1030,50 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
     );
     println!();
     println!("pipeline cache file(s) after the runs: {pipeline_cache_bytes} bytes");
+    // Each kernel's first dispatch: with Mesa's cache empty it is lavapipe's compile (plus
+    // one dispatch of work); with it warm, the same dispatch without the compile.
+    let mut kernels: Vec<&str> = Vec::new();
+    for (name, _) in cold_runs.iter().flat_map(|r| &r.first_dispatch) {
+        if !kernels.contains(&name.as_str()) {
+            kernels.push(name);
+        }
+    }
+    if !kernels.is_empty() {
+        let times = |runs: &[Timed], kernel: &str| -> Vec<f64> {
+            runs.iter()
+                .filter_map(|r| r.first_dispatch.iter().find(|(n, _)| n == kernel).map(|(_, t)| t / 1e3))
+                .collect()
+        };
+        let spread = |t: &[f64]| {
+            if t.is_empty() {
+                "-".to_string()
+            } else {
+                format!("{} ({}-{})", ms(median(t)), ms(min(t)), ms(max(t)))
+            }
+        };
+        println!();
+        println!("First dispatch of each kernel (submitted alone), median (min-max) ms:");
+        println!();
+        let rows: Vec<Vec<String>> = kernels
+            .iter()
+            .map(|k| vec![k.to_string(), spread(&times(cold_runs, k)), spread(&times(warm_runs, k))])
+            .collect();
+        print_table(&["kernel", "cold (compile + dispatch)", "warm (dispatch)"], &rows);
+    }
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn first_dispatches_from_a_render_summary() {
+        let out = "wrote x.png\n  first dispatch of each kernel (on lavapipe, its compile): Generate::generate 24.1 ms, Intersect::intersect 1802.0 ms\n  GPU memory";
+        let got = parse_first_dispatches(out);
+        assert_eq!(got, vec![("Generate::generate".to_string(), 24.1), ("Intersect::intersect".to_string(), 1802.0)]);
+        assert!(parse_first_dispatches("wrote x.png\n").is_empty());
+    }
 
     #[test]
     fn json_literals() {
