@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Benchmark raywave against Embree on the same meshes and rays (see docs/benchmarks.md).
+# Benchmark raywave against its peers (see docs/benchmarks.md): Embree on the same meshes
+# and rays, and Mitsuba 3 on the Whitted scene.
 #
 # Builds raywave in release, installs embreex and numpy into a throwaway venv under
 # bench-out/.venv, then for ROUNDS rounds alternates, per (mesh, ray set): raywave's
@@ -12,8 +13,20 @@
 # TRIS comma-separated triangle counts (100000,1000000), RAYS per set (1000000),
 # MESH a mesh file (OBJ, PLY or glTF) raced instead of the UV spheres (fitted into the
 # unit sphere the rays aim at; raywave exports it, so Embree traces the same triangles),
-# EXTRAS=0 skips the build, memory and cold-start benchmarks.
-# Everything goes to bench-out/ (gitignored): data/, results/, bench.log, table.md.
+# EXTRAS=0 skips the build, memory and cold-start benchmarks, EMBREE=0 the Embree rounds,
+# RAYWAVE a prebuilt raywave binary used instead of `cargo build --release`.
+#
+# Mitsuba stage (MITSUBA=0 skips it): bench/mitsuba_bench.py renders scenes/whitted.toml at
+# 640x480, 16 spp, with raywave and with Mitsuba 3 (PyPI `mitsuba`, llvm_ad_rgb variant,
+# `path` integrator at the matching depth) alternated over ROUNDS rounds of
+# MITSUBA_REPS renders each (1), and scores each renderer's image by FLIP (PyPI
+# `flip-evaluator`) against its own reference (MITSUBA_REF_SPP 1024, RAYWAVE_REF_SPP 256).
+# mitsuba, flip-evaluator and numpy go into the same venv. Mitsuba 3.9's llvm variant aborts
+# with Debian 12's LLVM 15, so the stage needs LLVM 19: DRJIT_LIBLLVM_PATH if set, else
+# Debian's libllvm19, installed with apt-get when missing and running as root (else the stage
+# is skipped with a message). Writes bench-out/whitted.md, bench-out/results/whitted-mitsuba.json
+# and the images under bench-out/whitted/.
+# Everything goes to bench-out/ (gitignored): data/, results/, bench.log, table.md, whitted.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -23,6 +36,9 @@ tris=${TRIS:-100000,1000000}
 mesh=${MESH:-}
 rays=${RAYS:-1000000}
 extras=${EXTRAS:-1}
+embree=${EMBREE:-1}
+mitsuba=${MITSUBA:-1}
+raywave=${RAYWAVE:-}
 out=bench-out
 data=$out/data
 results=$out/results
@@ -35,11 +51,15 @@ start=$(date +%s)
 if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
 fi
-"$venv/bin/pip" install --quiet --disable-pip-version-check embreex numpy
-"$venv/bin/python" -c 'import embreex, numpy; print("embreex", embreex.__version__, "numpy", numpy.__version__)'
+if [ "$embree" = 1 ]; then
+  "$venv/bin/pip" install --quiet --disable-pip-version-check embreex numpy
+  "$venv/bin/python" -c 'import embreex, numpy; print("embreex", embreex.__version__, "numpy", numpy.__version__)'
+fi
 
-cargo build --release --locked
-raywave=target/release/raywave
+if [ -z "$raywave" ]; then
+  cargo build --release --locked
+  raywave=target/release/raywave
+fi
 echo "raywave $(git rev-parse --short HEAD 2>/dev/null || echo '?')$(git diff --quiet 2>/dev/null || echo ' (uncommitted changes)')"
 "$raywave" devices
 echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores; load: $(cut -d' ' -f1-3 /proc/loadavg)"
@@ -47,6 +67,7 @@ echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), 
 rm -rf "$data" "$results"
 mkdir -p "$data" "$results"
 for round in $(seq 1 "$rounds"); do
+  [ "$embree" = 1 ] || break
   echo "== round $round of $rounds"
   if [ -n "$mesh" ]; then
     # The export's name: host/measure/bench.rs mesh_export_name.
@@ -67,10 +88,35 @@ for round in $(seq 1 "$rounds"); do
   done
 done
 
-echo
-echo "== raywave vs Embree, $rounds rounds x $reps reps, medians (lowest-highest rep)"
-echo
-"$venv/bin/python" bench/embree_bench.py table "$results"/*.json | tee "$out/table.md"
+if [ "$embree" = 1 ]; then
+  echo
+  echo "== raywave vs Embree, $rounds rounds x $reps reps, medians (lowest-highest rep)"
+  echo
+  "$venv/bin/python" bench/embree_bench.py table "$results"/*.json | tee "$out/table.md"
+fi
+
+if [ "$mitsuba" = 1 ]; then
+  echo
+  echo "== raywave vs Mitsuba 3, Whitted scene"
+  llvm=${DRJIT_LIBLLVM_PATH:-}
+  for cand in /usr/lib/x86_64-linux-gnu/libLLVM.so.19.1 /usr/lib/x86_64-linux-gnu/libLLVM-19.so.1; do
+    if [ -z "$llvm" ] && [ -e "$cand" ]; then llvm=$cand; fi
+  done
+  if [ -z "$llvm" ] && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "installing Debian's libllvm19 (Mitsuba's llvm variant aborts with LLVM 15)"
+    apt-get install -y -q libllvm19 >/dev/null
+    llvm=/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1
+  fi
+  if [ -z "$llvm" ] || [ ! -e "$llvm" ]; then
+    echo "Mitsuba stage skipped: no LLVM 19 (apt-get install libllvm19 as root, or set DRJIT_LIBLLVM_PATH)"
+  else
+    "$venv/bin/pip" install --quiet --disable-pip-version-check mitsuba flip-evaluator numpy
+    DRJIT_LIBLLVM_PATH=$llvm "$venv/bin/python" bench/mitsuba_bench.py --raywave "$raywave" \
+      --scene scenes/whitted.toml --width 640 --height 480 --spp 16 --rounds "$rounds" \
+      --reps "${MITSUBA_REPS:-1}" --ref-spp-mitsuba "${MITSUBA_REF_SPP:-1024}" \
+      --ref-spp-raywave "${RAYWAVE_REF_SPP:-256}" --out "$out"
+  fi
+fi
 
 if [ "$extras" = 1 ]; then
   echo
