@@ -31,6 +31,8 @@ The scene translation and its approximations (also in docs/benchmarks.md):
   raywave's background (bottom straight down, top straight up). In Mitsuba the sky is an
   emitter, so it also lights the diffuse plane; raywave's background only colours escaping
   rays and raywave adds a constant ambient term instead. Mitsuba has no ambient term.
+  --sky none leaves the envmap out (escaping rays black, the plane lit by the point light
+  alone, closer to raywave's lighting of the plane but without the sky in reflections).
 - integrator: `path` with max_depth = raywave max_depth + 2 (Mitsuba counts path segments:
   max_depth 1 is emitted light only, 2 direct light; raywave's max_depth counts mirror and
   glass bounces after the camera ray, each chain ending in a shadow ray), Russian roulette
@@ -118,7 +120,7 @@ def material_bsdf(m):
     return {"type": "diffuse", "reflectance": refl}
 
 
-def mitsuba_scene(scene_path, width, height, spp):
+def mitsuba_scene(scene_path, width, height, spp, sky="emitter"):
     with open(scene_path, "rb") as f:
         sc = tomllib.load(f)
     cam, rs = sc["camera"], sc.get("render", {})
@@ -157,7 +159,8 @@ def mitsuba_scene(scene_path, width, height, spp):
                           "intensity": {"type": "rgb", "value": vec3(l["intensity"])}}
     if "environment" in rs:
         sys.exit("mitsuba_bench: environment images are not translated")
-    d["sky"] = background_envmap(rs.get("background", [0, 0, 0]))
+    if sky == "emitter":
+        d["sky"] = background_envmap(rs.get("background", [0, 0, 0]))
     return mi.load_dict(d), depth, sc
 
 
@@ -212,6 +215,9 @@ def main():
     ap.add_argument("--reps", type=int, default=1, help="timed renders per renderer and round")
     ap.add_argument("--ref-spp-mitsuba", type=int, default=1024)
     ap.add_argument("--ref-spp-raywave", type=int, default=256)
+    ap.add_argument("--sky", choices=["emitter", "none"], default="emitter",
+                    help="the background as an envmap emitter (which also lights the plane), or none "
+                         "(escaping rays black, the plane lit by the point light alone)")
     ap.add_argument("--out", default="bench-out")
     a = ap.parse_args()
 
@@ -222,7 +228,7 @@ def main():
           f"flip-evaluator, numpy {np.__version__}; load {loadavg()}", flush=True)
 
     t0 = time.perf_counter()
-    scene, depth, _ = mitsuba_scene(a.scene, a.width, a.height, a.spp)
+    scene, depth, _ = mitsuba_scene(a.scene, a.width, a.height, a.spp, a.sky)
     load_s = time.perf_counter() - t0
     jit_s, _ = mitsuba_render(scene, a.spp, seed=0)
     print(f"mitsuba: scene load {load_s:.2f} s, first render (JIT compile) {jit_s:.2f} s, "
@@ -268,7 +274,7 @@ def main():
     res = {
         "scene": a.scene, "width": a.width, "height": a.height, "spp": a.spp,
         "rounds": a.rounds, "reps": a.reps, "raywave_max_depth": depth, "mitsuba_max_depth": depth + 2,
-        "mitsuba_version": mi.__version__, "variant": "llvm_ad_rgb",
+        "mitsuba_version": mi.__version__, "variant": "llvm_ad_rgb", "mitsuba_sky": a.sky,
         "libllvm": os.environ["DRJIT_LIBLLVM_PATH"],
         "raywave_wall_s": rw, "raywave_trace_s": rw_trace, "mitsuba_render_s": mt,
         "mitsuba_scene_load_s": load_s, "mitsuba_first_render_s": jit_s,
@@ -295,7 +301,7 @@ def main():
         lines.append(f"| raywave (its trace time) | {a.spp} | max_depth {depth} | {statistics.median(traces):.2f} | "
                      f"{rng(traces)} | | {statistics.median(traces) / med_mt:.2f} |")
     lines += [
-        f"| Mitsuba {mi.__version__} llvm_ad_rgb, path | {a.spp} | max_depth {depth + 2} | {med_mt:.2f} | "
+        f"| Mitsuba {mi.__version__} llvm_ad_rgb, path, sky {a.sky} | {a.spp} | max_depth {depth + 2} | {med_mt:.2f} | "
         f"{rng(mt)} | {flip_mt:.4f} | 1 |",
         "",
         f"Mitsuba: first render (JIT compile) {jit_s:.2f} s, scene load {load_s:.2f} s, both excluded above. "
