@@ -66,6 +66,7 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/spawn_error_bounds.wgsl", include_str!("../shaders/lib/spawn_error_bounds.wgsl")),
     ("lib/spawn_epsilon.wgsl", include_str!("../shaders/lib/spawn_epsilon.wgsl")),
     ("spawn.wgsl", include_str!("../shaders/spawn.wgsl")),
+    ("adaptive.wgsl", include_str!("../shaders/adaptive.wgsl")),
 ];
 
 /// The embedded source of a file under `shaders/`.
@@ -149,6 +150,8 @@ pub enum Stage {
     Accumulate,
     Compact,
     Spawn, // batch queries only: the rays spawned from hits (host/query.rs)
+    // Adaptive renders only: camera rays of the active pixels, error estimate, compaction.
+    Adaptive,
 }
 
 impl Stage {
@@ -160,6 +163,7 @@ impl Stage {
             Stage::Accumulate => "accumulate.wgsl",
             Stage::Compact => "compact.wgsl",
             Stage::Spawn => "spawn.wgsl",
+            Stage::Adaptive => "adaptive.wgsl",
         }
     }
 }
@@ -339,6 +343,17 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             v.push(b("hits", "Hit", false));
             v.push(b("spawn_to", "vec4<f32>", false));
             v.push(b("spawned", "Ray", true));
+        }
+        Stage::Adaptive => {
+            v.push(b("camera", "CameraParams", false));
+            v.push(b("rays", "Ray", true));
+            v.push(b("paths", "PathState", true));
+            v.push(b("active_pixels", "u32", true));
+            v.push(b("accum", "vec4<f32>", false));
+            v.push(b("spp_count", "u32", true));
+            v.push(b("active_offset", "u32", true));
+            v.push(b("block_sums", "u32", true));
+            v.push(b("active_count", "u32", true));
         }
         Stage::Compact => {
             v.push(b("child_count", "u32", false));
@@ -670,6 +685,11 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                 header.push_str("fn light_sum(i: u32) -> vec3<f32> {\n    return vec3<f32>(0.0);\n}\n");
             }
         }
+        Stage::Adaptive => {
+            // generate.wgsl as it is, but for the pixel of each entry of the active list.
+            modules.push(lib("lib/rng.wgsl"));
+            modules.push(("generate.wgsl[active]".to_string(), generate_active()));
+        }
         Stage::Compact | Stage::Spawn => {}
     }
     modules.push(lib(stage.entry_file()));
@@ -691,6 +711,17 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
         }
     }
     Ok(Composition { stage, source, modules: names, bindings, line_map })
+}
+
+/// generate.wgsl with its entry renamed `generate_active` and its pixel read from the
+/// active list (Stage::Adaptive): the same camera ray, jitter included, for a pixel and
+/// sample whatever the round that adds the sample.
+fn generate_active() -> String {
+    const ENTRY: &str = "fn generate(";
+    const PIXEL: &str = "let pixel = params.tile_first + i;";
+    let src = source("generate.wgsl").expect("embedded");
+    assert!(src.contains(ENTRY) && src.contains(PIXEL), "generate.wgsl changed: update generate_active");
+    src.replace(ENTRY, "fn generate_active(").replace(PIXEL, "let pixel = active_pixels[i];")
 }
 
 /// An analytic shape kind's WGSL module: `{prefix}_intersect(o, d, tmin, tmax, param)
@@ -1258,8 +1289,29 @@ mod tests {
         }
     }
 
-    const ALL_STAGES: [Stage; 6] =
-        [Stage::Generate, Stage::Intersect, Stage::Shade, Stage::Accumulate, Stage::Compact, Stage::Spawn];
+    const ALL_STAGES: [Stage; 7] = [
+        Stage::Generate,
+        Stage::Intersect,
+        Stage::Shade,
+        Stage::Accumulate,
+        Stage::Compact,
+        Stage::Spawn,
+        Stage::Adaptive,
+    ];
+
+    #[test]
+    fn adaptive_generation_is_generate_wgsl_for_the_active_pixels() {
+        let c = compose(Stage::Adaptive, &Features::default()).unwrap();
+        let start = c.source.find("fn generate_active(").expect("the entry");
+        let body = &c.source[start..start + c.source[start..].find("\n}\n").expect("its end")];
+        assert!(body.contains("let pixel = active_pixels[i];") && !body.contains("tile_first"), "{body}");
+        assert!(!c.source.contains("fn generate("));
+        // The uniform path composes none of it.
+        for stage in ALL_STAGES.iter().filter(|s| **s != Stage::Adaptive) {
+            let c = compose(*stage, &Features::default()).unwrap();
+            assert!(!c.modules.iter().any(|m| m.contains("adaptive") || m.contains("[active]")), "{stage:?}");
+        }
+    }
 
     #[test]
     fn no_glass_no_refraction_code() {

@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Bind, Buffer, Context, Recording};
 use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray};
 use crate::output::Image;
-use crate::scene::{Scene, MAX_RAY_DEPTH};
+use crate::scene::{check_max_spp, check_target_error, Sampling, Scene, MAX_RAY_DEPTH};
 use crate::shaders::Stage;
 use std::time::{Duration, Instant};
 
@@ -27,6 +27,12 @@ pub struct RenderOptions {
     pub max_depth: u32,   // mirror and glass bounces followed
     pub min_weight: f32,  // secondary rays of a lower weight are dropped
     pub tile_pixels: u32, // pixels per tile (0: as many as the device's buffer range allows)
+    /// Uniform: `spp` samples in every pixel. Adaptive: a first pass of `spp`, then rounds
+    /// doubling the samples of the pixels whose estimated error is above `target_error`,
+    /// up to `max_spp` (see `Renderer::render`).
+    pub sampling: Sampling,
+    pub target_error: f32,
+    pub max_spp: u32,
     /// Called after each sample pass of each tile with (passes done, passes in all).
     pub progress: Option<fn(u64, u64)>,
 }
@@ -42,6 +48,9 @@ impl RenderOptions {
             max_depth: scene.settings.max_depth,
             min_weight: scene.settings.min_weight,
             tile_pixels: 0,
+            sampling: scene.settings.sampling,
+            target_error: scene.settings.target_error,
+            max_spp: scene.settings.max_spp,
             progress: None,
         }
     }
@@ -82,6 +91,10 @@ impl RenderOptions {
         }
         if !(0.0..1.0).contains(&self.min_weight) {
             return invalid(format!("min_weight must be in [0, 1), got {}", self.min_weight));
+        }
+        if self.sampling == Sampling::Adaptive {
+            check_target_error(self.target_error).map_err(Error::Invalid)?;
+            check_max_spp(self.spp, self.max_spp).map_err(Error::Invalid)?;
         }
         Ok(())
     }
@@ -136,6 +149,7 @@ pub struct RenderStats {
     pub deepest: u32,        // deepest level of the ray tree that had rays
     pub scene_bytes: u64,    // device memory of the scene's buffers
     pub working_bytes: u64,  // device memory of the per-tile queues
+    pub samples: u64,        // camera rays (samples) in all pixels
 }
 
 impl RenderStats {
@@ -154,6 +168,8 @@ pub struct Renderer {
     shade: StageKernels,
     accumulate: StageKernels,
     compact: StageKernels,
+    adaptive: Option<StageKernels>, // composed at the first adaptive render
+    sample_counts: Option<Vec<u32>>,
     stats: RenderStats,
 }
 
@@ -217,6 +233,8 @@ impl Renderer {
             shade,
             accumulate,
             compact,
+            adaptive: None,
+            sample_counts: None,
             stats,
         })
     }
@@ -234,6 +252,7 @@ impl Renderer {
         children: usize,
         queued: usize,
     ) -> Result<()> {
+        let adaptive = if options.sampling == Sampling::Adaptive { tile } else { 0 };
         let info = self.ctx.info();
         let (ray, path, hit) = (size_of::<Ray>() as u64, size_of::<PathState>() as u64, size_of::<Hit>() as u64);
         let (tile, chunk, slots, children, queued) =
@@ -243,6 +262,7 @@ impl Renderer {
             + slots * (ray + 16 + 16)                          // shadow rays, contributions, occlusion
             + children * (ray + path)                          // child rays and paths
             + queued * (ray + path)                            // every level's queue
+            + adaptive as u64 * 16                             // sample counts, offsets, list, sums
             + 64 * 1024; // camera, counters, alignment
         let scene = self.scene.size_bytes();
         let (w, h) = (options.width, options.height);
@@ -275,8 +295,33 @@ impl Renderer {
             .collect()
     }
 
+    /// The samples each pixel got in the last render, row by row, when it was adaptive.
+    pub fn sample_counts(&self) -> Option<&[u32]> {
+        self.sample_counts.as_deref()
+    }
+
+    /// Render the image. Adaptive sampling (`options.sampling`) runs, per tile, the first
+    /// pass of `spp` samples in every pixel, then rounds: the error of each pixel that got
+    /// every sample so far is estimated (its tone-mapped mean against its neighbours',
+    /// over sqrt(n), shaders/adaptive.wgsl), those above the target are compacted into an
+    /// active list in pixel order, and each gets samples n..min(2n, max_spp) through the
+    /// same wavefront passes; until no pixel is active or max_spp is reached. Sample k of
+    /// a pixel is the uniform render's sample k, whatever round adds it, and each pixel is
+    /// divided by its own count.
     pub fn render(&mut self, options: &RenderOptions) -> Result<(Image, RenderStats)> {
         options.check()?;
+        let adaptive = options.sampling == Sampling::Adaptive;
+        if adaptive && self.adaptive.is_none() {
+            let entries = ["generate_active", "estimate", "active_sums", "active_scatter"];
+            let mut compile = CompileStats::default();
+            let k = StageKernels::new(&self.ctx, Stage::Adaptive, &self.scene.features, &entries, &mut compile)?;
+            self.stats.compile.compose_and_translate += compile.compose_and_translate;
+            self.stats.compile.pipeline_create += compile.pipeline_create;
+            self.stats.compile.spirv_bytes += compile.spirv_bytes;
+            self.stats.compile.cache_hits += compile.cache_hits;
+            self.adaptive = Some(k);
+        }
+        self.sample_counts = None;
         let ctx = &self.ctx;
         let (w, h) = (options.width, options.height);
         let pixels = w * h; // fits: checked above
@@ -294,6 +339,7 @@ impl Renderer {
         let children = if spawns { 2 * chunk } else { 0 };
         // Every level's queue holds a tile of camera rays, or all the children of a chunk.
         let capacity = tile.max(children);
+        let adaptive_pixels = if adaptive { tile } else { 0 };
         self.check_memory(options, tile, chunk, slots, children, capacity * levels as usize)?;
 
         let camera: Buffer<CameraParams> =
@@ -313,6 +359,14 @@ impl Renderer {
         let block_sums =
             Buffer::<u32>::new(ctx, chunk.div_ceil(self.scene.features.threads_per_group() as usize), "block_sums")?;
         let mut queue_count = Buffer::<u32>::new(ctx, 1, "queue_count")?;
+        // Adaptive sampling's: each tile pixel's sample count, the active list, the scan.
+        let tpg = self.scene.features.threads_per_group();
+        let mut spp_count = Buffer::<u32>::new(ctx, adaptive_pixels, "spp_count")?;
+        let active = Buffer::<u32>::new(ctx, adaptive_pixels, "active")?;
+        let active_offset = Buffer::<u32>::new(ctx, adaptive_pixels, "active_offset")?;
+        let pixel_block_sums = Buffer::<u32>::new(ctx, adaptive_pixels.div_ceil(tpg as usize), "pixel_block_sums")?;
+        let mut active_count = Buffer::<u32>::new(ctx, adaptive as usize, "active_count")?;
+        let mut counts: Vec<u32> = Vec::new();
         let new_level = |d: usize| -> Result<Level> {
             Ok(Level {
                 rays: Buffer::new(ctx, capacity, &format!("queue {d} rays"))?,
@@ -324,7 +378,8 @@ impl Renderer {
         let mut stats = self.stats;
 
         let mut image = Image { width: w, height: h, pixels: Vec::with_capacity(pixels as usize) };
-        let total_passes = (pixels as usize).div_ceil(tile) as u64 * options.spp as u64;
+        let most = if adaptive { options.max_spp } else { options.spp };
+        let total_passes = (pixels as usize).div_ceil(tile) as u64 * most as u64;
         let mut done = 0u64;
         for tile_first in (0..pixels as usize).step_by(tile) {
             let count = tile.min(pixels as usize - tile_first) as u32;
@@ -337,21 +392,68 @@ impl Renderer {
             };
             let mut rec = Recording::new(ctx)?;
             rec.fill(&accum, 0);
+            if adaptive {
+                rec.fill(&spp_count, options.spp);
+            }
             stats.trace += rec.submit()?;
-            for sample in 0..options.spp {
+            // Sample passes 0..round_end of `pass_pixels` camera rays each: every pixel of
+            // the tile in the first pass, the active list's in adaptive rounds.
+            let (mut round_end, mut pass_pixels, mut from_list) = (options.spp, count, false);
+            let mut sample = 0;
+            loop {
+                if sample == round_end {
+                    if !adaptive || round_end >= options.max_spp {
+                        break;
+                    }
+                    let next = round_end.saturating_mul(2).min(options.max_spp);
+                    let k = self.adaptive.as_ref().expect("composed above");
+                    let named: [(&str, &dyn Bind); 5] = [
+                        ("accum", &accum),
+                        ("spp_count", &spp_count),
+                        ("active_offset", &active_offset),
+                        ("block_sums", &pixel_block_sums),
+                        ("active_count", &active_count),
+                    ];
+                    let mut all: Vec<(&str, &dyn Bind)> =
+                        vec![("camera", &camera), ("rays", &levels[0].rays), ("paths", &levels[0].paths)];
+                    all.extend(named);
+                    all.push(("active_pixels", &active));
+                    let bindings = bind_list(&k.composition.bindings, &self.scene, &all);
+                    let p =
+                        PassParams { count, sample: round_end, depth: next, min_weight: options.target_error, ..base };
+                    let mut rec = Recording::new(ctx)?;
+                    rec.dispatch(&k.kernels[1], &bindings, &p, count)?;
+                    rec.dispatch(&k.kernels[2], &bindings, &p, tpg)?;
+                    rec.dispatch(&k.kernels[3], &bindings, &p, count)?;
+                    stats.trace += rec.submit()?;
+                    let n = active_count.read(ctx)?[0];
+                    if n == 0 {
+                        break;
+                    }
+                    (round_end, pass_pixels, from_list) = (next, n, true);
+                }
                 let mut rec = Recording::new(ctx)?;
-                let named: [(&str, &dyn Bind); 3] =
-                    [("camera", &camera), ("rays", &levels[0].rays), ("paths", &levels[0].paths)];
-                let k = &self.generate;
+                let named: [(&str, &dyn Bind); 9] = [
+                    ("camera", &camera),
+                    ("rays", &levels[0].rays),
+                    ("paths", &levels[0].paths),
+                    ("active_pixels", &active),
+                    ("accum", &accum),
+                    ("spp_count", &spp_count),
+                    ("active_offset", &active_offset),
+                    ("block_sums", &pixel_block_sums),
+                    ("active_count", &active_count),
+                ];
+                let k = if from_list { self.adaptive.as_ref().expect("composed above") } else { &self.generate };
                 rec.dispatch(
                     &k.kernels[0],
                     &bind_list(&k.composition.bindings, &self.scene, &named),
-                    &PassParams { count, sample, ..base },
-                    count,
+                    &PassParams { count: pass_pixels, sample, ..base },
+                    pass_pixels,
                 )?;
                 stats.trace += rec.submit()?;
                 // Depth-first over the ray tree: (level, next chunk offset, rays in the level).
-                let mut todo: Vec<(usize, u32, u32)> = vec![(0, 0, count)];
+                let mut todo: Vec<(usize, u32, u32)> = vec![(0, 0, pass_pixels)];
                 while let Some(top) = todo.last_mut() {
                     let (d, offset, n) = *top;
                     if offset >= n {
@@ -446,10 +548,22 @@ impl Renderer {
                 if let Some(progress) = options.progress {
                     progress(done, total_passes);
                 }
+                stats.samples += pass_pixels as u64;
+                sample += 1;
             }
             let sums = accum.read(ctx)?;
-            let inv = 1.0 / options.spp.max(1) as f32;
-            image.pixels.extend(sums[..count as usize].iter().map(|s| [s[0] * inv, s[1] * inv, s[2] * inv]));
+            let count = count as usize;
+            if adaptive {
+                let n = spp_count.read(ctx)?;
+                image.pixels.extend(sums[..count].iter().zip(&n).map(|(s, &k)| {
+                    let inv = 1.0 / k as f32;
+                    [s[0] * inv, s[1] * inv, s[2] * inv]
+                }));
+                counts.extend_from_slice(&n[..count]);
+            } else {
+                let inv = 1.0 / options.spp.max(1) as f32;
+                image.pixels.extend(sums[..count].iter().map(|s| [s[0] * inv, s[1] * inv, s[2] * inv]));
+            }
         }
         let fixed = [
             &hits as &dyn Bind,
@@ -461,9 +575,20 @@ impl Renderer {
             &transmittance,
             &child_count,
         ];
-        let more = [&child_offset as &dyn Bind, &child_rays, &child_paths, &block_sums];
+        let more = [
+            &child_offset as &dyn Bind,
+            &child_rays,
+            &child_paths,
+            &block_sums,
+            &spp_count,
+            &active,
+            &active_offset,
+            &pixel_block_sums,
+            &active_count,
+        ];
         stats.working_bytes = fixed.iter().chain(&more).map(|b| b.raw().size_bytes()).sum::<u64>()
             + levels.iter().map(|l| l.rays.size_bytes() + l.paths.size_bytes()).sum::<u64>();
+        self.sample_counts = adaptive.then_some(counts);
         Ok((image, stats))
     }
 }

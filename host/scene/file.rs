@@ -793,6 +793,33 @@ material = "floor"
     }
 
     #[test]
+    fn adaptive_sampling_is_parsed_and_checked() {
+        use crate::scene::Sampling;
+        let s =
+            parse(&format!("{CAMERA}[render]\nspp = 2\nsampling = \"adaptive\"\ntarget_error = 0.02\nmax_spp = 32\n"))
+                .unwrap()
+                .settings;
+        assert_eq!((s.sampling, s.target_error, s.max_spp), (Sampling::Adaptive, 0.02, 32));
+        assert_eq!(parse(CAMERA).unwrap().settings.sampling, Sampling::Uniform);
+        let r = |body: &str| format!("{CAMERA}[render]\n{body}");
+        assert_error(
+            &r("sampling = \"adaptive\"\ntarget_error = 0\n"),
+            "7:16: target_error must be a finite number > 0, got 0",
+        );
+        assert_error(
+            &r("sampling = \"adaptive\"\ntarget_error = -1\n"),
+            "7:16: target_error must be a finite number > 0, got -1",
+        );
+        assert_error(
+            &r("spp = 8\nsampling = \"adaptive\"\nmax_spp = 4\n"),
+            "8:11: max_spp must be at least spp (the first pass, 8), got 4",
+        );
+        assert_error(&r("target_error = 0.1\n"), "6:16: target_error needs sampling = \"adaptive\"");
+        assert_error(&r("max_spp = 16\n"), "6:11: max_spp needs sampling = \"adaptive\"");
+        assert_error(&r("sampling = \"smart\"\n"), "6:12: sampling: expected uniform or adaptive, got \"smart\"");
+    }
+
+    #[test]
     fn bvh_layout_is_parsed_and_checked() {
         let scene = parse(&format!("{CAMERA}[render]\nbvh_layout = \"cwbvh\"\n")).unwrap();
         assert_eq!(scene.settings.bvh_layout, crate::scene::BvhLayout::Cwbvh);

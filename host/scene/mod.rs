@@ -50,7 +50,8 @@ pub use default_scene::default_scene;
 pub use file::{is_gltf, load_mesh_file, load_scene, load_scene_with_notes, parse_scene};
 pub use gltf::{GltfOptions, Notes};
 pub use shading::{
-    check_workgroup_size, parse_workgroup_size, DEFAULT_WORKGROUP_SIZE, MAX_RAY_DEPTH, MAX_WORKGROUP_SIZE,
+    check_max_spp, check_target_error, check_workgroup_size, parse_target_error, parse_workgroup_size,
+    DEFAULT_WORKGROUP_SIZE, MAX_RAY_DEPTH, MAX_WORKGROUP_SIZE,
 };
 
 /// A pinhole camera.
@@ -388,7 +389,27 @@ pub struct RenderSettings {
     pub precision: Precision,  // arithmetic of the ray-primitive tests
     pub bvh_layout: BvhLayout, // node layout of the triangles' BVH
     pub workgroup_size: u32,   // threads per workgroup of every kernel (a power of two)
+    pub sampling: Sampling,    // the same spp everywhere, or more where the image needs them
+    pub target_error: f32,     // adaptive: a pixel stops when its estimated error is at most this
+    pub max_spp: u32,          // adaptive: samples a pixel gets at most (spp is the first pass)
 }
+
+/// How samples are spread over the pixels: `spp` everywhere (`uniform`), or a first pass
+/// of `spp` and rounds adding samples to the pixels whose estimated error is above
+/// `target_error`, up to `max_spp` (`adaptive`, host/render/wavefront.rs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Sampling {
+    #[default]
+    Uniform,
+    Adaptive,
+}
+
+spelled!(Sampling { Uniform => "uniform", Adaptive => "adaptive" });
+
+/// The default target error of adaptive sampling (tone-mapped contrast over sqrt(n)).
+pub const DEFAULT_TARGET_ERROR: f32 = 0.05;
+/// The default most samples a pixel gets under adaptive sampling.
+pub const DEFAULT_MAX_SPP: u32 = 64;
 
 /// The floating-point precision of the ray-primitive tests (triangles, spheres, planes):
 /// `f32`, or `f64` on devices with shaderFloat64 (a device without it is an error, never
@@ -500,6 +521,9 @@ impl Default for RenderSettings {
             precision: Precision::F32,
             bvh_layout: BvhLayout::Bvh2,
             workgroup_size: DEFAULT_WORKGROUP_SIZE,
+            sampling: Sampling::Uniform,
+            target_error: DEFAULT_TARGET_ERROR,
+            max_spp: DEFAULT_MAX_SPP,
         }
     }
 }

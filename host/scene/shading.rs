@@ -3,7 +3,9 @@
 //! the offending value (see `file.rs` for the machinery: spans, [`Finite`] numbers).
 
 use super::syntax::{check_components, line_col, number, vec3, Number, OneOrThree, Source, Vector};
-use super::{Background, Checker, Glass, Light, LightKind, Material, RayOrigin, RenderSettings, Texture, TextureSpace};
+use super::{
+    Background, Checker, Glass, Light, LightKind, Material, RayOrigin, RenderSettings, Sampling, Texture, TextureSpace,
+};
 use crate::error::Result;
 use glam::Vec3;
 use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
@@ -29,6 +31,29 @@ pub fn check_workgroup_size(n: u32) -> std::result::Result<u32, String> {
     }
 }
 
+/// `e` if it is a target error adaptive sampling can meet (finite, > 0), else why not.
+pub fn check_target_error(e: f32) -> std::result::Result<f32, String> {
+    if e.is_finite() && e > 0.0 {
+        Ok(e)
+    } else {
+        Err(format!("target_error must be a finite number > 0, got {e}"))
+    }
+}
+
+/// `max_spp` if adaptive sampling with a first pass of `spp` samples can reach it, else why not.
+pub fn check_max_spp(spp: u32, max_spp: u32) -> std::result::Result<u32, String> {
+    if max_spp >= spp {
+        Ok(max_spp)
+    } else {
+        Err(format!("max_spp must be at least spp (the first pass, {spp}), got {max_spp}"))
+    }
+}
+
+/// A target error from the command line's text (clap's value parser).
+pub fn parse_target_error(s: &str) -> std::result::Result<f32, String> {
+    check_target_error(s.trim().parse().map_err(|_| format!("target_error: not a number: {s:?}"))?)
+}
+
 /// A workgroup size from the command line's text (clap's value parser).
 pub fn parse_workgroup_size(s: &str) -> std::result::Result<u32, String> {
     check_workgroup_size(s.parse().map_err(|_| format!("workgroup_size: not a whole number: {s:?}"))?)
@@ -52,6 +77,9 @@ pub(super) struct RenderTable {
     precision: Option<Spanned<String>>,     // "f32" (default) or "f64"
     bvh_layout: Option<Spanned<String>>,    // "bvh2" (default) or "cwbvh"
     workgroup_size: Option<Spanned<u32>>,   // threads per workgroup, a power of two, default 64
+    sampling: Option<Spanned<String>>,      // "uniform" (default) or "adaptive"
+    target_error: Option<Number>,           // adaptive: > 0, default DEFAULT_TARGET_ERROR
+    max_spp: Option<Spanned<u32>>,          // adaptive: >= spp, default DEFAULT_MAX_SPP
 }
 
 /// `ray_origin = "error-bounds"`, `"epsilon"` or `{ epsilon = d }`.
@@ -347,7 +375,25 @@ pub(super) fn render_settings(
         None => defaults.workgroup_size,
         Some(w) => check_workgroup_size(*w.get_ref()).map_err(|e| source.error(w.span(), e))?,
     };
+    let sampling = spelled(&render.sampling, "sampling", defaults.sampling, source)?;
+    if sampling != Sampling::Adaptive {
+        let given = render.target_error.as_ref().map(|e| ("target_error", e.span()));
+        if let Some((name, span)) = given.or(render.max_spp.as_ref().map(|m| ("max_spp", m.span()))) {
+            return Err(source.error(span, format!("{name} needs sampling = \"adaptive\"")));
+        }
+    }
+    let target_error = match &render.target_error {
+        Some(e) => check_target_error(number(e)).map_err(|m| source.error(e.span(), m))?,
+        None => defaults.target_error,
+    };
+    let max_spp = match &render.max_spp {
+        Some(m) => check_max_spp(spp, *m.get_ref()).map_err(|e| source.error(m.span(), e))?,
+        None => defaults.max_spp.max(spp),
+    };
     Ok(RenderSettings {
+        sampling,
+        target_error,
+        max_spp,
         precision,
         bvh_layout,
         workgroup_size,

@@ -1,0 +1,131 @@
+// The adaptive-sampling stage, composed only for adaptive renders. After generate.wgsl's
+// camera rays, renamed generate_active by the composer, which takes its pixels from the
+// active list: the error estimate and the compaction of the pixels that stay active, as
+// compact.wgsl's prefix sum. estimate flags each pixel of the tile and scans each
+// workgroup's flags, active_sums scans the block totals (one workgroup) and writes the
+// total to active_count[0], active_scatter writes the active list in pixel order and the
+// new sample count of each pixel on it. The list is in pixel order whatever the
+// workgroup size, and every sample's value depends only on (seed, pixel, sample).
+//
+// params (PassParams) of the three: count = pixels of the tile, sample = the samples
+// every still-active pixel holds (n), depth = the samples it holds after the round (n'),
+// min_weight = the target error, tile_first = the tile's first pixel.
+
+var<workgroup> partial: array<u32, WORKGROUP_SIZE>;
+
+const ACTIVE_BIT: u32 = 0x80000000u;
+
+fn block_index(group: vec3<u32>) -> u32 {
+    return group.y * MAX_GROUPS_X + group.x;
+}
+
+// Hillis-Steele inclusive scan of `partial` across the workgroup.
+fn scan_partial(local: u32) {
+    for (var step = 1u; step < WORKGROUP_SIZE; step *= 2u) {
+        workgroupBarrier();
+        var v = partial[local];
+        if local >= step {
+            v += partial[local - step];
+        }
+        workgroupBarrier();
+        partial[local] = v;
+    }
+    workgroupBarrier();
+}
+
+fn srgb(x: f32) -> f32 {
+    if x <= 0.0031308 {
+        return 12.92 * x;
+    }
+    return 1.055 * pow(x, 1.0 / 2.4) - 0.055;
+}
+
+// Tile pixel i's mean as a PNG shows it (and FLIP sees it): clamped, sRGB-encoded.
+fn tone_mapped(i: u32) -> vec3<f32> {
+    let c = clamp(accum[i].xyz / f32(spp_count[i]), vec3<f32>(0.0), vec3<f32>(1.0));
+    return vec3<f32>(srgb(c.x), srgb(c.y), srgb(c.z));
+}
+
+// The estimated error of tile pixel i: the largest difference, in any channel, between
+// its tone-mapped mean and that of one of its 8 neighbours (those in the image and in the
+// tile), over the square root of its sample count.
+fn estimated_error(i: u32) -> f32 {
+    let cam = camera[0];
+    let pixel = params.tile_first + i;
+    let x = pixel % cam.width;
+    let y = pixel / cam.width;
+    let own = tone_mapped(i);
+    var contrast = 0.0;
+    for (var dy = 0u; dy < 3u; dy += 1u) {
+        for (var dx = 0u; dx < 3u; dx += 1u) {
+            if (dx == 1u && dy == 1u) || x + dx < 1u || y + dy < 1u || x + dx > cam.width || y + dy > cam.height {
+                continue;
+            }
+            let q = (y + dy - 1u) * cam.width + (x + dx - 1u);
+            if q < params.tile_first || q - params.tile_first >= params.count {
+                continue;
+            }
+            let d = abs(tone_mapped(q - params.tile_first) - own);
+            contrast = max(contrast, max(d.x, max(d.y, d.z)));
+        }
+    }
+    return contrast / sqrt(f32(spp_count[i]));
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn estimate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    let i = thread_index(group, local);
+    var flag = 0u;
+    if i < params.count && spp_count[i] == params.sample {
+        if estimated_error(i) > params.min_weight {
+            flag = 1u;
+        }
+    }
+    partial[local] = flag;
+    scan_partial(local);
+    if i < params.count {
+        active_offset[i] = (partial[local] - flag) | select(0u, ACTIVE_BIT, flag != 0u);
+    }
+    if local == WORKGROUP_SIZE - 1u {
+        block_sums[block_index(group)] = partial[local];
+    }
+}
+
+// One workgroup: each thread sums a contiguous run of blocks, the runs are scanned, and
+// each thread rewrites its blocks' totals as exclusive offsets.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn active_sums(@builtin(local_invocation_index) local: u32) {
+    let blocks = (params.count + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let per = (blocks + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let start = min(local * per, blocks);
+    let end = min(start + per, blocks);
+    var run = 0u;
+    for (var b = start; b < end; b += 1u) {
+        run += block_sums[b];
+    }
+    partial[local] = run;
+    scan_partial(local);
+    var offset = partial[local] - run;
+    for (var b = start; b < end; b += 1u) {
+        let s = block_sums[b];
+        block_sums[b] = offset;
+        offset += s;
+    }
+    if local == WORKGROUP_SIZE - 1u {
+        active_count[0] = partial[local];
+    }
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn active_scatter(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
+    let i = thread_index(group, local);
+    if i >= params.count {
+        return;
+    }
+    let o = active_offset[i];
+    if (o & ACTIVE_BIT) == 0u {
+        return;
+    }
+    active_pixels[block_sums[block_index(group)] + (o & ~ACTIVE_BIT)] = params.tile_first + i;
+    spp_count[i] = params.depth;
+}
