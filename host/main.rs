@@ -70,6 +70,8 @@ struct RenderArgs {
     min_weight: Option<f32>,
     #[command(flatten)]
     settings: SettingOverrides,
+    #[command(flatten)]
+    adaptive: AdaptiveArgs,
     /// Tone mapping of PNG output (EXR keeps linear radiance).
     #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
     tonemap: raywave::output::ToneMap,
@@ -80,6 +82,85 @@ struct RenderArgs {
     /// RAYWAVE_NO_CACHE=1 does).
     #[arg(long)]
     no_cache: bool,
+}
+
+/// Adaptive sampling: more samples where the image needs them (docs/adaptive.md).
+#[derive(clap::Args)]
+struct AdaptiveArgs {
+    /// uniform: --spp samples in every pixel; adaptive: a first pass of --spp, then rounds
+    /// doubling the samples of pixels whose estimated error is above --target-error, up to
+    /// --max-spp (default: the scene's, else uniform; adaptive when --target-error,
+    /// --max-spp or --target-flip is given).
+    #[arg(long, value_name = "uniform|adaptive")]
+    sampling: Option<raywave::scene::Sampling>,
+    /// Adaptive: a pixel gets no more samples once its estimated error (tone-mapped
+    /// contrast with its neighbours over sqrt(samples)) is at most this; finite, > 0
+    /// (default: the scene's, else 0.05).
+    #[arg(long, value_name = "E", value_parser = raywave::scene::parse_target_error, allow_negative_numbers = true)]
+    target_error: Option<f32>,
+    /// Adaptive: the most samples a pixel gets, at least --spp (default: the scene's, else 64).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    max_spp: Option<u32>,
+    /// Adaptive, choosing the target error: the cheapest one whose FLIP against a
+    /// converged reference, on a pilot render at half the width and height, is at most F
+    /// (in (0, 1)); the choice is printed in the summary.
+    #[arg(long, value_name = "F", value_parser = parse_target_flip, conflicts_with = "target_error")]
+    target_flip: Option<f32>,
+    /// Write the samples each pixel got as a grey PNG (black: the first pass, white:
+    /// --max-spp, log scale).
+    #[arg(long, value_name = "OUT.png")]
+    sample_map: Option<PathBuf>,
+}
+
+impl AdaptiveArgs {
+    fn apply(&self, o: &mut RenderOptions) -> Result<()> {
+        use raywave::scene::Sampling;
+        let asks = self.target_error.is_some() || self.max_spp.is_some() || self.target_flip.is_some();
+        o.sampling = match self.sampling {
+            Some(Sampling::Uniform) if asks => {
+                let msg = "--target-error, --max-spp and --target-flip need --sampling adaptive";
+                return Err(raywave::Error::Invalid(msg.into()).into());
+            }
+            Some(s) => s,
+            None if asks => Sampling::Adaptive,
+            None => o.sampling,
+        };
+        o.target_error = self.target_error.unwrap_or(o.target_error);
+        o.max_spp = self.max_spp.unwrap_or(o.max_spp.max(o.spp));
+        Ok(())
+    }
+}
+
+/// `--target-flip`: a FLIP mean in (0, 1).
+fn parse_target_flip(s: &str) -> std::result::Result<f32, String> {
+    let f: f32 = s.trim().parse().map_err(|_| format!("not a number: {s:?}"))?;
+    if f > 0.0 && f < 1.0 {
+        Ok(f)
+    } else {
+        Err(format!("must be in (0, 1), got {f}"))
+    }
+}
+
+/// The sample map: each pixel's sample count as grey, log2 from `first` (black) to `most`
+/// (white).
+fn sample_map_png(counts: &[u32], width: u32, height: u32, first: u32, most: u32) -> Result<Vec<u8>> {
+    let (lo, hi) = ((first.max(1) as f64).log2(), (most.max(1) as f64).log2());
+    let grey: Vec<u8> = counts
+        .iter()
+        .map(|&n| {
+            let t = if hi > lo { ((n.max(1) as f64).log2() - lo) / (hi - lo) } else { 1.0 };
+            (t.clamp(0.0, 1.0) * 255.0).round() as u8
+        })
+        .collect();
+    let mut bytes = Vec::new();
+    image::ImageEncoder::write_image(
+        image::codecs::png::PngEncoder::new(&mut bytes),
+        &grey,
+        width,
+        height,
+        image::ExtendedColorType::L8,
+    )?;
+    Ok(bytes)
 }
 
 /// The scene's render settings that `render` and `query` both override.
@@ -304,6 +385,12 @@ fn render(args: RenderArgs) -> Result<()> {
     options.preset = args.bvh;
     options.max_depth = args.max_depth.unwrap_or(options.max_depth);
     options.min_weight = args.min_weight.unwrap_or(options.min_weight);
+    args.adaptive.apply(&mut options)?;
+    if let Some(map) = &args.adaptive.sample_map {
+        if raywave::output::check_image_path(map)? != raywave::output::Format::Png {
+            return Err(raywave::Error::Invalid(format!("--sample-map {}: write a .png", map.display())).into());
+        }
+    }
     // The final settings (the file's, overridden by flags), before any work: their ranges,
     // the image size limits, and the host memory the image and its encoding take.
     options.check()?;
@@ -321,6 +408,14 @@ fn render(args: RenderArgs) -> Result<()> {
     .context("starting Vulkan")?;
     let pipeline_cache = open_pipeline_cache(&ctx)?;
     let mut renderer = Renderer::new(&ctx, &scene, options.preset)?;
+    let chosen = match args.adaptive.target_flip {
+        Some(flip) => {
+            let choice = raywave::measure::tradeoff::choose_target_error(&mut renderer, &options, flip)?;
+            options.target_error = choice.target_error;
+            Some(choice)
+        }
+        None => None,
+    };
     let bar = indicatif::ProgressBar::new(u64::from(options.spp));
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} rendering [{bar:30}] {pos}/{len} passes, {elapsed}")
@@ -335,6 +430,13 @@ fn render(args: RenderArgs) -> Result<()> {
     let (image, stats) = renderer.render(&options)?;
     bar.finish_and_clear();
     raywave::output::save_with(&image, &args.output, args.tonemap)?;
+    if let Some(map) = &args.adaptive.sample_map {
+        let uniform = vec![options.spp; image.pixels.len()];
+        let counts = renderer.sample_counts().unwrap_or(&uniform);
+        let most = if renderer.sample_counts().is_some() { options.max_spp } else { options.spp };
+        let png = sample_map_png(counts, image.width, image.height, options.spp, most)?;
+        raywave::output::write_atomic(map, &png).with_context(|| format!("writing {}", map.display()))?;
+    }
     if !args.quiet {
         let info = ctx.info();
         println!(
@@ -347,6 +449,21 @@ fn render(args: RenderArgs) -> Result<()> {
         );
         for line in &notes.summary {
             println!("  {line}");
+        }
+        if let Some(counts) = renderer.sample_counts() {
+            let at = |n: u32| counts.iter().filter(|&&c| c == n).count() as f64 * 100.0 / counts.len().max(1) as f64;
+            println!(
+                "  adaptive sampling: target error {}, {} spp first pass, at most {}: {:.2} spp mean ({:.1}% of pixels first pass only, {:.1}% at the most)",
+                options.target_error,
+                options.spp,
+                options.max_spp,
+                stats.samples as f64 / counts.len().max(1) as f64,
+                at(options.spp),
+                at(options.max_spp)
+            );
+        }
+        if let (Some(c), Some(flip)) = (&chosen, args.adaptive.target_flip) {
+            println!("  target FLIP {flip}: {c}");
         }
         println!(
             "  BVH build {} | shader compile {} ({} cached) + pipelines {} ({}) | trace {} | {} rays ({} secondary, depth {}), {:.2} Mrays/s",

@@ -55,6 +55,9 @@ enum BenchCommand {
     /// Composed pipelines against everything-enabled ones: SPIR-V size, compile and trace
     /// time; scene bytes per primitive kind.
     Composition(super::specialisation::CompositionArgs),
+    /// Adaptive against uniform sampling at equal FLIP on every scene of a folder
+    /// (docs/adaptive.md).
+    Adaptive(super::adaptive::AdaptiveArgs),
     /// BVH build, GPU memory and time per ray against triangle count (10^3..10^7), and
     /// time per pixel against image size; tables, CSV and a log-log plot.
     Scaling(super::scaling::ScalingArgs),
@@ -204,6 +207,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         BenchCommand::Tradeoff(a) => super::tradeoff::bench(a),
         BenchCommand::Composition(a) => super::specialisation::run(a),
         BenchCommand::Scaling(a) => super::scaling::run(a),
+        BenchCommand::Adaptive(a) => super::adaptive::run(a),
     }
 }
 

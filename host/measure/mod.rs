@@ -11,9 +11,11 @@
 //!   answers against its time per precision, ray origin and triangle test (`bench
 //!   robustness`, `tradeoff --robustness`);
 //! - [`tradeoff`]: the speed-for-accuracy sweep (`raywave tradeoff`, `bench tradeoff`);
+//! - `adaptive`: adaptive against uniform sampling at equal FLIP (`bench adaptive`);
 //! - `workloads`: what they share (UV spheres, ray sets, timing a tracer, medians, tables,
 //!   plots). It imports none of the others.
 
+mod adaptive;
 pub mod bench;
 pub mod extremes;
 mod precision;

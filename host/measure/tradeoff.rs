@@ -87,6 +87,43 @@ pub const KNOBS: &[Knob] = &[
         current: |s| s.options.spp.to_string(),
     },
     Knob {
+        // Adaptive sampling: "E/MAX" (target error, most samples a pixel gets, the first
+        // pass the spp knob's) or "E/MAX/FIRST" (and the first pass's spp); "uniform" is
+        // spp everywhere (docs/adaptive.md).
+        name: "sampling",
+        reference: "uniform",
+        quick_reference: "uniform",
+        sweep: &["0.2/16/1", "0.1/16/1", "0.05/16/1", "0.1/16/4", "0.05/64/4", "0.025/64/4"],
+        quick: &["0.1/16/1"],
+        applies: |s| s.camera.jitter,
+        apply: |s, v| {
+            if v == "uniform" {
+                s.options.sampling = crate::scene::Sampling::Uniform;
+                return Ok(());
+            }
+            let parts: Vec<&str> = v.split('/').collect();
+            let (e, max, first) = match parts[..] {
+                [e, max] => (e, max, None),
+                [e, max, first] => (e, max, Some(first)),
+                _ => return Err(format!("sampling: {v:?} is not uniform, E/MAX or E/MAX/FIRST")),
+            };
+            s.options.sampling = crate::scene::Sampling::Adaptive;
+            s.options.target_error = crate::scene::parse_target_error(e)?;
+            s.options.max_spp = parse(max, "sampling: max_spp")?;
+            if let Some(first) = first {
+                s.options.spp = parse(first, "sampling: first pass spp")?;
+            }
+            if s.options.spp == 0 {
+                return Err("sampling: the first pass needs at least 1 spp".into());
+            }
+            crate::scene::check_max_spp(s.options.spp, s.options.max_spp).map(|_| ())
+        },
+        current: |s| match s.options.sampling {
+            crate::scene::Sampling::Uniform => "uniform".into(),
+            crate::scene::Sampling::Adaptive => format!("{}/{}", s.options.target_error, s.options.max_spp),
+        },
+    },
+    Knob {
         name: "max_depth",
         reference: "16",
         quick_reference: "12",
@@ -360,6 +397,81 @@ pub fn plan(scene: &Scene, args: &TradeoffArgs) -> Result<Vec<Setting>> {
         push(&mut plan, s);
     }
     Ok(plan)
+}
+
+/// The target errors `render --target-flip` tries on its pilot, cheapest first.
+pub const TARGET_ERRORS: &[f32] = &[0.4, 0.2, 0.1, 0.05, 0.025, 0.0125, 0.00625, 0.003125];
+
+/// What `render --target-flip` chose, and what it measured on the pilot to choose it.
+#[derive(Clone, Debug)]
+pub struct TargetChoice {
+    pub target_error: f32,
+    pub met: bool,                   // the pilot's FLIP at the chosen error is at most the target
+    pub pilot: (u32, u32),           // the pilot's width and height
+    pub reference_spp: u32,          // the pilot's uniform reference
+    pub tried: Vec<(f32, f64, f64)>, // (target error, FLIP mean, mean spp), in the order tried
+}
+
+impl std::fmt::Display for TargetChoice {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        let &(_, flip, spp) = self.tried.last().expect("one pilot at least");
+        write!(
+            f,
+            "{} target error {} (pilot {}x{} against a {}-spp uniform reference: FLIP {:.4}, {:.2} spp mean; tried",
+            if self.met { "chose" } else { "not met, took the lowest tried:" },
+            self.target_error,
+            self.pilot.0,
+            self.pilot.1,
+            self.reference_spp,
+            flip,
+            spp
+        )?;
+        for (e, flip, spp) in &self.tried {
+            write!(f, " {e}: {flip:.4} at {spp:.2} spp,")?;
+        }
+        f.write_str(")")
+    }
+}
+
+/// `render --target-flip F`: the cheapest (largest) target error of [`TARGET_ERRORS`]
+/// whose adaptive render at half the width and height has a FLIP mean of at most `flip`
+/// against a uniform reference of the same renderer (2 max_spp, 64 to 256 spp, another
+/// seed); the lowest tried when none does (max_spp then limits).
+pub fn choose_target_error(renderer: &mut Renderer, options: &RenderOptions, flip: f32) -> Result<TargetChoice> {
+    let mut pilot = options.clone();
+    pilot.width = (options.width / 2).max(1);
+    pilot.height = (options.height / 2).max(1);
+    pilot.progress = None;
+    pilot.sampling = crate::scene::Sampling::Adaptive;
+    let mut reference = pilot.clone();
+    reference.sampling = crate::scene::Sampling::Uniform;
+    reference.spp = pilot.max_spp.saturating_mul(2).clamp(64, 256);
+    reference.seed = pilot.seed.wrapping_add(1);
+    let (reference_image, _) = renderer.render(&reference)?;
+    let pixels = (pilot.width as u64 * pilot.height as u64) as f64;
+    let mut choice = TargetChoice {
+        target_error: TARGET_ERRORS[0],
+        met: false,
+        pilot: (pilot.width, pilot.height),
+        reference_spp: reference.spp,
+        tried: Vec::new(),
+    };
+    for &e in TARGET_ERRORS {
+        pilot.target_error = e;
+        let (image, stats) = renderer.render(&pilot)?;
+        let error = compare(&reference_image, &image).flip_mean;
+        let spp = stats.samples as f64 / pixels;
+        choice.tried.push((e, error, spp));
+        choice.target_error = e;
+        if error <= flip as f64 {
+            choice.met = true;
+            break;
+        }
+        if spp >= pilot.max_spp as f64 {
+            break; // every pixel at the most already: a lower error adds nothing
+        }
+    }
+    Ok(choice)
 }
 
 /// How far an image is from the reference, on the 8-bit sRGB values a PNG holds.
