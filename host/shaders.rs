@@ -713,15 +713,25 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
     Ok(Composition { stage, source, modules: names, bindings, line_map })
 }
 
-/// generate.wgsl with its entry renamed `generate_active` and its pixel read from the
-/// active list (Stage::Adaptive): the same camera ray, jitter included, for a pixel and
-/// sample whatever the round that adds the sample.
+/// generate.wgsl with its entry renamed `generate_active` (Stage::Adaptive), for
+/// `params.depth` samples from `params.sample` of each pixel of the active list from entry
+/// `params.offset`, a pixel's samples adjacent: the same camera ray, jitter included, for
+/// a pixel and sample whatever the round that adds the sample.
 fn generate_active() -> String {
     const ENTRY: &str = "fn generate(";
     const PIXEL: &str = "let pixel = params.tile_first + i;";
+    const JITTER: &str = "rng_uniform(params.seed, pixel, params.sample, ";
     let src = source("generate.wgsl").expect("embedded");
-    assert!(src.contains(ENTRY) && src.contains(PIXEL), "generate.wgsl changed: update generate_active");
-    src.replace(ENTRY, "fn generate_active(").replace(PIXEL, "let pixel = active_pixels[i];")
+    assert!(
+        src.contains(ENTRY) && src.contains(PIXEL) && src.matches(JITTER).count() == 2,
+        "generate.wgsl changed: update generate_active"
+    );
+    src.replace(ENTRY, "fn generate_active(")
+        .replace(
+            PIXEL,
+            "let pixel = active_pixels[params.offset + i / params.depth];\n    let sample = params.sample + i % params.depth;",
+        )
+        .replace(JITTER, "rng_uniform(params.seed, pixel, sample, ")
 }
 
 /// An analytic shape kind's WGSL module: `{prefix}_intersect(o, d, tmin, tmax, param)
@@ -1304,7 +1314,8 @@ mod tests {
         let c = compose(Stage::Adaptive, &Features::default()).unwrap();
         let start = c.source.find("fn generate_active(").expect("the entry");
         let body = &c.source[start..start + c.source[start..].find("\n}\n").expect("its end")];
-        assert!(body.contains("let pixel = active_pixels[i];") && !body.contains("tile_first"), "{body}");
+        assert!(body.contains("let pixel = active_pixels[params.offset + i / params.depth];"), "{body}");
+        assert!(!body.contains("tile_first") && !body.contains("params.sample, 0u"), "{body}");
         assert!(!c.source.contains("fn generate("));
         // The uniform path composes none of it.
         for stage in ALL_STAGES.iter().filter(|s| **s != Stage::Adaptive) {

@@ -32,7 +32,11 @@ pub struct AdaptiveArgs {
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16")]
     pub uniform: Vec<u32>,
     /// Adaptive settings: TARGET_ERROR/MAX_SPP/FIRST_SPP each.
-    #[arg(long, value_delimiter = ',', default_value = "0.2/16/1,0.1/16/1,0.05/16/1,0.025/16/1,0.1/16/2,0.05/32/2")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0.05/16/1,0.01/16/1,0.002/16/1,0.0005/16/1,0.002/16/2,0.0005/16/2"
+    )]
     pub adaptive: Vec<String>,
     /// The uniform spp whose FLIP the adaptive settings must match.
     #[arg(long, default_value_t = 16)]

@@ -93,7 +93,7 @@ pub const KNOBS: &[Knob] = &[
         name: "sampling",
         reference: "uniform",
         quick_reference: "uniform",
-        sweep: &["0.2/16/1", "0.1/16/1", "0.05/16/1", "0.1/16/4", "0.05/64/4", "0.025/64/4"],
+        sweep: &["0.1/16/1", "0.01/16/1", "0.002/16/1", "0.0005/16/1", "0.001/16/2", "0.002/64/4"],
         quick: &["0.1/16/1"],
         applies: |s| s.camera.jitter,
         apply: |s, v| {
@@ -400,7 +400,7 @@ pub fn plan(scene: &Scene, args: &TradeoffArgs) -> Result<Vec<Setting>> {
 }
 
 /// The target errors `render --target-flip` tries on its pilot, cheapest first.
-pub const TARGET_ERRORS: &[f32] = &[0.4, 0.2, 0.1, 0.05, 0.025, 0.0125, 0.00625, 0.003125];
+pub const TARGET_ERRORS: &[f32] = &[0.4, 0.2, 0.1, 0.05, 0.025, 0.01, 0.005, 0.002, 0.001, 0.0005];
 
 /// What `render --target-flip` chose, and what it measured on the pilot to choose it.
 #[derive(Clone, Debug)]

@@ -396,12 +396,20 @@ impl Renderer {
                 rec.fill(&spp_count, options.spp);
             }
             stats.trace += rec.submit()?;
-            // Sample passes 0..round_end of `pass_pixels` camera rays each: every pixel of
-            // the tile in the first pass, the active list's in adaptive rounds.
-            let (mut round_end, mut pass_pixels, mut from_list) = (options.spp, count, false);
-            let mut sample = 0;
+            // Sample passes: the first pass's, one per sample over every pixel of the tile;
+            // then each adaptive round's batches (first list entry, pixels, first sample,
+            // samples): one pass of pixels x samples camera rays, a pixel's samples adjacent
+            // (one run for accumulate), at most a tile of them.
+            let mut round_end = options.spp;
+            let mut sample = 0; // the first pass's next sample
+            let mut batches: Vec<(u32, u32, u32, u32)> = Vec::new(); // the round's, last first
             loop {
-                if sample == round_end {
+                let (rays, gen, from_list) = if sample < options.spp {
+                    sample += 1;
+                    (count, PassParams { count, sample: sample - 1, ..base }, false)
+                } else if let Some((first, n, s0, k)) = batches.pop() {
+                    (n * k, PassParams { count: n * k, sample: s0, depth: k, offset: first, ..base }, true)
+                } else {
                     if !adaptive || round_end >= options.max_spp {
                         break;
                     }
@@ -430,8 +438,18 @@ impl Renderer {
                     if n == 0 {
                         break;
                     }
-                    (round_end, pass_pixels, from_list) = (next, n, true);
-                }
+                    let sub = (next - round_end).min(tile as u32);
+                    for s0 in (round_end..next).step_by(sub as usize) {
+                        let k = sub.min(next - s0);
+                        let per = (tile as u32 / k).max(1);
+                        for f in (0..n).step_by(per as usize) {
+                            batches.push((f, per.min(n - f), s0, k));
+                        }
+                    }
+                    batches.reverse();
+                    round_end = next;
+                    continue;
+                };
                 let mut rec = Recording::new(ctx)?;
                 let named: [(&str, &dyn Bind); 9] = [
                     ("camera", &camera),
@@ -445,15 +463,10 @@ impl Renderer {
                     ("active_count", &active_count),
                 ];
                 let k = if from_list { self.adaptive.as_ref().expect("composed above") } else { &self.generate };
-                rec.dispatch(
-                    &k.kernels[0],
-                    &bind_list(&k.composition.bindings, &self.scene, &named),
-                    &PassParams { count: pass_pixels, sample, ..base },
-                    pass_pixels,
-                )?;
+                rec.dispatch(&k.kernels[0], &bind_list(&k.composition.bindings, &self.scene, &named), &gen, rays)?;
                 stats.trace += rec.submit()?;
                 // Depth-first over the ray tree: (level, next chunk offset, rays in the level).
-                let mut todo: Vec<(usize, u32, u32)> = vec![(0, 0, pass_pixels)];
+                let mut todo: Vec<(usize, u32, u32)> = vec![(0, 0, rays)];
                 while let Some(top) = todo.last_mut() {
                     let (d, offset, n) = *top;
                     if offset >= n {
@@ -466,7 +479,7 @@ impl Renderer {
                     if !last_level && levels.len() < d + 2 {
                         levels.push(new_level(d + 1)?);
                     }
-                    let p = PassParams { count: m, sample, offset, depth: d as u32, ..base };
+                    let p = PassParams { count: m, sample: gen.sample, offset, depth: d as u32, ..base };
                     let (cur, next) = (&levels[d], levels.get(d + 1).unwrap_or(&levels[d]));
                     let named: [(&str, &dyn Bind); 18] = [
                         ("rays", &cur.rays),
@@ -548,8 +561,7 @@ impl Renderer {
                 if let Some(progress) = options.progress {
                     progress(done, total_passes);
                 }
-                stats.samples += pass_pixels as u64;
-                sample += 1;
+                stats.samples += rays as u64;
             }
             let sums = accum.read(ctx)?;
             let count = count as usize;
