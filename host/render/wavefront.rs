@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::gpu::{Bind, Buffer, Context, Recording};
 use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray, QUERY_ANY};
 use crate::output::Image;
-use crate::scene::{Scene, MAX_RAY_DEPTH};
+use crate::scene::{check_max_spp, check_target_error, Sampling, Scene, MAX_RAY_DEPTH};
 use crate::shaders::Stage;
 use std::time::{Duration, Instant};
 
@@ -27,6 +27,12 @@ pub struct RenderOptions {
     pub max_depth: u32,   // mirror and glass bounces followed
     pub min_weight: f32,  // secondary rays of a lower weight are dropped
     pub tile_pixels: u32, // pixels per tile (0: as many as the device's buffer range allows)
+    /// Uniform: `spp` samples in every pixel. Adaptive: a first pass of `spp`, then rounds
+    /// doubling the samples of the pixels whose estimated error is above `target_error`,
+    /// up to `max_spp` (see `Renderer::render`).
+    pub sampling: Sampling,
+    pub target_error: f32,
+    pub max_spp: u32,
     /// Called after each sample pass of each tile with (passes done, passes in all).
     pub progress: Option<fn(u64, u64)>,
 }
@@ -42,6 +48,9 @@ impl RenderOptions {
             max_depth: scene.settings.max_depth,
             min_weight: scene.settings.min_weight,
             tile_pixels: 0,
+            sampling: scene.settings.sampling,
+            target_error: scene.settings.target_error,
+            max_spp: scene.settings.max_spp,
             progress: None,
         }
     }
@@ -82,6 +91,10 @@ impl RenderOptions {
         }
         if !(0.0..1.0).contains(&self.min_weight) {
             return invalid(format!("min_weight must be in [0, 1), got {}", self.min_weight));
+        }
+        if self.sampling == Sampling::Adaptive {
+            check_target_error(self.target_error).map_err(Error::Invalid)?;
+            check_max_spp(self.spp, self.max_spp).map_err(Error::Invalid)?;
         }
         Ok(())
     }
@@ -136,6 +149,7 @@ pub struct RenderStats {
     pub deepest: u32,        // deepest level of the ray tree that had rays
     pub scene_bytes: u64,    // device memory of the scene's buffers
     pub working_bytes: u64,  // device memory of the per-tile queues
+    pub samples: u64,        // camera rays (samples) in all pixels
 }
 
 impl RenderStats {
@@ -154,6 +168,8 @@ pub struct Renderer {
     shade: StageKernels,
     accumulate: StageKernels,
     compact: StageKernels,
+    adaptive: Option<StageKernels>, // composed at the first adaptive render
+    sample_counts: Option<Vec<u32>>,
     stats: RenderStats,
 }
 
@@ -216,6 +232,8 @@ impl Renderer {
             shade,
             accumulate,
             compact,
+            adaptive: None,
+            sample_counts: None,
             stats,
         })
     }
@@ -233,6 +251,7 @@ impl Renderer {
         children: usize,
         queued: usize,
     ) -> Result<()> {
+        let adaptive = if options.sampling == Sampling::Adaptive { tile } else { 0 };
         let info = self.ctx.info();
         let (ray, path, hit) = (size_of::<Ray>() as u64, size_of::<PathState>() as u64, size_of::<Hit>() as u64);
         let (tile, chunk, slots, children, queued) =
@@ -242,6 +261,7 @@ impl Renderer {
             + slots * (ray + 16 + 16)                          // shadow rays, contributions, occlusion
             + children * (ray + path)                          // child rays and paths
             + queued * (ray + path)                            // every level's queue
+            + adaptive as u64 * 16                             // sample counts, offsets, list, sums
             + 64 * 1024; // camera, counters, alignment
         let scene = self.scene.size_bytes();
         let (w, h) = (options.width, options.height);
@@ -278,14 +298,40 @@ impl Renderer {
     /// (on lavapipe, which compiles at the first dispatch, nearly all of it is the compile).
     pub fn first_dispatches(&self) -> Vec<(&str, Duration)> {
         [&self.generate, &self.intersect, &self.shade, &self.accumulate, &self.compact]
-            .iter()
+            .into_iter()
+            .chain(&self.adaptive)
             .flat_map(|k| &k.kernels)
             .filter_map(|k| Some((k.name.as_str(), k.first_dispatch()?)))
             .collect()
     }
 
+    /// The samples each pixel got in the last render, row by row, when it was adaptive.
+    pub fn sample_counts(&self) -> Option<&[u32]> {
+        self.sample_counts.as_deref()
+    }
+
+    /// Render the image. Adaptive sampling (`options.sampling`) runs, per tile, the first
+    /// pass of `spp` samples in every pixel, then rounds: the error of each pixel that got
+    /// every sample so far is estimated (its tone-mapped mean against its neighbours',
+    /// over sqrt(n), shaders/adaptive.wgsl), those above the target are compacted into an
+    /// active list in pixel order, and each gets samples n..min(2n, max_spp) through the
+    /// same wavefront passes; until no pixel is active or max_spp is reached. Sample k of
+    /// a pixel is the uniform render's sample k, whatever round adds it, and each pixel is
+    /// divided by its own count.
     pub fn render(&mut self, options: &RenderOptions) -> Result<(Image, RenderStats)> {
         options.check()?;
+        let adaptive = options.sampling == Sampling::Adaptive;
+        if adaptive && self.adaptive.is_none() {
+            let entries = ["generate_active", "estimate", "active_sums", "active_scatter"];
+            let mut compile = CompileStats::default();
+            let k = StageKernels::new(&self.ctx, Stage::Adaptive, &self.scene.features, &entries, &mut compile)?;
+            self.stats.compile.compose_and_translate += compile.compose_and_translate;
+            self.stats.compile.pipeline_create += compile.pipeline_create;
+            self.stats.compile.spirv_bytes += compile.spirv_bytes;
+            self.stats.compile.cache_hits += compile.cache_hits;
+            self.adaptive = Some(k);
+        }
+        self.sample_counts = None;
         let ctx = &self.ctx;
         let (w, h) = (options.width, options.height);
         let pixels = w * h; // fits: checked above
@@ -303,6 +349,7 @@ impl Renderer {
         let children = if spawns { 2 * chunk } else { 0 };
         // Every level's queue holds a tile of camera rays, or all the children of a chunk.
         let capacity = tile.max(children);
+        let adaptive_pixels = if adaptive { tile } else { 0 };
         self.check_memory(options, tile, chunk, slots, children, capacity * levels as usize)?;
 
         let camera: Buffer<CameraParams> =
@@ -322,6 +369,14 @@ impl Renderer {
         let block_sums =
             Buffer::<u32>::new(ctx, chunk.div_ceil(self.scene.features.threads_per_group() as usize), "block_sums")?;
         let mut queue_count = Buffer::<u32>::new(ctx, 1, "queue_count")?;
+        // Adaptive sampling's: each tile pixel's sample count, the active list, the scan.
+        let tpg = self.scene.features.threads_per_group();
+        let mut spp_count = Buffer::<u32>::new(ctx, adaptive_pixels, "spp_count")?;
+        let active = Buffer::<u32>::new(ctx, adaptive_pixels, "active")?;
+        let active_offset = Buffer::<u32>::new(ctx, adaptive_pixels, "active_offset")?;
+        let pixel_block_sums = Buffer::<u32>::new(ctx, adaptive_pixels.div_ceil(tpg as usize), "pixel_block_sums")?;
+        let mut active_count = Buffer::<u32>::new(ctx, adaptive as usize, "active_count")?;
+        let mut counts: Vec<u32> = Vec::new();
         let new_level = |d: usize| -> Result<Level> {
             Ok(Level {
                 rays: Buffer::new(ctx, capacity, &format!("queue {d} rays"))?,
@@ -333,7 +388,8 @@ impl Renderer {
         let mut stats = self.stats;
 
         let mut image = Image { width: w, height: h, pixels: Vec::with_capacity(pixels as usize) };
-        let total_passes = (pixels as usize).div_ceil(tile) as u64 * options.spp as u64;
+        let most = if adaptive { options.max_spp } else { options.spp };
+        let total_passes = (pixels as usize).div_ceil(tile) as u64 * most as u64;
         let mut done = 0u64;
         for tile_first in (0..pixels as usize).step_by(tile) {
             let count = tile.min(pixels as usize - tile_first) as u32;
@@ -346,21 +402,81 @@ impl Renderer {
             };
             let mut rec = Recording::new(ctx)?;
             rec.fill(&accum, 0);
+            if adaptive {
+                rec.fill(&spp_count, options.spp);
+            }
             stats.trace += rec.submit()?;
-            for sample in 0..options.spp {
+            // Sample passes: the first pass's, one per sample over every pixel of the tile;
+            // then each adaptive round's batches (first list entry, pixels, first sample,
+            // samples): one pass of pixels x samples camera rays, a pixel's samples adjacent
+            // (one run for accumulate), at most a tile of them.
+            let mut round_end = options.spp;
+            let mut sample = 0; // the first pass's next sample
+            let mut batches: Vec<(u32, u32, u32, u32)> = Vec::new(); // the round's, last first
+            loop {
+                let (rays, gen, from_list) = if sample < options.spp {
+                    sample += 1;
+                    (count, PassParams { count, sample: sample - 1, ..base }, false)
+                } else if let Some((first, n, s0, k)) = batches.pop() {
+                    (n * k, PassParams { count: n * k, sample: s0, depth: k, offset: first, ..base }, true)
+                } else {
+                    if !adaptive || round_end >= options.max_spp {
+                        break;
+                    }
+                    let next = round_end.saturating_mul(2).min(options.max_spp);
+                    let k = self.adaptive.as_ref().expect("composed above");
+                    let named: [(&str, &dyn Bind); 5] = [
+                        ("accum", &accum),
+                        ("spp_count", &spp_count),
+                        ("active_offset", &active_offset),
+                        ("block_sums", &pixel_block_sums),
+                        ("active_count", &active_count),
+                    ];
+                    let mut all: Vec<(&str, &dyn Bind)> =
+                        vec![("camera", &camera), ("rays", &levels[0].rays), ("paths", &levels[0].paths)];
+                    all.extend(named);
+                    all.push(("active_pixels", &active));
+                    let bindings = bind_list(&k.composition.bindings, &self.scene, &all);
+                    let p =
+                        PassParams { count, sample: round_end, depth: next, min_weight: options.target_error, ..base };
+                    let mut rec = Recording::new(ctx)?;
+                    rec.dispatch(&k.kernels[1], &bindings, &p, count)?;
+                    rec.dispatch(&k.kernels[2], &bindings, &p, tpg)?;
+                    rec.dispatch(&k.kernels[3], &bindings, &p, count)?;
+                    stats.trace += rec.submit()?;
+                    let n = active_count.read(ctx)?[0];
+                    if n == 0 {
+                        break;
+                    }
+                    let sub = (next - round_end).min(tile as u32);
+                    for s0 in (round_end..next).step_by(sub as usize) {
+                        let k = sub.min(next - s0);
+                        let per = (tile as u32 / k).max(1);
+                        for f in (0..n).step_by(per as usize) {
+                            batches.push((f, per.min(n - f), s0, k));
+                        }
+                    }
+                    batches.reverse();
+                    round_end = next;
+                    continue;
+                };
                 let mut rec = Recording::new(ctx)?;
-                let named: [(&str, &dyn Bind); 3] =
-                    [("camera", &camera), ("rays", &levels[0].rays), ("paths", &levels[0].paths)];
-                let k = &self.generate;
-                rec.dispatch(
-                    &k.kernels[0],
-                    &bind_list(&k.composition.bindings, &self.scene, &named),
-                    &PassParams { count, sample, ..base },
-                    count,
-                )?;
+                let named: [(&str, &dyn Bind); 9] = [
+                    ("camera", &camera),
+                    ("rays", &levels[0].rays),
+                    ("paths", &levels[0].paths),
+                    ("active_pixels", &active),
+                    ("accum", &accum),
+                    ("spp_count", &spp_count),
+                    ("active_offset", &active_offset),
+                    ("block_sums", &pixel_block_sums),
+                    ("active_count", &active_count),
+                ];
+                let k = if from_list { self.adaptive.as_ref().expect("composed above") } else { &self.generate };
+                rec.dispatch(&k.kernels[0], &bind_list(&k.composition.bindings, &self.scene, &named), &gen, rays)?;
                 stats.trace += rec.submit()?;
                 // Depth-first over the ray tree: (level, next chunk offset, rays in the level).
-                let mut todo: Vec<(usize, u32, u32)> = vec![(0, 0, count)];
+                let mut todo: Vec<(usize, u32, u32)> = vec![(0, 0, rays)];
                 while let Some(top) = todo.last_mut() {
                     let (d, offset, n) = *top;
                     if offset >= n {
@@ -373,7 +489,7 @@ impl Renderer {
                     if !last_level && levels.len() < d + 2 {
                         levels.push(new_level(d + 1)?);
                     }
-                    let p = PassParams { count: m, sample, offset, depth: d as u32, ..base };
+                    let p = PassParams { count: m, sample: gen.sample, offset, depth: d as u32, ..base };
                     let (cur, next) = (&levels[d], levels.get(d + 1).unwrap_or(&levels[d]));
                     let named: [(&str, &dyn Bind); 18] = [
                         ("rays", &cur.rays),
@@ -455,10 +571,21 @@ impl Renderer {
                 if let Some(progress) = options.progress {
                     progress(done, total_passes);
                 }
+                stats.samples += rays as u64;
             }
             let sums = accum.read(ctx)?;
-            let inv = 1.0 / options.spp.max(1) as f32;
-            image.pixels.extend(sums[..count as usize].iter().map(|s| [s[0] * inv, s[1] * inv, s[2] * inv]));
+            let count = count as usize;
+            if adaptive {
+                let n = spp_count.read(ctx)?;
+                image.pixels.extend(sums[..count].iter().zip(&n).map(|(s, &k)| {
+                    let inv = 1.0 / k as f32;
+                    [s[0] * inv, s[1] * inv, s[2] * inv]
+                }));
+                counts.extend_from_slice(&n[..count]);
+            } else {
+                let inv = 1.0 / options.spp.max(1) as f32;
+                image.pixels.extend(sums[..count].iter().map(|s| [s[0] * inv, s[1] * inv, s[2] * inv]));
+            }
         }
         let fixed = [
             &hits as &dyn Bind,
@@ -470,9 +597,20 @@ impl Renderer {
             &transmittance,
             &child_count,
         ];
-        let more = [&child_offset as &dyn Bind, &child_rays, &child_paths, &block_sums];
+        let more = [
+            &child_offset as &dyn Bind,
+            &child_rays,
+            &child_paths,
+            &block_sums,
+            &spp_count,
+            &active,
+            &active_offset,
+            &pixel_block_sums,
+            &active_count,
+        ];
         stats.working_bytes = fixed.iter().chain(&more).map(|b| b.raw().size_bytes()).sum::<u64>()
             + levels.iter().map(|l| l.rays.size_bytes() + l.paths.size_bytes()).sum::<u64>();
+        self.sample_counts = adaptive.then_some(counts);
         Ok((image, stats))
     }
 }
