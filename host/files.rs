@@ -26,6 +26,23 @@ pub(crate) fn fnv1a_parts(parts: &[&[u8]]) -> u64 {
 
 const FNV_OFFSET: u64 = 0xcbf29ce484222325;
 
+/// FNV-1a of text written into it (`write!`), without holding the text: the key of a
+/// render's parts hashes a scene's `Debug` form this way.
+pub(crate) struct Fnv(pub u64);
+
+impl Default for Fnv {
+    fn default() -> Fnv {
+        Fnv(FNV_OFFSET)
+    }
+}
+
+impl std::fmt::Write for Fnv {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        self.0 = fnv1a_continue(self.0, s.as_bytes());
+        Ok(())
+    }
+}
+
 fn fnv1a_continue(h: u64, bytes: &[u8]) -> u64 {
     bytes.iter().fold(h, |h, &b| (h ^ b as u64).wrapping_mul(0x100000001b3))
 }

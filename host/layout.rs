@@ -293,7 +293,10 @@ pub struct PathState {
 }
 const _: () = assert!(size_of::<PathState>() == 16);
 
-/// The camera and image, as the generate kernel reads it. repr(C), Pod, 64 bytes.
+/// The camera and image, as the generate and accumulate kernels read them. repr(C), Pod,
+/// 80 bytes. A render covers the region (region_x, region_y) + region_width x (its
+/// pixels / region_width) of the width x height image: a pixel's sample jitter hashes
+/// its index in the whole image, so a region's pixels are those of the whole render.
 /// A sample at image position (x, y) (pixels, y down) gets the direction
 /// `forward + (2 (x / width) - 1) * right - (2 (y / height) - 1) * up`, normalised.
 #[repr(C)]
@@ -306,9 +309,13 @@ pub struct CameraParams {
     pub right: [f32; 3], // half the image plane's width at distance 1, along camera x
     pub jitter: u32,     // 1: jitter samples in the pixel, 0: pixel centres
     pub up: [f32; 3],    // half the image plane's height at distance 1, along camera y
+    pub region_x: u32,   // the rendered region's first column in the image
+    pub region_y: u32,   // its first row
+    pub region_width: u32,
+    pub accum_stride: u32, // pixels of one ray-tree level's part of the accumulator
     pub pad0: u32,
 }
-const _: () = assert!(size_of::<CameraParams>() == 64);
+const _: () = assert!(size_of::<CameraParams>() == 80);
 
 /// Push constants of every kernel: the pass being run. repr(C), Pod, 32 bytes.
 #[repr(C)]
@@ -386,7 +393,20 @@ pub fn shared_structs() -> Vec<StructLayout> {
             to_world1,
             to_world2
         }),
-        layout!(CameraParams { eye, width, forward, height, right, jitter, up, pad0 }),
+        layout!(CameraParams {
+            eye,
+            width,
+            forward,
+            height,
+            right,
+            jitter,
+            up,
+            region_x,
+            region_y,
+            region_width,
+            accum_stride,
+            pad0
+        }),
         layout!(PassParams { count, sample, seed, offset, depth, max_depth, min_weight, tile_first }),
     ]
 }

@@ -26,6 +26,55 @@ impl Image {
     }
 }
 
+/// A rectangle of pixels of an image: columns x..x + width, rows y..y + height.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Region {
+    pub x: u32,
+    pub y: u32,
+    pub width: u32,
+    pub height: u32,
+}
+
+impl Region {
+    /// The whole of a width x height image.
+    pub fn whole(width: u32, height: u32) -> Region {
+        Region { x: 0, y: 0, width, height }
+    }
+
+    pub fn pixels(&self) -> u64 {
+        self.width as u64 * self.height as u64
+    }
+
+    /// Whether it lies inside a width x height image and has pixels.
+    pub fn fits(&self, width: u32, height: u32) -> bool {
+        self.width > 0
+            && self.height > 0
+            && self.x as u64 + self.width as u64 <= width as u64
+            && self.y as u64 + self.height as u64 <= height as u64
+    }
+}
+
+impl std::fmt::Display for Region {
+    /// "X,Y,W,H", as `raywave render --tile` takes it.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{},{},{},{}", self.x, self.y, self.width, self.height)
+    }
+}
+
+impl std::str::FromStr for Region {
+    type Err = String;
+    /// "X,Y,W,H": four unsigned integers.
+    fn from_str(s: &str) -> std::result::Result<Region, String> {
+        let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+        let n =
+            |p: &str| p.parse::<u32>().map_err(|_| format!("not an unsigned integer: {p:?} in {s:?} (give X,Y,W,H)"));
+        match parts.as_slice() {
+            [x, y, w, h] => Ok(Region { x: n(x)?, y: n(y)?, width: n(w)?, height: n(h)? }),
+            _ => Err(format!("{s:?} is not X,Y,W,H (four numbers, e.g. 0,0,256,256)")),
+        }
+    }
+}
+
 /// The sRGB transfer function of a linear value, clamped to [0, 1].
 pub fn linear_to_srgb(x: f32) -> f32 {
     let x = if x.is_nan() { 0.0 } else { x.clamp(0.0, 1.0) };

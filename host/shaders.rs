@@ -323,6 +323,7 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             }
         }
         Stage::Accumulate => {
+            v.push(b("camera", "CameraParams", false));
             v.push(b("paths", "PathState", false));
             v.push(b("contrib", "vec4<f32>", false));
             v.push(b("accum", "vec4<f32>", true));

@@ -2,6 +2,11 @@
 // the compact stage keeps children in parent order), so each pixel's rays form a run;
 // the first ray of each run sums the run in order and adds it to the pixel: no two
 // threads write one pixel, and the sums come out the same bit for bit on every run.
+// Each level of the ray tree has its own part of the accumulator (`camera.accum_stride`
+// pixels apart): a run split over two chunks continues the level's running sum where the
+// first chunk left it, and the levels are summed on the host in level order, so a pixel's
+// value does not depend on where chunks and tiles fall (a region renders the same bits as
+// the whole image).
 
 var<immediate> params: PassParams;
 
@@ -15,9 +20,10 @@ fn accumulate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation
     if i > 0u && paths[params.offset + i - 1u].pixel == pixel {
         return;
     }
-    var sum = vec3<f32>(0.0);
+    let slot = params.depth * camera[0].accum_stride + pixel - params.tile_first;
+    var sum = accum[slot].xyz;
     for (var j = i; j < params.count && paths[params.offset + j].pixel == pixel; j += 1u) {
         sum += contrib[j].xyz + light_sum(j);
     }
-    accum[pixel - params.tile_first] += vec4<f32>(sum, 0.0);
+    accum[slot] = vec4<f32>(sum, 0.0);
 }

@@ -172,7 +172,8 @@ fn total_internal_reflection_inside_a_glass_sphere() {
 fn nested_glass_at_depth_10_loses_no_ray_when_queues_are_split() {
     // Three nested glass spheres: every hit spawns two rays, so the tree is wide and deep.
     // With tiles of 64 pixels every level's queue is split many times; the rays traced and
-    // the image must match the unsplit render.
+    // the image must match the unsplit render, bit for bit (each level's sums run on
+    // across chunks: see tests/tiles.rs).
     let s = scene(
         "[camera]\neye = [0, 0, 4]\nlook_at = [0, 0, 0]\nfov = 40\nwidth = 48\nheight = 40\n\
          [render]\nmax_depth = 10\nmin_weight = 0\nbackground = { top = [1, 1, 1], bottom = [0.2, 0.3, 0.5] }\n\
@@ -187,11 +188,7 @@ fn nested_glass_at_depth_10_loses_no_ray_when_queues_are_split() {
     assert_eq!(a.deepest, 10);
     assert_eq!(a.rays, b.rays, "rays traced, whole vs split queues");
     assert!(a.secondary_rays > 20 * 48 * 40, "a wide tree: {} secondary rays", a.secondary_rays);
-    for (p, q) in whole.pixels.iter().zip(&split.pixels) {
-        for (u, v) in p.iter().zip(q) {
-            assert!((u - v).abs() <= 1e-5 * u.abs().max(1e-3), "{u} vs {v}");
-        }
-    }
+    assert!(whole.pixels == split.pixels, "the image, whole vs split queues");
 }
 
 /// Render an example scene small, with `depth` bounces.

@@ -5,6 +5,7 @@ mod everything;
 mod prepare;
 mod wavefront;
 
+pub use crate::output::Region;
 pub use everything::everything_enabled;
 pub use prepare::{camera_params, SceneData};
 pub use wavefront::{

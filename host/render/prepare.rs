@@ -522,6 +522,10 @@ pub fn camera_params(scene: &Scene, width: u32, height: u32) -> layout::CameraPa
         right: arr(right_dir * half_w),
         jitter: c.jitter as u32,
         up: arr(up_dir * half_h),
+        region_x: 0,
+        region_y: 0,
+        region_width: width,
+        accum_stride: 0,
         pad0: 0,
     }
 }

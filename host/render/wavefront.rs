@@ -11,7 +11,7 @@ use crate::bvh::BvhPreset;
 use crate::error::{Error, Result};
 use crate::gpu::{Bind, Buffer, Context, Recording};
 use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray};
-use crate::output::Image;
+use crate::output::{Image, Region};
 use crate::scene::{Scene, MAX_RAY_DEPTH};
 use crate::shaders::Stage;
 use std::time::{Duration, Instant};
@@ -27,6 +27,10 @@ pub struct RenderOptions {
     pub max_depth: u32,   // mirror and glass bounces followed
     pub min_weight: f32,  // secondary rays of a lower weight are dropped
     pub tile_pixels: u32, // pixels per tile (0: as many as the device's buffer range allows)
+    /// The part of the width x height image to render (None: all of it). Its pixels come
+    /// out bit for bit as in the whole image's render: a sample's jitter hashes the pixel's
+    /// place in the whole image, and no sum depends on how the work is cut.
+    pub region: Option<Region>,
     /// Called after each sample pass of each tile with (passes done, passes in all).
     pub progress: Option<fn(u64, u64)>,
 }
@@ -42,6 +46,7 @@ impl RenderOptions {
             max_depth: scene.settings.max_depth,
             min_weight: scene.settings.min_weight,
             tile_pixels: 0,
+            region: None,
             progress: None,
         }
     }
@@ -77,6 +82,13 @@ impl RenderOptions {
                 "a {w}x{h} image is too large: {pixels} pixels, more than the {MAX_IMAGE_PIXELS} the kernels index"
             ));
         }
+        if let Some(r) = self.region {
+            if !r.fits(w, h) {
+                return invalid(format!(
+                    "the tile {r} (X,Y,W,H) is not inside the {w}x{h} image: it must have pixels and end within it"
+                ));
+            }
+        }
         if self.max_depth > MAX_RAY_DEPTH {
             return invalid(format!("max_depth must be at most {MAX_RAY_DEPTH}, got {}", self.max_depth));
         }
@@ -86,9 +98,41 @@ impl RenderOptions {
         Ok(())
     }
 
-    /// Bytes of host memory the rendered image takes (linear f32 RGB).
+    /// The settings that decide a render's pixels, in words (`region`, `tile_pixels` and
+    /// `progress` decide none).
+    pub fn settings_text(&self) -> String {
+        format!(
+            "{}x{} spp={} seed={} max_depth={} min_weight={} bvh={:?}",
+            self.width, self.height, self.spp, self.seed, self.max_depth, self.min_weight, self.preset
+        )
+    }
+
+    /// A hash of what decides the pixels of a render of `scene` with these options: the
+    /// scene (its data, not where its files lie), [`Self::settings_text`] and raywave's
+    /// version. Parts of one render share it (`raywave merge` checks); FNV-1a, the same on
+    /// every machine.
+    pub fn work_key(&self, scene: &Scene) -> u64 {
+        use std::fmt::Write as _;
+        let mut scene = scene.clone();
+        for m in scene.meshes.iter_mut().chain(&mut scene.instance_meshes) {
+            m.source = None;
+        }
+        for t in &mut scene.textures {
+            t.path = t.path.file_name().map(Into::into).unwrap_or_default();
+        }
+        let mut h = crate::files::Fnv::default();
+        let _ = write!(h, "raywave {}\n{scene:?}\n{}", env!("CARGO_PKG_VERSION"), self.settings_text());
+        h.0
+    }
+
+    /// The part of the image rendered: `region`, else the whole image.
+    pub fn region(&self) -> Region {
+        self.region.unwrap_or(Region::whole(self.width, self.height))
+    }
+
+    /// Bytes of host memory the rendered image (or region) takes (linear f32 RGB).
     pub fn image_bytes(&self) -> u64 {
-        self.width as u64 * self.height as u64 * size_of::<[f32; 3]>() as u64
+        self.region().pixels() * size_of::<[f32; 3]>() as u64
     }
 }
 
@@ -176,8 +220,10 @@ fn tile_pixels(ctx: &Context, pixels: u32, lights: u32, levels: u32) -> u32 {
     // Per pixel of a tile: its queue entry at each level, the accumulator, and per ray of
     // a (half-tile) chunk: hit, contribution, child slots and counts, shadow-ray slots.
     let per_chunk_ray = size_of::<Hit>() as u64 + 16 + 8 + 2 * level + lights as u64 * (size_of::<Ray>() as u64 + 20);
-    let per_pixel = levels as u64 * level + 16 + per_chunk_ray / 2;
-    (range / widest).min(QUEUE_BUDGET / per_pixel).min(1 << 20).min(pixels as u64).max(1) as u32
+    // The accumulator holds one sum per pixel and level.
+    let accum = 16 * levels as u64;
+    let per_pixel = levels as u64 * level + accum + per_chunk_ray / 2;
+    (range / widest).min(range / accum).min(QUEUE_BUDGET / per_pixel).min(1 << 20).min(pixels as u64).max(1) as u32
 }
 
 impl Renderer {
@@ -233,13 +279,15 @@ impl Renderer {
         slots: usize,
         children: usize,
         queued: usize,
+        levels: u32,
     ) -> Result<()> {
         let info = self.ctx.info();
         let (ray, path, hit) = (size_of::<Ray>() as u64, size_of::<PathState>() as u64, size_of::<Hit>() as u64);
         let (tile, chunk, slots, children, queued) =
             (tile as u64, chunk as u64, slots as u64, children as u64, queued as u64);
+        let levels = levels as u64;
         let working = chunk * (hit + 16 + 4 + 4 + 4)          // hits, contrib, child counts, offsets, block sums
-            + tile * 16 * 2                                    // accum, and its read-back copy
+            + tile * 16 * 2 * levels                           // accum (a sum per level), its read-back copy
             + slots * (ray + 16 + 16)                          // shadow rays, contributions, occlusion
             + children * (ray + path)                          // child rays and paths
             + queued * (ray + path)                            // every level's queue
@@ -262,6 +310,17 @@ impl Renderer {
         check_host_memory(options.image_bytes() + on_host, &format!("a {w}x{h} image"))
     }
 
+    /// The scene it renders, with the camera last set.
+    pub fn scene(&self) -> &Scene {
+        &self.camera_scene
+    }
+
+    /// Render from `camera` from now on (a frame of a camera path): the scene's buffers
+    /// and kernels stay as they are.
+    pub fn set_camera(&mut self, camera: &crate::scene::Camera) {
+        self.camera_scene.camera = camera.clone();
+    }
+
     /// The scene arrays split over several bindings, and how (none on most scenes).
     pub fn splits(&self) -> &[(&'static str, crate::shaders::Split)] {
         &self.scene.features.splits
@@ -279,7 +338,8 @@ impl Renderer {
         options.check()?;
         let ctx = &self.ctx;
         let (w, h) = (options.width, options.height);
-        let pixels = w * h; // fits: checked above
+        let region = options.region();
+        let pixels = region.width * region.height; // fits: checked above
         let lights = self.scene.features.lights;
         let sh = &self.scene.features.shading;
         let spawns = options.max_depth > 0 && (sh.mirror || sh.glass);
@@ -294,13 +354,20 @@ impl Renderer {
         let children = if spawns { 2 * chunk } else { 0 };
         // Every level's queue holds a tile of camera rays, or all the children of a chunk.
         let capacity = tile.max(children);
-        self.check_memory(options, tile, chunk, slots, children, capacity * levels as usize)?;
+        self.check_memory(options, tile, chunk, slots, children, capacity * levels as usize, levels)?;
+        let tree_levels = levels as usize;
 
-        let camera: Buffer<CameraParams> =
-            Buffer::from_slice(ctx, &[camera_params(&self.camera_scene, w, h)], "camera")?;
+        let camera = CameraParams {
+            region_x: region.x,
+            region_y: region.y,
+            region_width: region.width,
+            accum_stride: tile as u32,
+            ..camera_params(&self.camera_scene, w, h)
+        };
+        let camera: Buffer<CameraParams> = Buffer::from_slice(ctx, &[camera], "camera")?;
         let hits = Buffer::<Hit>::new(ctx, chunk, "hits")?;
         let contrib = Buffer::<[f32; 4]>::new(ctx, chunk, "contrib")?;
-        let mut accum = Buffer::<[f32; 4]>::new(ctx, tile, "accum")?;
+        let mut accum = Buffer::<[f32; 4]>::new(ctx, tile * tree_levels, "accum")?;
         let shadow_rays = Buffer::<Ray>::new(ctx, slots, "shadow_rays")?;
         let shadow_contrib = Buffer::<[f32; 4]>::new(ctx, slots, "shadow_contrib")?;
         let transmit = sh.transmit_shadows;
@@ -323,7 +390,8 @@ impl Renderer {
 
         let mut stats = self.stats;
 
-        let mut image = Image { width: w, height: h, pixels: Vec::with_capacity(pixels as usize) };
+        let mut image =
+            Image { width: region.width, height: region.height, pixels: Vec::with_capacity(pixels as usize) };
         let total_passes = (pixels as usize).div_ceil(tile) as u64 * options.spp as u64;
         let mut done = 0u64;
         for tile_first in (0..pixels as usize).step_by(tile) {
@@ -447,9 +515,19 @@ impl Renderer {
                     progress(done, total_passes);
                 }
             }
-            let sums = accum.read(ctx)?;
             let inv = 1.0 / options.spp.max(1) as f32;
-            image.pixels.extend(sums[..count as usize].iter().map(|s| [s[0] * inv, s[1] * inv, s[2] * inv]));
+            // Each level's sum over the samples, summed in level order.
+            accum.read_with(ctx, |sums| {
+                image.pixels.extend((0..count as usize).map(|p| {
+                    let mut s = sums[p];
+                    for level in sums[p..].iter().step_by(tile).skip(1) {
+                        for (sum, add) in s.iter_mut().zip(level).take(3) {
+                            *sum += add;
+                        }
+                    }
+                    [s[0] * inv, s[1] * inv, s[2] * inv]
+                }))
+            })?;
         }
         let fixed = [
             &hits as &dyn Bind,

@@ -188,6 +188,10 @@ struct CameraParams {
     right: vec3<f32>, // half image-plane width at distance 1
     jitter: u32,
     up: vec3<f32>, // half image-plane height at distance 1
+    region_x: u32, // the rendered region of the image: first column,
+    region_y: u32, // first row,
+    region_width: u32, // width
+    accum_stride: u32, // pixels of one ray-tree level's part of the accumulator
     pad0: u32,
 }
 
