@@ -11,6 +11,7 @@ pub mod gpu;
 pub mod layout;
 pub mod measure;
 pub mod output;
+pub mod parts;
 pub mod query;
 pub mod rayfile;
 pub mod render;

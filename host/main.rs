@@ -22,6 +22,8 @@ enum Command {
     Render(RenderArgs),
     /// Trace a file of rays through a scene; write the closest hit of each.
     Query(QueryArgs),
+    /// Merge the tile parts of `render --tile` into the whole image (see docs/distributed.md).
+    Merge(MergeArgs),
     /// List the Vulkan devices.
     Devices,
     /// Measure ray throughput, BVH build, memory and cold start (see docs/benchmarks.md).
@@ -39,9 +41,20 @@ struct RenderArgs {
     /// camera, else a framing of the scene's bounds).
     #[arg(long, value_name = "N")]
     camera: Option<usize>,
-    /// Output image: .png (sRGB 8-bit) or .exr (linear f32).
+    /// Output image: .png (sRGB 8-bit) or .exr (linear f32); with --tile, the tile part
+    /// (.exr); with --frames, a pattern whose `{}` (or `{:04}`: zero-padded to 4 digits)
+    /// becomes the frame number.
     #[arg(short, long)]
     output: PathBuf,
+    /// Render only the tile X,Y,W,H (pixels from the top left) of the image, as a part for
+    /// `raywave merge`: an EXR whose header says where it belongs and what produced it.
+    /// Its pixels are those of the whole render, bit for bit.
+    #[arg(long, value_name = "X,Y,W,H", conflicts_with = "frames")]
+    tile: Option<raywave::render::Region>,
+    /// Render frames A to B-1 of the scene's camera path (`[[camera_key]]`), one output
+    /// each, e.g. `--frames 0..100 -o frame_{:04}.png`.
+    #[arg(long, value_name = "A..B", value_parser = parse_frames)]
+    frames: Option<std::ops::Range<u32>>,
     /// Jittered samples per pixel (default: the scene's, else 1).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     spp: Option<u32>,
@@ -131,11 +144,46 @@ struct QueryArgs {
     /// Where the spawned rays go: a ray file (.csv or binary) that --rays reads back.
     #[arg(long, requires = "spawn")]
     spawned: Option<PathBuf>,
+    /// Trace only rays FIRST to FIRST+COUNT-1 of the ray file (and of --spawn's targets):
+    /// the output holds those rays' rows, as a whole query's rows FIRST.. would be.
+    #[arg(long, value_name = "FIRST,COUNT", value_parser = parse_range)]
+    range: Option<(u64, u64)>,
     #[command(flatten)]
     settings: SettingOverrides,
     /// Device index or part of its name.
     #[arg(long)]
     device: Option<DeviceChoice>,
+}
+
+#[derive(clap::Args)]
+struct MergeArgs {
+    /// Tile parts written by `raywave render --tile` (EXR).
+    #[arg(required = true)]
+    parts: Vec<PathBuf>,
+    /// The whole image: .png (sRGB 8-bit) or .exr (linear f32), as `raywave render -o` writes it.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Tone mapping of PNG output.
+    #[arg(long, value_enum, default_value_t = raywave::output::ToneMap::Clamp)]
+    tonemap: raywave::output::ToneMap,
+}
+
+/// `--frames A..B`: frames A to B-1 (B > A).
+fn parse_frames(s: &str) -> std::result::Result<std::ops::Range<u32>, String> {
+    let (a, b) = s.split_once("..").ok_or_else(|| format!("{s:?} is not A..B (e.g. 0..100)"))?;
+    let n = |p: &str| p.trim().parse::<u32>().map_err(|_| format!("not a frame number: {p:?} in {s:?}"));
+    let (a, b) = (n(a)?, n(b)?);
+    if b <= a {
+        return Err(format!("{s:?} has no frames: B must be greater than A (frames A to B-1)"));
+    }
+    Ok(a..b)
+}
+
+/// `--range FIRST,COUNT`.
+fn parse_range(s: &str) -> std::result::Result<(u64, u64), String> {
+    let (a, b) = s.split_once(',').ok_or_else(|| format!("{s:?} is not FIRST,COUNT (e.g. 0,1000000)"))?;
+    let n = |p: &str| p.trim().parse::<u64>().map_err(|_| format!("not an unsigned integer: {p:?} in {s:?}"));
+    Ok((n(a)?, n(b)?))
 }
 
 /// `--min-weight`: a number in [0, 1), as `min_weight` in a scene file.
@@ -182,6 +230,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Devices => devices(),
         Command::Query(args) => query(args),
         Command::Render(args) => render(args),
+        Command::Merge(args) => merge(args),
         Command::Bench(args) => raywave::measure::bench::run(&args),
         Command::Tradeoff(args) => raywave::measure::tradeoff::run(&args),
     }
@@ -194,8 +243,25 @@ fn query(args: QueryArgs) -> Result<()> {
     }
     let mut scene = raywave::scene::load_scene(&args.scene)?;
     args.settings.apply(&mut scene.settings);
-    let rays = raywave::rayfile::read_rays(&args.rays)?;
-    let targets = args.spawn.as_deref().map(raywave::rayfile::read_spawn_targets).transpose()?;
+    let mut rays = raywave::rayfile::read_rays(&args.rays)?;
+    let mut targets = args.spawn.as_deref().map(raywave::rayfile::read_spawn_targets).transpose()?;
+    if let Some((first, count)) = args.range {
+        let n = rays.len() as u64;
+        if first.checked_add(count).is_none_or(|end| end > n) {
+            let msg = format!(
+                "--range {first},{count} reaches past the {n} rays of {}: FIRST + COUNT must be at most {n}",
+                args.rays.display()
+            );
+            return Err(raywave::Error::Invalid(msg).into());
+        }
+        let slice = first as usize..(first + count) as usize;
+        rays = rays[slice.clone()].to_vec();
+        if let Some(t) = &mut targets {
+            if t.len() as u64 == n {
+                *t = t[slice].to_vec();
+            }
+        }
+    }
     if let Some(t) = &targets {
         if t.len() != rays.len() {
             let msg = format!("{} spawn targets for {} rays: give one per ray", t.len(), rays.len());
@@ -276,9 +342,24 @@ fn ms(d: Duration) -> String {
 
 fn render(args: RenderArgs) -> Result<()> {
     let start = Instant::now();
-    // Check the output path before any work: a bad extension, a missing or read-only
+    // The outputs: one image, a tile part, or one image per frame.
+    let outputs: Vec<(Option<u32>, PathBuf)> = match &args.frames {
+        Some(frames) => frames.clone().map(|f| Ok((Some(f), frame_path(&args.output, f)?))).collect::<Result<_>>()?,
+        None => vec![(None, args.output.clone())],
+    };
+    // Check the output paths before any work: a bad extension, a missing or read-only
     // directory, a directory in its place fail at once.
-    let format = raywave::output::check_image_path(&args.output)?;
+    let mut format = raywave::output::Format::Png;
+    for (_, path) in &outputs {
+        format = raywave::output::check_image_path(path)?;
+    }
+    if args.tile.is_some() && format != raywave::output::Format::Exr {
+        let msg = format!(
+            "{}: a tile part is an EXR file (linear, for `raywave merge`): give -o PART.exr",
+            args.output.display()
+        );
+        return Err(raywave::Error::Invalid(msg).into());
+    }
     let (mut scene, notes) = match &args.scene {
         Some(path) => {
             let options = raywave::scene::GltfOptions { camera: args.camera };
@@ -304,6 +385,10 @@ fn render(args: RenderArgs) -> Result<()> {
     options.preset = args.bvh;
     options.max_depth = args.max_depth.unwrap_or(options.max_depth);
     options.min_weight = args.min_weight.unwrap_or(options.min_weight);
+    options.region = args.tile;
+    // The cameras of the frames, before any work.
+    let cameras: Vec<Option<raywave::scene::Camera>> =
+        outputs.iter().map(|(f, _)| f.map(|f| scene.camera_at_frame(f)).transpose()).collect::<Result<_, _>>()?;
     // The final settings (the file's, overridden by flags), before any work: their ranges,
     // the image size limits, and the host memory the image and its encoding take.
     options.check()?;
@@ -332,19 +417,37 @@ fn render(args: RenderArgs) -> Result<()> {
         let _ = BAR.set((bar.clone(), Instant::now()));
         options.progress = Some(progress);
     }
-    let (image, stats) = renderer.render(&options)?;
+    let mut stats = raywave::render::RenderStats::default();
+    for ((_, path), camera) in outputs.iter().zip(&cameras) {
+        if let Some(camera) = camera {
+            renderer.set_camera(camera);
+        }
+        let (image, s) = renderer.render(&options)?;
+        stats = s;
+        match options.region {
+            Some(tile) => {
+                let key = options.work_key(renderer.scene());
+                let info = raywave::parts::PartInfo {
+                    tile,
+                    width: options.width,
+                    height: options.height,
+                    key,
+                    settings: options.settings_text(),
+                };
+                raywave::parts::write_part(path, &image, &info)?;
+            }
+            None => raywave::output::save_with(&image, path, args.tonemap)?,
+        }
+    }
     bar.finish_and_clear();
-    raywave::output::save_with(&image, &args.output, args.tonemap)?;
     if !args.quiet {
         let info = ctx.info();
-        println!(
-            "wrote {} ({}x{}, {} spp) on {}",
-            args.output.display(),
-            options.width,
-            options.height,
-            options.spp,
-            info.name
-        );
+        let what = match (&args.tile, outputs.len()) {
+            (Some(tile), _) => format!("{} (tile {tile} of ", args.output.display()),
+            (None, 1) => format!("{} (", args.output.display()),
+            (None, n) => format!("{n} frames {} .. {} (", outputs[0].1.display(), outputs[n - 1].1.display()),
+        };
+        println!("wrote {what}{}x{}, {} spp) on {}", options.width, options.height, options.spp, info.name);
         for line in &notes.summary {
             println!("  {line}");
         }
@@ -368,5 +471,44 @@ fn render(args: RenderArgs) -> Result<()> {
             ms(start.elapsed())
         );
     }
+    Ok(())
+}
+
+/// The output of frame `frame`: the pattern's `{}` or `{:0N}` (N digits, zero-padded)
+/// replaced by the frame number.
+fn frame_path(pattern: &std::path::Path, frame: u32) -> Result<PathBuf> {
+    let text = pattern.to_string_lossy();
+    let name = if let Some(at) = text.find("{}") {
+        format!("{}{frame}{}", &text[..at], &text[at + 2..])
+    } else if let Some(at) = text.find("{:0") {
+        let rest = &text[at + 3..];
+        let end = rest.find('}').unwrap_or(rest.len());
+        let digits: usize = rest[..end].parse().map_err(|_| bad_pattern(pattern))?;
+        format!("{}{frame:0digits$}{}", &text[..at], &rest[(end + 1).min(rest.len())..])
+    } else {
+        return Err(bad_pattern(pattern));
+    };
+    Ok(PathBuf::from(name))
+}
+
+fn bad_pattern(pattern: &std::path::Path) -> anyhow::Error {
+    raywave::Error::Invalid(format!(
+        "{}: --frames writes one image a frame: give -o a pattern with {{}} or {{:04}} for the frame number, \
+         e.g. frame_{{:04}}.png",
+        pattern.display()
+    ))
+    .into()
+}
+
+fn merge(args: MergeArgs) -> Result<()> {
+    raywave::output::check_image_path(&args.output)?;
+    let mut parts = Vec::with_capacity(args.parts.len());
+    for path in &args.parts {
+        let (info, image) = raywave::parts::read_part(path)?;
+        parts.push(raywave::parts::Part { path: path.clone(), info, image });
+    }
+    let image = raywave::parts::merge(&parts)?;
+    drop(parts);
+    raywave::output::save_with(&image, &args.output, args.tonemap)?;
     Ok(())
 }

@@ -154,6 +154,7 @@ pub(crate) fn mesh_scene(positions: Vec<Vec3>, indices: Vec<[u32; 3]>) -> Scene 
         instances: Vec::new(),
         textures: Vec::new(),
         settings: RenderSettings::default(),
+        camera_keys: Vec::new(),
     }
 }
 

@@ -58,6 +58,7 @@ pub fn default_scene() -> Scene {
         instance_meshes: vec![],
         instances: vec![],
         settings: RenderSettings::default(),
+        camera_keys: Vec::new(),
     }
 }
 

@@ -11,7 +11,9 @@
 use super::geometry;
 use super::shading::{light, materials, render_settings, LightTable, MaterialTable, RenderTable, TextureSet};
 use super::syntax::{number, vec3, Number, Source, Vector};
-use super::{Camera, Glass, GltfOptions, Instance, Material, Mesh, Notes, Plane, RenderSettings, Scene, Sphere};
+use super::{
+    Camera, CameraKey, Glass, GltfOptions, Instance, Material, Mesh, Notes, Plane, RenderSettings, Scene, Sphere,
+};
 use crate::error::Result;
 use glam::Vec3;
 use serde::Deserialize;
@@ -141,6 +143,18 @@ struct SceneFile {
     implicit: Vec<super::implicit::ImplicitTable>,
     #[serde(default)]
     gltf: Vec<GltfTable>,
+    #[serde(default)]
+    camera_key: Vec<CameraKeyTable>,
+}
+
+/// `[[camera_key]]`: a key of the camera path `render --frames` follows.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraKeyTable {
+    frame: Spanned<u32>,
+    eye: Vector,
+    look_at: Vector,
+    fov: Option<Number>, // default: [camera]'s
 }
 
 /// `[[gltf]]`: a glTF file's scene (meshes, materials, textures, lights; not its cameras).
@@ -207,6 +221,7 @@ struct MeshTable {
 impl SceneFile {
     fn into_scene(self, source: &Source, notes: &mut Notes) -> Result<Scene> {
         let camera = camera(&self.camera, source)?;
+        let camera_keys = camera_keys(&self.camera_key, &camera, source)?;
         let mut textures = TextureSet::default();
         let settings = match &self.render {
             Some(render) => render_settings(render, source, &mut textures)?,
@@ -317,6 +332,7 @@ impl SceneFile {
             instances,
             implicits,
             settings,
+            camera_keys,
         };
         for table in &self.gltf {
             let material = table.material.as_ref().map(|m| by_name.resolve(m, source)).transpose()?;
@@ -337,6 +353,44 @@ impl SceneFile {
         }
         Ok(scene)
     }
+}
+
+/// The camera path's keys, in increasing frame order, each a valid camera.
+fn camera_keys(tables: &[CameraKeyTable], camera: &Camera, source: &Source) -> Result<Vec<CameraKey>> {
+    let mut keys: Vec<CameraKey> = Vec::with_capacity(tables.len());
+    for t in tables {
+        let frame = *t.frame.get_ref();
+        if let Some(before) = keys.last() {
+            if frame <= before.frame {
+                let msg = format!(
+                    "camera keys must be in increasing frame order: frame {frame} after frame {}",
+                    before.frame
+                );
+                return Err(source.error(t.frame.span(), msg));
+            }
+        }
+        let (eye, look_at) = (vec3(&t.eye), vec3(&t.look_at));
+        let Some(view) = (look_at.as_dvec3() - eye.as_dvec3()).try_normalize() else {
+            return Err(source.error(t.look_at.span(), "look_at must differ from eye (the view direction is zero)"));
+        };
+        if view.cross(camera.up.as_dvec3().normalize()).length() < 1e-5 {
+            return Err(
+                source.error(t.look_at.span(), "the view direction (look_at - eye) is parallel to [camera]'s up")
+            );
+        }
+        let vfov_degrees = match &t.fov {
+            Some(f) => {
+                let fov = number(f);
+                if !(fov > 0.0 && fov < 180.0) {
+                    return Err(source.error(f.span(), format!("fov must be in (0, 180) degrees, got {fov}")));
+                }
+                fov
+            }
+            None => camera.vfov_degrees,
+        };
+        keys.push(CameraKey { frame, eye, look_at, vfov_degrees });
+    }
+    Ok(keys)
 }
 
 fn camera(table: &Spanned<CameraTable>, source: &Source) -> Result<Camera> {

@@ -86,6 +86,7 @@ pub fn load(path: &Path, options: &GltfOptions, notes: &mut Notes) -> Result<Sce
         instances: Vec::new(),
         implicits: Vec::new(),
         settings: RenderSettings::default(),
+        camera_keys: Vec::new(),
     };
     let placed = import(&mut scene, path, &DAffine3::IDENTITY, None, notes)?;
     let fail = |msg: String| Error::Model { path: path.to_path_buf(), msg };

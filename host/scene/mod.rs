@@ -65,6 +65,17 @@ pub struct Camera {
     pub jitter: bool,      // jitter samples inside the pixel (false: pixel centres)
 }
 
+/// A key of the scene's camera path (`[[camera_key]]`): at frame `frame` the camera
+/// stands at `eye`, looks at `look_at` and has the vertical field of view `vfov_degrees`;
+/// between keys each is linear in the frame number (`Scene::camera_at_frame`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraKey {
+    pub frame: u32,
+    pub eye: Vec3,
+    pub look_at: Vec3,
+    pub vfov_degrees: f32,
+}
+
 /// A light. `intensity` is radiant intensity in W/sr for point and spot lights, and
 /// irradiance in W/m^2 (on a surface facing the light) for directional lights.
 #[derive(Clone, Debug, PartialEq)]
@@ -528,6 +539,8 @@ pub struct Scene {
     pub instances: Vec<Instance>,
     pub implicits: Vec<Implicit>, // implicit surfaces, ids after the instances
     pub settings: RenderSettings,
+    /// The camera path of `render --frames`, keys in increasing frame order (empty: none).
+    pub camera_keys: Vec<CameraKey>,
 }
 
 /// Which kind of object an object id names.
@@ -547,6 +560,40 @@ pub enum ObjectRef {
 type IdBlock = (usize, fn(usize) -> ObjectRef);
 
 impl Scene {
+    /// The camera at frame `frame` of the camera path: `[camera]` with its eye, look-at
+    /// point and field of view interpolated linearly between the keys around the frame
+    /// (held before the first key and after the last). An error without keys, or where the
+    /// interpolated camera is degenerate (eye on the look-at point, up along the view).
+    pub fn camera_at_frame(&self, frame: u32) -> crate::error::Result<Camera> {
+        let invalid = |msg: String| Err(crate::error::Error::Invalid(msg));
+        let keys = &self.camera_keys;
+        let (Some(first), Some(last)) = (keys.first(), keys.last()) else {
+            return invalid("--frames follows the scene's camera path, but it has no [[camera_key]]".into());
+        };
+        let (eye, look_at, fov) = if frame <= first.frame {
+            (first.eye, first.look_at, first.vfov_degrees)
+        } else if frame >= last.frame {
+            (last.eye, last.look_at, last.vfov_degrees)
+        } else {
+            let i = keys.iter().rposition(|k| k.frame <= frame).expect("a key at or before the frame");
+            let (a, b) = (&keys[i], &keys[i + 1]);
+            // In f64 from the two keys alone: the same frame gives the same camera everywhere.
+            let t = (frame - a.frame) as f64 / (b.frame - a.frame) as f64;
+            let lerp = |p: Vec3, q: Vec3| (p.as_dvec3() + (q.as_dvec3() - p.as_dvec3()) * t).as_vec3();
+            let fov = a.vfov_degrees as f64 + (b.vfov_degrees as f64 - a.vfov_degrees as f64) * t;
+            (lerp(a.eye, b.eye), lerp(a.look_at, b.look_at), fov as f32)
+        };
+        let view = (look_at - eye).as_dvec3().try_normalize();
+        match view {
+            None => return invalid(format!("frame {frame}: the camera path puts eye on look_at ({eye})")),
+            Some(v) if v.cross(self.camera.up.as_dvec3().normalize()).length() < 1e-5 => {
+                return invalid(format!("frame {frame}: the camera path looks along up ({})", self.camera.up));
+            }
+            _ => {}
+        }
+        Ok(Camera { eye, look_at, vfov_degrees: fov, ..self.camera.clone() })
+    }
+
     /// A scene with one grey material (`m`), a 4x4 camera at (0, 0, 1) and nothing else:
     /// for scenes built in code (tests, the extremes suite), which add their objects.
     pub fn empty() -> Scene {
@@ -573,6 +620,7 @@ impl Scene {
             instance_meshes: vec![],
             instances: vec![],
             settings: RenderSettings::default(),
+            camera_keys: Vec::new(),
         }
     }
 
