@@ -274,20 +274,18 @@ impl Renderer {
     fn check_memory(
         &self,
         options: &RenderOptions,
-        tile: usize,
+        accum: usize,
         chunk: usize,
         slots: usize,
         children: usize,
         queued: usize,
-        levels: u32,
     ) -> Result<()> {
         let info = self.ctx.info();
         let (ray, path, hit) = (size_of::<Ray>() as u64, size_of::<PathState>() as u64, size_of::<Hit>() as u64);
-        let (tile, chunk, slots, children, queued) =
-            (tile as u64, chunk as u64, slots as u64, children as u64, queued as u64);
-        let levels = levels as u64;
+        let (accum, chunk, slots, children, queued) =
+            (accum as u64, chunk as u64, slots as u64, children as u64, queued as u64);
         let working = chunk * (hit + 16 + 4 + 4 + 4)          // hits, contrib, child counts, offsets, block sums
-            + tile * 16 * 2 * levels                           // accum (a sum per level), its read-back copy
+            + accum * 16 * 2                                   // accum (a sum per pixel and level), its read-back copy
             + slots * (ray + 16 + 16)                          // shadow rays, contributions, occlusion
             + children * (ray + path)                          // child rays and paths
             + queued * (ray + path)                            // every level's queue
@@ -354,7 +352,7 @@ impl Renderer {
         let children = if spawns { 2 * chunk } else { 0 };
         // Every level's queue holds a tile of camera rays, or all the children of a chunk.
         let capacity = tile.max(children);
-        self.check_memory(options, tile, chunk, slots, children, capacity * levels as usize, levels)?;
+        self.check_memory(options, tile * levels as usize, chunk, slots, children, capacity * levels as usize)?;
         let tree_levels = levels as usize;
 
         let camera = CameraParams {
