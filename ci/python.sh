@@ -27,6 +27,12 @@ if ! "$venv/bin/python" -m pip install -q --disable-pip-version-check embreex; t
   echo "ci/python.sh: embreex did not install for $("$venv/bin/python" -V): the Embree tests will be skipped"
 fi
 
+# Ray (raywave.distributed, python/tests/test_distributed.py): wheels for CPython 3.9-3.13
+# on x86-64 and arm64 Linux; without one the distributed tests skip.
+if ! "$venv/bin/python" -m pip install -q --disable-pip-version-check "ray>=2.9"; then
+  echo "ci/python.sh: ray did not install for $("$venv/bin/python" -V): the distributed tests will be skipped"
+fi
+
 export CARGO_TARGET_DIR="$root/target"
 # The command line the tests compare against, bit for bit: the one ci/test.sh's cargo test
 # has just built (building it again here would compile a second set of dependencies);

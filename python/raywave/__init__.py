@@ -11,6 +11,6 @@
 See the README's "Python" section and docs/python.md.
 """
 
-from ._raywave import Scene, Tracer, __version__, devices, render, validation_error_count
+from ._raywave import Renderer, Scene, Tracer, __version__, devices, render, save, validation_error_count
 
-__all__ = ["Scene", "Tracer", "render", "devices", "validation_error_count", "__version__"]
+__all__ = ["Scene", "Tracer", "Renderer", "render", "save", "devices", "validation_error_count", "__version__"]

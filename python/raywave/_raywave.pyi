@@ -1,13 +1,13 @@
 """Type stubs of raywave's extension module (python/src/lib.rs)."""
 
 from os import PathLike
-from typing import Callable, Dict, List, Optional, Sequence, Union, final
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
-__all__ = ["Scene", "Tracer", "__version__", "devices", "render", "validation_error_count"]
+__all__ = ["Renderer", "Scene", "Tracer", "__version__", "devices", "render", "save", "validation_error_count"]
 
 _Progress = Callable[[int, int], object]
 """Called as progress(done, total) between chunks of work."""
@@ -15,6 +15,7 @@ _Progress = Callable[[int, int], object]
 _FloatArray = npt.NDArray[np.float32]
 _Limit = Union[float, npt.NDArray[np.float32]]
 _Vec3 = Sequence[float]
+_Tile = Tuple[int, int, int, int]
 
 @final
 class Scene:
@@ -65,6 +66,9 @@ class Scene:
     def object_count(self) -> int: ...
     @property
     def triangle_count(self) -> int: ...
+    @property
+    def size(self) -> Tuple[int, int]:
+        """The image size of its camera, (width, height)."""
 
 @final
 class Tracer:
@@ -139,9 +143,40 @@ def render(
     max_depth: Optional[int] = None,
     device: Union[None, int, str] = None,
     progress: Optional[_Progress] = None,
+    tile: Optional[_Tile] = None,
 ) -> npt.NDArray[np.float32]:
     """Render to linear radiance, shape (height, width, 3) float32, rows top to bottom;
-    settings default to the scene's. progress(done, total) after each sample pass."""
+    settings default to the scene's. progress(done, total) after each sample pass.
+    tile=(x, y, w, h): only that part of the image, (h, w, 3), bit for bit as in the whole."""
+
+@final
+class Renderer:
+    """A scene on a Vulkan device with its render kernels, for many renders (tiles,
+    frames) without building and compiling again."""
+
+    def __new__(cls, scene: Scene, device: Union[None, int, str] = None) -> Renderer: ...
+    def render(
+        self,
+        spp: Optional[int] = None,
+        width: Optional[int] = None,
+        height: Optional[int] = None,
+        seed: Optional[int] = None,
+        max_depth: Optional[int] = None,
+        tile: Optional[_Tile] = None,
+    ) -> npt.NDArray[np.float32]:
+        """As render(scene, ...), on this renderer's device and kernels."""
+    def key(
+        self,
+        spp: Optional[int] = None,
+        width: Optional[int] = None,
+        height: Optional[int] = None,
+        seed: Optional[int] = None,
+        max_depth: Optional[int] = None,
+    ) -> str:
+        """The key `raywave render --tile` writes into its parts for these settings."""
+
+def save(image: npt.NDArray[np.float32], path: Union[str, PathLike[str]], tonemap: str = "clamp") -> None:
+    """Write an image as `raywave render -o` writes it (.png or .exr), atomically."""
 
 def devices() -> List[Dict[str, object]]:
     """The Vulkan devices, in the order device= indexes them."""

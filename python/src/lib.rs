@@ -10,15 +10,15 @@
 //! chunks of rays to an optional callback and stop at Ctrl-C.
 
 use numpy::{
-    Element, PyArray1, PyArray2, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray,
-    PyUntypedArrayMethods,
+    Element, PyArray1, PyArray2, PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArray3, PyReadonlyArrayDyn,
+    PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use raywave::bvh::BvhPreset;
 use raywave::gpu::{Context, ContextOptions, DeviceChoice};
-use raywave::render::{RenderOptions, Renderer};
+use raywave::render::{Region, RenderOptions, Renderer};
 use raywave::scene::{BvhLayout, Light, Material, Mesh, Plane, Precision, RayOrigin, Scene, Sphere};
 use raywave::{Hit, Ray, SpawnTo, NO_HIT};
 use std::ops::Range;
@@ -528,6 +528,12 @@ impl PyScene {
         self.scene.triangle_count()
     }
 
+    /// The image size of its camera, (width, height): what render() draws by default.
+    #[getter]
+    fn size(&self) -> (u32, u32) {
+        (self.scene.camera.width, self.scene.camera.height)
+    }
+
     fn __repr__(&self) -> String {
         let s = &self.scene;
         format!(
@@ -871,12 +877,42 @@ fn render_progress(done: u64, total: u64) {
     });
 }
 
+/// The render options of `render` and `Renderer.render`: the scene's, overridden.
+fn render_options(
+    scene: &Scene,
+    spp: Option<u32>,
+    width: Option<u32>,
+    height: Option<u32>,
+    seed: Option<u32>,
+    max_depth: Option<u32>,
+    tile: Option<(u32, u32, u32, u32)>,
+) -> PyResult<RenderOptions> {
+    let mut options = RenderOptions::from_scene(scene);
+    options.spp = spp.unwrap_or(options.spp);
+    options.width = width.unwrap_or(options.width);
+    options.height = height.unwrap_or(options.height);
+    options.seed = seed.unwrap_or(options.seed);
+    options.max_depth = max_depth.unwrap_or(options.max_depth);
+    options.region = tile.map(|(x, y, width, height)| Region { x, y, width, height });
+    options.check().map_err(to_py)?;
+    Ok(options)
+}
+
+/// An image as an array of shape (height, width, 3), float32.
+fn image_array(py: Python<'_>, image: raywave::output::Image) -> PyResult<Bound<'_, PyAny>> {
+    let (w, h) = (image.width as usize, image.height as usize);
+    let flat: Vec<f32> = image.pixels.into_iter().flatten().collect();
+    Ok(PyArray1::from_vec(py, flat).reshape([h, w, 3])?.into_any())
+}
+
 /// Render a scene to a linear-radiance image: an array of shape (height, width, 3),
 /// float32, rows top to bottom. spp, width, height, seed and max_depth default to the
-/// scene's. progress(done, total) is called after each sample pass of each tile
+/// scene's. tile=(x, y, w, h) renders only that part of the width x height image, an
+/// array of shape (h, w, 3) equal bit for bit to those pixels of the whole render.
+/// progress(done, total) is called after each sample pass of each tile
 /// (a KeyboardInterrupt or an exception in it is raised when the render ends).
 #[pyfunction]
-#[pyo3(signature = (scene, spp=None, width=None, height=None, seed=None, max_depth=None, device=None, progress=None))]
+#[pyo3(signature = (scene, spp=None, width=None, height=None, seed=None, max_depth=None, device=None, progress=None, tile=None))]
 #[allow(clippy::too_many_arguments)]
 fn render<'py>(
     py: Python<'py>,
@@ -888,15 +924,10 @@ fn render<'py>(
     max_depth: Option<u32>,
     device: Option<&Bound<'py, PyAny>>,
     progress: Option<Py<PyAny>>,
+    tile: Option<(u32, u32, u32, u32)>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let scene = &scene.scene;
-    let mut options = RenderOptions::from_scene(scene);
-    options.spp = spp.unwrap_or(options.spp);
-    options.width = width.unwrap_or(options.width);
-    options.height = height.unwrap_or(options.height);
-    options.seed = seed.unwrap_or(options.seed);
-    options.max_depth = max_depth.unwrap_or(options.max_depth);
-    options.check().map_err(to_py)?;
+    let mut options = render_options(scene, spp, width, height, seed, max_depth, tile)?;
     let ctx = context(py, device_choice(device)?)?;
     let with_progress = progress.is_some();
     if with_progress {
@@ -915,9 +946,84 @@ fn render<'py>(
     if let Some(e) = callback_error {
         return Err(e);
     }
-    let (w, h) = (image.width as usize, image.height as usize);
-    let flat: Vec<f32> = image.pixels.into_iter().flatten().collect();
-    Ok(PyArray1::from_vec(py, flat).reshape([h, w, 3])?.into_any())
+    image_array(py, image)
+}
+
+/// A scene on a device with its render kernels, for many renders (tiles, frames) without
+/// building, uploading and compiling again.
+#[pyclass(module = "raywave", name = "Renderer", frozen)]
+struct PyRenderer {
+    renderer: Mutex<Renderer>,
+    scene: Scene,
+}
+
+#[pymethods]
+impl PyRenderer {
+    /// Build the scene's BVHs, upload them and compile the render kernels (the GIL is
+    /// released meanwhile); device as for Tracer.
+    #[new]
+    #[pyo3(signature = (scene, device=None))]
+    fn new(py: Python<'_>, scene: &PyScene, device: Option<&Bound<'_, PyAny>>) -> PyResult<PyRenderer> {
+        let ctx = context(py, device_choice(device)?)?;
+        let scene = scene.scene.clone();
+        let renderer = py.detach(|| Renderer::new(&ctx, &scene, BvhPreset::default())).map_err(to_py)?;
+        Ok(PyRenderer { renderer: Mutex::new(renderer), scene })
+    }
+
+    /// As raywave.render(scene, ...), on this renderer's device and kernels.
+    #[pyo3(signature = (spp=None, width=None, height=None, seed=None, max_depth=None, tile=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        spp: Option<u32>,
+        width: Option<u32>,
+        height: Option<u32>,
+        seed: Option<u32>,
+        max_depth: Option<u32>,
+        tile: Option<(u32, u32, u32, u32)>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let options = render_options(&self.scene, spp, width, height, seed, max_depth, tile)?;
+        let result = py.detach(|| self.renderer.lock().unwrap_or_else(|e| e.into_inner()).render(&options));
+        image_array(py, result.map_err(to_py)?.0)
+    }
+
+    /// The key `raywave render --tile` writes into its parts for these settings (16 hex
+    /// digits): a hash of the scene, the settings that decide pixels and the seed.
+    #[pyo3(signature = (spp=None, width=None, height=None, seed=None, max_depth=None))]
+    fn key(
+        &self,
+        spp: Option<u32>,
+        width: Option<u32>,
+        height: Option<u32>,
+        seed: Option<u32>,
+        max_depth: Option<u32>,
+    ) -> PyResult<String> {
+        let options = render_options(&self.scene, spp, width, height, seed, max_depth, None)?;
+        Ok(format!("{:016x}", options.work_key(&self.scene)))
+    }
+}
+
+/// Write an image (an array of shape (height, width, 3), float32, linear radiance) as
+/// `raywave render -o` writes it, byte for byte: .png (sRGB 8-bit; tonemap "clamp" or
+/// "filmic") or .exr (linear f32), through a temporary file and a rename.
+#[pyfunction]
+#[pyo3(signature = (image, path, tonemap="clamp"))]
+fn save(py: Python<'_>, image: PyReadonlyArray3<'_, f32>, path: PathBuf, tonemap: &str) -> PyResult<()> {
+    let tone = match tonemap {
+        "clamp" => raywave::output::ToneMap::Clamp,
+        "filmic" => raywave::output::ToneMap::Filmic,
+        _ => return Err(PyValueError::new_err(format!("tonemap must be \"clamp\" or \"filmic\", got {tonemap:?}"))),
+    };
+    let a = image.as_array();
+    let dims = a.shape().to_vec();
+    if dims[2] != 3 {
+        return Err(PyValueError::new_err(format!("image must have shape (height, width, 3), got {dims:?}")));
+    }
+    let pixels: Vec<[f32; 3]> =
+        a.outer_iter().flat_map(|row| row.outer_iter().map(|p| [p[0], p[1], p[2]]).collect::<Vec<_>>()).collect();
+    let image = raywave::output::Image { width: dims[1] as u32, height: dims[0] as u32, pixels };
+    py.detach(|| raywave::output::save_with(&image, &path, tone)).map_err(to_py)
 }
 
 /// The Vulkan devices there are, in the order device= indexes them.
@@ -949,6 +1055,8 @@ fn _raywave(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<PyScene>()?;
     m.add_class::<PyTracer>()?;
+    m.add_class::<PyRenderer>()?;
+    m.add_function(wrap_pyfunction!(save, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(devices, m)?)?;
     m.add_function(wrap_pyfunction!(validation_error_count, m)?)?;
