@@ -893,10 +893,12 @@ material = "floor"
     #[test]
     fn unknown_top_level_key() {
         let msg = "unknown field `shadows`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`, `gltf`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`, `gltf`, \
+                   `camera_key`";
         assert_error(&format!("shadows = true\n{CAMERA}"), &format!("1:1: {msg}"));
         let msg = "unknown field `spheres`, expected one of `camera`, `render`, `material`, \
-                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`, `gltf`";
+                   `light`, `sphere`, `plane`, `triangles`, `mesh`, `instance`, `disk`, `box`, `cylinder`, `cone`, `torus`, `csg`, `blob`, `implicit`, `gltf`, \
+                   `camera_key`";
         assert_error(&format!("{CAMERA}[[spheres]]\nradius = 1\n"), &format!("5:3: {msg}"));
     }
 
