@@ -327,6 +327,7 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             }
         }
         Stage::Accumulate => {
+            v.push(b("camera", "CameraParams", false));
             v.push(b("paths", "PathState", false));
             v.push(b("contrib", "vec4<f32>", false));
             v.push(b("accum", "vec4<f32>", true));
@@ -725,7 +726,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
 /// a pixel and sample whatever the round that adds the sample.
 fn generate_active() -> String {
     const ENTRY: &str = "fn generate(";
-    const PIXEL: &str = "let pixel = params.tile_first + i;";
+    const PIXEL: &str = "let local_pixel = params.tile_first + i;";
     const JITTER: &str = "rng_uniform(params.seed, pixel, params.sample, ";
     let src = source("generate.wgsl").expect("embedded");
     assert!(
@@ -735,7 +736,7 @@ fn generate_active() -> String {
     src.replace(ENTRY, "fn generate_active(")
         .replace(
             PIXEL,
-            "let pixel = active_pixels[params.offset + i / params.depth];\n    let sample = params.sample + i % params.depth;",
+            "let local_pixel = active_pixels[params.offset + i / params.depth];\n    let sample = params.sample + i % params.depth;",
         )
         .replace(JITTER, "rng_uniform(params.seed, pixel, sample, ")
 }

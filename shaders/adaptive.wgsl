@@ -40,9 +40,20 @@ fn srgb(x: f32) -> f32 {
     return 1.055 * pow(x, 1.0 / 2.4) - 0.055;
 }
 
+// Tile pixel i's sum: the accumulator holds one sum per ray-tree level (accum_stride
+// pixels apart), added in level order as the host adds them.
+fn pixel_sum(i: u32) -> vec3<f32> {
+    let stride = camera[0].accum_stride;
+    var s = accum[i].xyz;
+    for (var at = stride + i; at < arrayLength(&accum); at += stride) {
+        s += accum[at].xyz;
+    }
+    return s;
+}
+
 // Tile pixel i's mean as a PNG shows it (and FLIP sees it): clamped, sRGB-encoded.
 fn tone_mapped(i: u32) -> vec3<f32> {
-    let c = clamp(accum[i].xyz / f32(spp_count[i]), vec3<f32>(0.0), vec3<f32>(1.0));
+    let c = clamp(pixel_sum(i) / f32(spp_count[i]), vec3<f32>(0.0), vec3<f32>(1.0));
     return vec3<f32>(srgb(c.x), srgb(c.y), srgb(c.z));
 }
 

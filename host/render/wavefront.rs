@@ -11,7 +11,7 @@ use crate::bvh::BvhPreset;
 use crate::error::{Error, Result};
 use crate::gpu::{Bind, Buffer, Context, Recording};
 use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray, QUERY_ANY};
-use crate::output::Image;
+use crate::output::{Image, Region};
 use crate::scene::{check_max_spp, check_target_error, Sampling, Scene, MAX_RAY_DEPTH};
 use crate::shaders::Stage;
 use std::time::{Duration, Instant};
@@ -33,6 +33,10 @@ pub struct RenderOptions {
     pub sampling: Sampling,
     pub target_error: f32,
     pub max_spp: u32,
+    /// The part of the width x height image to render (None: all of it). Its pixels come
+    /// out bit for bit as in the whole image's render: a sample's jitter hashes the pixel's
+    /// place in the whole image, and no sum depends on how the work is cut.
+    pub region: Option<Region>,
     /// Called after each sample pass of each tile with (passes done, passes in all).
     pub progress: Option<fn(u64, u64)>,
 }
@@ -51,6 +55,7 @@ impl RenderOptions {
             sampling: scene.settings.sampling,
             target_error: scene.settings.target_error,
             max_spp: scene.settings.max_spp,
+            region: None,
             progress: None,
         }
     }
@@ -86,6 +91,22 @@ impl RenderOptions {
                 "a {w}x{h} image is too large: {pixels} pixels, more than the {MAX_IMAGE_PIXELS} the kernels index"
             ));
         }
+        if self.region.is_some() && self.sampling == Sampling::Adaptive {
+            // An adaptive pixel's error reads its neighbours, which a region cuts off at
+            // its edges: its parts would not merge into the whole image's render.
+            return invalid(
+                "a region (--tile) renders uniform sampling only: adaptive sampling reads neighbouring pixels \
+                 across its edges"
+                    .into(),
+            );
+        }
+        if let Some(r) = self.region {
+            if !r.fits(w, h) {
+                return invalid(format!(
+                    "the tile {r} (X,Y,W,H) is not inside the {w}x{h} image: it must have pixels and end within it"
+                ));
+            }
+        }
         if self.max_depth > MAX_RAY_DEPTH {
             return invalid(format!("max_depth must be at most {MAX_RAY_DEPTH}, got {}", self.max_depth));
         }
@@ -99,9 +120,41 @@ impl RenderOptions {
         Ok(())
     }
 
-    /// Bytes of host memory the rendered image takes (linear f32 RGB).
+    /// The settings that decide a render's pixels, in words (`region`, `tile_pixels` and
+    /// `progress` decide none).
+    pub fn settings_text(&self) -> String {
+        format!(
+            "{}x{} spp={} seed={} max_depth={} min_weight={} bvh={:?}",
+            self.width, self.height, self.spp, self.seed, self.max_depth, self.min_weight, self.preset
+        )
+    }
+
+    /// A hash of what decides the pixels of a render of `scene` with these options: the
+    /// scene (its data, not where its files lie), [`Self::settings_text`] and raywave's
+    /// version. Parts of one render share it (`raywave merge` checks); FNV-1a, the same on
+    /// every machine.
+    pub fn work_key(&self, scene: &Scene) -> u64 {
+        use std::fmt::Write as _;
+        let mut scene = scene.clone();
+        for m in scene.meshes.iter_mut().chain(&mut scene.instance_meshes) {
+            m.source = None;
+        }
+        for t in &mut scene.textures {
+            t.path = t.path.file_name().map(Into::into).unwrap_or_default();
+        }
+        let mut h = crate::files::Fnv::default();
+        let _ = write!(h, "raywave {}\n{scene:?}\n{}", env!("CARGO_PKG_VERSION"), self.settings_text());
+        h.0
+    }
+
+    /// The part of the image rendered: `region`, else the whole image.
+    pub fn region(&self) -> Region {
+        self.region.unwrap_or(Region::whole(self.width, self.height))
+    }
+
+    /// Bytes of host memory the rendered image (or region) takes (linear f32 RGB).
     pub fn image_bytes(&self) -> u64 {
-        self.width as u64 * self.height as u64 * size_of::<[f32; 3]>() as u64
+        self.region().pixels() * size_of::<[f32; 3]>() as u64
     }
 }
 
@@ -192,8 +245,10 @@ fn tile_pixels(ctx: &Context, pixels: u32, lights: u32, levels: u32) -> u32 {
     // Per pixel of a tile: its queue entry at each level, the accumulator, and per ray of
     // a (half-tile) chunk: hit, contribution, child slots and counts, shadow-ray slots.
     let per_chunk_ray = size_of::<Hit>() as u64 + 16 + 8 + 2 * level + lights as u64 * (size_of::<Ray>() as u64 + 20);
-    let per_pixel = levels as u64 * level + 16 + per_chunk_ray / 2;
-    (range / widest).min(QUEUE_BUDGET / per_pixel).min(1 << 20).min(pixels as u64).max(1) as u32
+    // The accumulator holds one sum per pixel and level.
+    let accum = 16 * levels as u64;
+    let per_pixel = levels as u64 * level + accum + per_chunk_ray / 2;
+    (range / widest).min(range / accum).min(QUEUE_BUDGET / per_pixel).min(1 << 20).min(pixels as u64).max(1) as u32
 }
 
 impl Renderer {
@@ -245,19 +300,19 @@ impl Renderer {
     fn check_memory(
         &self,
         options: &RenderOptions,
-        tile: usize,
+        accum: usize,
         chunk: usize,
         slots: usize,
         children: usize,
         queued: usize,
     ) -> Result<()> {
-        let adaptive = if options.sampling == Sampling::Adaptive { tile } else { 0 };
+        let adaptive = if options.sampling == Sampling::Adaptive { accum } else { 0 }; // counted from above
         let info = self.ctx.info();
         let (ray, path, hit) = (size_of::<Ray>() as u64, size_of::<PathState>() as u64, size_of::<Hit>() as u64);
-        let (tile, chunk, slots, children, queued) =
-            (tile as u64, chunk as u64, slots as u64, children as u64, queued as u64);
+        let (accum, chunk, slots, children, queued) =
+            (accum as u64, chunk as u64, slots as u64, children as u64, queued as u64);
         let working = chunk * (hit + 16 + 4 + 4 + 4)          // hits, contrib, child counts, offsets, block sums
-            + tile * 16 * 2                                    // accum, and its read-back copy
+            + accum * 16 * 2                                   // accum (a sum per pixel and level), its read-back copy
             + slots * (ray + 16 + 16)                          // shadow rays, contributions, occlusion
             + children * (ray + path)                          // child rays and paths
             + queued * (ray + path)                            // every level's queue
@@ -279,6 +334,17 @@ impl Renderer {
         }
         let on_host = if info.is_cpu() { working } else { 0 }; // lavapipe's memory is the host's
         check_host_memory(options.image_bytes() + on_host, &format!("a {w}x{h} image"))
+    }
+
+    /// The scene it renders, with the camera last set.
+    pub fn scene(&self) -> &Scene {
+        &self.camera_scene
+    }
+
+    /// Render from `camera` from now on (a frame of a camera path): the scene's buffers
+    /// and kernels stay as they are.
+    pub fn set_camera(&mut self, camera: &crate::scene::Camera) {
+        self.camera_scene.camera = camera.clone();
     }
 
     /// The scene arrays split over several bindings, and how (none on most scenes).
@@ -334,7 +400,8 @@ impl Renderer {
         self.sample_counts = None;
         let ctx = &self.ctx;
         let (w, h) = (options.width, options.height);
-        let pixels = w * h; // fits: checked above
+        let region = options.region();
+        let pixels = region.width * region.height; // fits: checked above
         let lights = self.scene.features.lights;
         let sh = &self.scene.features.shading;
         let spawns = options.max_depth > 0 && (sh.mirror || sh.glass);
@@ -350,13 +417,20 @@ impl Renderer {
         // Every level's queue holds a tile of camera rays, or all the children of a chunk.
         let capacity = tile.max(children);
         let adaptive_pixels = if adaptive { tile } else { 0 };
-        self.check_memory(options, tile, chunk, slots, children, capacity * levels as usize)?;
+        self.check_memory(options, tile * levels as usize, chunk, slots, children, capacity * levels as usize)?;
+        let tree_levels = levels as usize;
 
-        let camera: Buffer<CameraParams> =
-            Buffer::from_slice(ctx, &[camera_params(&self.camera_scene, w, h)], "camera")?;
+        let camera = CameraParams {
+            region_x: region.x,
+            region_y: region.y,
+            region_width: region.width,
+            accum_stride: tile as u32,
+            ..camera_params(&self.camera_scene, w, h)
+        };
+        let camera: Buffer<CameraParams> = Buffer::from_slice(ctx, &[camera], "camera")?;
         let hits = Buffer::<Hit>::new(ctx, chunk, "hits")?;
         let contrib = Buffer::<[f32; 4]>::new(ctx, chunk, "contrib")?;
-        let mut accum = Buffer::<[f32; 4]>::new(ctx, tile, "accum")?;
+        let mut accum = Buffer::<[f32; 4]>::new(ctx, tile * tree_levels, "accum")?;
         let shadow_rays = Buffer::<Ray>::new(ctx, slots, "shadow_rays")?;
         let shadow_contrib = Buffer::<[f32; 4]>::new(ctx, slots, "shadow_contrib")?;
         let transmit = sh.transmit_shadows;
@@ -387,7 +461,8 @@ impl Renderer {
 
         let mut stats = self.stats;
 
-        let mut image = Image { width: w, height: h, pixels: Vec::with_capacity(pixels as usize) };
+        let mut image =
+            Image { width: region.width, height: region.height, pixels: Vec::with_capacity(pixels as usize) };
         let most = if adaptive { options.max_spp } else { options.spp };
         let total_passes = (pixels as usize).div_ceil(tile) as u64 * most as u64;
         let mut done = 0u64;
@@ -573,18 +648,25 @@ impl Renderer {
                 }
                 stats.samples += rays as u64;
             }
-            let sums = accum.read(ctx)?;
             let count = count as usize;
-            if adaptive {
-                let n = spp_count.read(ctx)?;
-                image.pixels.extend(sums[..count].iter().zip(&n).map(|(s, &k)| {
-                    let inv = 1.0 / k as f32;
+            let spp = if adaptive { Some(spp_count.read(ctx)?) } else { None };
+            let uniform = 1.0 / options.spp.max(1) as f32;
+            // Each level's sum over the samples, summed in level order, over the pixel's
+            // own sample count.
+            accum.read_with(ctx, |sums| {
+                image.pixels.extend((0..count).map(|p| {
+                    let mut s = sums[p];
+                    for level in sums[p..].iter().step_by(tile).skip(1) {
+                        for (sum, add) in s.iter_mut().zip(level).take(3) {
+                            *sum += add;
+                        }
+                    }
+                    let inv = spp.as_ref().map_or(uniform, |n| 1.0 / n[p] as f32);
                     [s[0] * inv, s[1] * inv, s[2] * inv]
-                }));
+                }))
+            })?;
+            if let Some(n) = &spp {
                 counts.extend_from_slice(&n[..count]);
-            } else {
-                let inv = 1.0 / options.spp.max(1) as f32;
-                image.pixels.extend(sums[..count].iter().map(|s| [s[0] * inv, s[1] * inv, s[2] * inv]));
             }
         }
         let fixed = [
