@@ -1321,7 +1321,7 @@ mod tests {
         let c = compose(Stage::Adaptive, &Features::default()).unwrap();
         let start = c.source.find("fn generate_active(").expect("the entry");
         let body = &c.source[start..start + c.source[start..].find("\n}\n").expect("its end")];
-        assert!(body.contains("let pixel = active_pixels[params.offset + i / params.depth];"), "{body}");
+        assert!(body.contains("let local_pixel = active_pixels[params.offset + i / params.depth];"), "{body}");
         assert!(!body.contains("tile_first") && !body.contains("params.sample, 0u"), "{body}");
         assert!(!c.source.contains("fn generate("));
         // The uniform path composes none of it.
