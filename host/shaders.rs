@@ -36,6 +36,7 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/sphere.wgsl", include_str!("../shaders/lib/sphere.wgsl")),
     ("lib/plane.wgsl", include_str!("../shaders/lib/plane.wgsl")),
     ("compact.wgsl", include_str!("../shaders/compact.wgsl")),
+    ("lib/scan.wgsl", include_str!("../shaders/lib/scan.wgsl")),
     ("lib/shape.wgsl", include_str!("../shaders/lib/shape.wgsl")),
     ("lib/unit_sphere.wgsl", include_str!("../shaders/lib/unit_sphere.wgsl")),
     ("lib/disk.wgsl", include_str!("../shaders/lib/disk.wgsl")),
@@ -696,8 +697,10 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
             // generate.wgsl as it is, but for the pixel of each entry of the active list.
             modules.push(lib("lib/rng.wgsl"));
             modules.push(("generate.wgsl[active]".to_string(), generate_active()));
+            modules.push(lib("lib/scan.wgsl"));
         }
-        Stage::Compact | Stage::Spawn => {}
+        Stage::Compact => modules.push(lib("lib/scan.wgsl")),
+        Stage::Spawn => {}
     }
     modules.push(lib(stage.entry_file()));
     if stage == Stage::Intersect && f.shading.transmit_shadows {

@@ -1,7 +1,7 @@
 // The adaptive-sampling stage, composed only for adaptive renders. After generate.wgsl's
 // camera rays, renamed generate_active by the composer, which takes its pixels from the
 // active list: the error estimate and the compaction of the pixels that stay active, as
-// compact.wgsl's prefix sum. estimate flags each pixel of the tile and scans each
+// compact.wgsl's prefix sum (lib/scan.wgsl). estimate flags each pixel of the tile and scans each
 // workgroup's flags, active_sums scans the block totals (one workgroup) and writes the
 // total to active_count[0], active_scatter writes the active list in pixel order and the
 // new sample count of each pixel on it. The list is in pixel order whatever the
@@ -11,27 +11,7 @@
 // every still-active pixel holds (n), depth = the samples it holds after the round (n'),
 // min_weight = the target error, tile_first = the tile's first pixel.
 
-var<workgroup> partial: array<u32, WORKGROUP_SIZE>;
-
 const ACTIVE_BIT: u32 = 0x80000000u;
-
-fn block_index(group: vec3<u32>) -> u32 {
-    return group.y * MAX_GROUPS_X + group.x;
-}
-
-// Hillis-Steele inclusive scan of `partial` across the workgroup.
-fn scan_partial(local: u32) {
-    for (var step = 1u; step < WORKGROUP_SIZE; step *= 2u) {
-        workgroupBarrier();
-        var v = partial[local];
-        if local >= step {
-            v += partial[local - step];
-        }
-        workgroupBarrier();
-        partial[local] = v;
-    }
-    workgroupBarrier();
-}
 
 fn srgb(x: f32) -> f32 {
     if x <= 0.0031308 {
@@ -102,28 +82,12 @@ fn estimate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_i
     }
 }
 
-// One workgroup: each thread sums a contiguous run of blocks, the runs are scanned, and
-// each thread rewrites its blocks' totals as exclusive offsets.
+// One workgroup: the block totals become exclusive offsets (lib/scan.wgsl).
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn active_sums(@builtin(local_invocation_index) local: u32) {
-    let blocks = (params.count + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
-    let per = (blocks + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
-    let start = min(local * per, blocks);
-    let end = min(start + per, blocks);
-    var run = 0u;
-    for (var b = start; b < end; b += 1u) {
-        run += block_sums[b];
-    }
-    partial[local] = run;
-    scan_partial(local);
-    var offset = partial[local] - run;
-    for (var b = start; b < end; b += 1u) {
-        let s = block_sums[b];
-        block_sums[b] = offset;
-        offset += s;
-    }
+    let total = scan_block_sums(local);
     if local == WORKGROUP_SIZE - 1u {
-        active_count[0] = partial[local];
+        active_count[0] = total;
     }
 }
 

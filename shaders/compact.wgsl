@@ -1,29 +1,10 @@
 // The compact stage: pack the children that shade left in fixed slots (2i, 2i + 1; their
 // number in child_count[i]) into the next queue, in parent order, by an exclusive prefix
 // sum: scan_blocks scans each workgroup's counts, scan_sums scans the block totals (one
-// workgroup) and writes the total to queue_count[0], scatter moves the rays.
+// workgroup) and writes the total to queue_count[0], scatter moves the rays. The scan is
+// lib/scan.wgsl's.
 
 var<immediate> params: PassParams;
-
-var<workgroup> partial: array<u32, WORKGROUP_SIZE>;
-
-fn block_index(group: vec3<u32>) -> u32 {
-    return group.y * MAX_GROUPS_X + group.x;
-}
-
-// Hillis-Steele inclusive scan of `partial` across the workgroup.
-fn scan_partial(local: u32) {
-    for (var step = 1u; step < WORKGROUP_SIZE; step *= 2u) {
-        workgroupBarrier();
-        var v = partial[local];
-        if local >= step {
-            v += partial[local - step];
-        }
-        workgroupBarrier();
-        partial[local] = v;
-    }
-    workgroupBarrier();
-}
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn scan_blocks(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
@@ -39,28 +20,12 @@ fn scan_blocks(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocatio
     }
 }
 
-// One workgroup: each thread sums a contiguous run of blocks, the runs are scanned, and
-// each thread rewrites its blocks' totals as exclusive offsets.
+// One workgroup: the block totals become exclusive offsets (lib/scan.wgsl).
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn scan_sums(@builtin(local_invocation_index) local: u32) {
-    let blocks = (params.count + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
-    let per = (blocks + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
-    let start = min(local * per, blocks);
-    let end = min(start + per, blocks);
-    var run = 0u;
-    for (var b = start; b < end; b += 1u) {
-        run += block_sums[b];
-    }
-    partial[local] = run;
-    scan_partial(local);
-    var offset = partial[local] - run;
-    for (var b = start; b < end; b += 1u) {
-        let s = block_sums[b];
-        block_sums[b] = offset;
-        offset += s;
-    }
+    let total = scan_block_sums(local);
     if local == WORKGROUP_SIZE - 1u {
-        queue_count[0] = partial[local];
+        queue_count[0] = total;
     }
 }
 
