@@ -190,6 +190,11 @@ struct SettingOverrides {
     /// the scene's, else bvh2). Spheres, shapes and instances keep bvh2.
     #[arg(long, value_name = "bvh2|cwbvh")]
     bvh_layout: Option<raywave::scene::BvhLayout>,
+    /// Who finds the hits: compute (raywave's own BVH traversal, any device) or ray-query
+    /// (the driver's acceleration structures, VK_KHR_ray_query; default: the scene's, else
+    /// compute). See docs/ray_query.md.
+    #[arg(long, value_name = "compute|ray-query")]
+    backend: Option<raywave::scene::Backend>,
     /// Threads per workgroup of every kernel, a power of two up to 1024 (default: the
     /// scene's, else 64). Changes speed only, never the image.
     #[arg(long, value_name = "N", value_parser = raywave::scene::parse_workgroup_size)]
@@ -201,6 +206,7 @@ impl SettingOverrides {
         s.ray_origin = self.ray_origin.unwrap_or(s.ray_origin);
         s.precision = self.precision.unwrap_or(s.precision);
         s.bvh_layout = self.bvh_layout.unwrap_or(s.bvh_layout);
+        s.backend = self.backend.unwrap_or(s.backend);
         s.workgroup_size = self.workgroup_size.unwrap_or(s.workgroup_size);
     }
 }
@@ -387,13 +393,14 @@ fn open_pipeline_cache(ctx: &Context) -> Result<String> {
 fn devices() -> Result<()> {
     for d in raywave::gpu::list_devices()? {
         println!(
-            "{}: {} ({}, Vulkan {}, {}){}",
+            "{}: {} ({}, Vulkan {}, {}){}; backends: compute{}",
             d.index,
             d.name,
             d.type_name(),
             d.api_version_string(),
             d.driver,
-            if d.usable { "" } else { " [unusable: needs Vulkan 1.3]" }
+            if d.usable { "" } else { " [unusable: needs Vulkan 1.3]" },
+            if d.ray_query { ", ray-query" } else { "" }
         );
     }
     Ok(())
@@ -568,9 +575,12 @@ fn render(args: RenderArgs) -> Result<()> {
         if let (Some(c), Some(flip)) = (&chosen, args.adaptive.target_flip) {
             println!("  target FLIP {flip}: {c}");
         }
+        let build = match stats.accel_build {
+            Some(t) => format!("backend ray-query: acceleration structures built by the driver in {}", ms(t)),
+            None => format!("BVH build {}", ms(stats.bvh_build)),
+        };
         println!(
-            "  BVH build {} | shader compile {} ({} cached) + pipelines {} ({}) | trace {} | {} rays ({} secondary, depth {}), {:.2} Mrays/s",
-            ms(stats.bvh_build),
+            "  {build} | shader compile {} ({} cached) + pipelines {} ({}) | trace {} | {} rays ({} secondary, depth {}), {:.2} Mrays/s",
             ms(stats.compile.compose_and_translate),
             stats.compile.cache_hits,
             ms(stats.compile.pipeline_create),

@@ -38,6 +38,8 @@ pub struct Tracer {
     spawn: StageKernels,
     pub compile: CompileStats,
     pub bvh_build: Duration,
+    /// The ray-query backend: the driver's acceleration-structure builds (None: compute).
+    pub accel_build: Option<Duration>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -59,7 +61,16 @@ impl Tracer {
         features.shading.transmit_shadows = false;
         let intersect = StageKernels::new(ctx, Stage::Intersect, &features, &["intersect"], &mut compile)?;
         let spawn = StageKernels::new(ctx, Stage::Spawn, &features, &["spawn"], &mut compile)?;
-        Ok(Tracer { ctx: ctx.clone(), scene: gpu, intersect, spawn, compile, bvh_build: data.bvh_build_time() })
+        let accel_build = gpu.acceleration_structure_build_time();
+        Ok(Tracer {
+            ctx: ctx.clone(),
+            scene: gpu,
+            intersect,
+            spawn,
+            compile,
+            bvh_build: data.bvh_build_time(),
+            accel_build,
+        })
     }
 
     /// The ray the renderer would spawn from each hit towards `to[i]`, by the scene's

@@ -60,6 +60,7 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/csg_torus.wgsl", include_str!("../shaders/lib/csg_torus.wgsl")),
     ("lib/blob.wgsl", include_str!("../shaders/lib/blob.wgsl")),
     ("lib/instance.wgsl", include_str!("../shaders/lib/instance.wgsl")),
+    ("lib/instance_hit.wgsl", include_str!("../shaders/lib/instance_hit.wgsl")),
     ("lib/implicit.wgsl", include_str!("../shaders/lib/implicit.wgsl")),
     ("lib/implicit_interval.wgsl", include_str!("../shaders/lib/implicit_interval.wgsl")),
     ("lib/implicit_lipschitz.wgsl", include_str!("../shaders/lib/implicit_lipschitz.wgsl")),
@@ -112,9 +113,19 @@ pub struct Features {
     pub splits: Vec<(&'static str, Split)>, // scene arrays split over several bindings (SPLITTABLE)
     pub workgroup_size: u32,                // threads per workgroup (0: scene::DEFAULT_WORKGROUP_SIZE)
     pub shading: ShadingFeatures,
+    // The ray-query backend: the driver's acceleration structure (binding `tlas`) finds the
+    // triangles and the candidate boxes of every other kind but planes; no BVH of ours.
+    pub ray_query: bool,
 }
 
 impl Features {
+    /// Whether the intersect stage traces the driver's acceleration structure: the
+    /// ray-query backend, with some kind in it (planes are tested apart).
+    pub fn traces_tlas(&self) -> bool {
+        self.ray_query
+            && (self.triangles.is_some() || self.spheres.is_some() || self.shapes.is_some() || self.instances.is_some())
+    }
+
     /// Threads per workgroup of every kernel.
     pub fn threads_per_group(&self) -> u32 {
         if self.workgroup_size == 0 {
@@ -178,6 +189,9 @@ pub struct Binding {
     pub part: u32,          // which part of a split scene array (0 unsplit)
     pub parts: u32,         // how many parts its array has (1 unsplit)
 }
+
+/// The type of the ray-query backend's binding: not a storage buffer.
+pub const ACCELERATION_STRUCTURE: &str = "acceleration_structure";
 
 const fn b(name: &'static str, ty: &'static str, write: bool) -> Binding {
     Binding { name, ty, write, part: 0, parts: 1 }
@@ -279,29 +293,44 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
                 v.push(b("materials", "Material", false));
                 v.push(b("transmittance", "vec4<f32>", true));
             }
+            // Under the ray-query backend the records only: the driver's structure
+            // replaces every BVH.
+            let nodes = !f.ray_query;
             if f.triangles.is_some() {
                 match f.tri_layout {
+                    _ if !nodes => {}
                     BvhLayout::Bvh2 => v.push(b("tri_nodes", "BvhNode", false)),
                     BvhLayout::Cwbvh => v.push(b("tri_cwnodes", "CwNode", false)),
                 }
                 v.push(b("tri_prims", "Triangle", false));
             }
             if f.spheres.is_some() {
-                v.push(b("sphere_nodes", "BvhNode", false));
+                if nodes {
+                    v.push(b("sphere_nodes", "BvhNode", false));
+                }
                 v.push(b("sphere_prims", "Sphere", false));
             }
             if f.planes > 0 {
                 v.push(b("plane_prims", "Plane", false));
             }
             if f.shapes.is_some() {
-                v.push(b("shape_nodes", "BvhNode", false));
+                if nodes {
+                    v.push(b("shape_nodes", "BvhNode", false));
+                }
                 v.push(b("shape_prims", "Shape", false));
             }
             if f.instances.is_some() {
-                v.push(b("inst_nodes", "BvhNode", false));
+                if nodes {
+                    v.push(b("inst_nodes", "BvhNode", false));
+                }
                 v.push(b("inst_prims", "Instance", false));
-                v.push(b("blas_nodes", "BvhNode", false));
+                if nodes {
+                    v.push(b("blas_nodes", "BvhNode", false));
+                }
                 v.push(b("blas_prims", "Triangle", false));
+            }
+            if f.traces_tlas() {
+                v.push(b("tlas", ACCELERATION_STRUCTURE, false));
             }
         }
         Stage::Shade => {
@@ -434,6 +463,10 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
         // A directive: it must come before every declaration.
         let _ = writeln!(header, "enable wgpu_f64;");
     }
+    let ray_query = stage == Stage::Intersect && f.traces_tlas();
+    if ray_query {
+        let _ = writeln!(header, "enable wgpu_ray_query;");
+    }
     let _ = writeln!(header, "// Generated for this scene by host/shaders.rs.");
     // The arithmetic of the ray-primitive tests (triangle, sphere and plane leaves).
     let _ = writeln!(header, "alias real = {};", if f.f64 { "f64" } else { "f32" });
@@ -492,6 +525,10 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
         let _ = writeln!(header, "const sphere_ROOT: u32 = {}u;", s.root);
     }
     for (i, bd) in bindings.iter().enumerate() {
+        if bd.ty == ACCELERATION_STRUCTURE {
+            let _ = writeln!(header, "@group(0) @binding({i}) var {}: acceleration_structure;", bd.var());
+            continue;
+        }
         let access = if bd.write { "read_write" } else { "read" };
         let _ = writeln!(header, "@group(0) @binding({i}) var<storage, {access}> {}: array<{}>;", bd.var(), bd.ty);
     }
@@ -534,12 +571,31 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                 ("tri", "lib/triangle.wgsl", "KIND_TRI", f.triangles.is_some()),
                 ("sphere", "lib/sphere.wgsl", "KIND_SPHERE", f.spheres.is_some()),
             ];
+            // Under the ray-query backend the driver's structure replaces every BVH and
+            // the triangle tests: the kinds bring their leaf tests for candidate boxes
+            // and their finalize steps only, and planes are tested before the query.
+            let rq = f.traces_tlas();
+            let traverse_call = |trace: &mut String, traverse: &str| {
+                if !rq {
+                    let _ = writeln!(
+                        trace,
+                        "    if {traverse}(ray, any_hit, &hit) {{\n        return any_hit_found();\n    }}"
+                    );
+                }
+            };
+            if rq && f.planes > 0 {
+                trace.push_str("    if plane_all(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
+            }
+            if rq {
+                trace.push_str("    if rq_trace(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
+                header.push_str(&ray_query_trace(f));
+            }
             for (kind, file, tag, present) in kinds {
                 if !present {
                     continue;
                 }
                 modules.push(lib(file));
-                if kind == "tri" {
+                if kind == "tri" && !rq {
                     modules.push(lib(if f.moller_trumbore {
                         "lib/triangle_mt.wgsl"
                     } else {
@@ -551,12 +607,11 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                     BvhLayout::Cwbvh if kind == "tri" => ("lib/cwbvh.wgsl", format!("traverse_{kind}_cw")),
                     _ => ("lib/bvh.wgsl", format!("traverse_{kind}")),
                 };
-                let template = source(file).expect("embedded").replace("KIND", kind);
-                modules.push((format!("{file}[{kind}]"), template));
-                let _ = writeln!(
-                    trace,
-                    "    if {traverse}(ray, any_hit, &hit) {{\n        return any_hit_found();\n    }}"
-                );
+                if !rq {
+                    let template = source(file).expect("embedded").replace("KIND", kind);
+                    modules.push((format!("{file}[{kind}]"), template));
+                }
+                traverse_call(&mut trace, &traverse);
                 let _ =
                     writeln!(finalize, "        case {tag}: {{\n            {kind}_finalize(ray, &hit);\n        }}");
             }
@@ -578,38 +633,45 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                     header.push_str(&csg_dispatch(&present, f.csg_stack.max(1)));
                 }
                 header.push_str(&shape_dispatch(&present, csg));
-                let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", "shape");
-                modules.push(("lib/bvh.wgsl[shape]".to_string(), template));
-                trace.push_str("    if traverse_shape(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
+                if !rq {
+                    let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", "shape");
+                    modules.push(("lib/bvh.wgsl[shape]".to_string(), template));
+                }
+                traverse_call(&mut trace, "traverse_shape");
                 let _ = writeln!(
                     finalize,
                     "        case KIND_SHAPE: {{\n            shape_finalize(ray, &hit);\n        }}"
                 );
             }
             if f.instances.is_some() {
-                // The scene's triangle test, reading the object-space triangles.
-                let test = if f.moller_trumbore { "lib/triangle_mt.wgsl" } else { "lib/triangle_watertight.wgsl" };
-                let blas_test = source(test)
-                    .expect("embedded")
-                    .replace("tri_leaf", "blas_leaf")
-                    .replace("tri_delta_t", "blas_delta_t")
-                    .replace("tri_plane_t", "blas_plane_t")
-                    .replace("vec3<wide>(ray.origin), vec3<wide>(ray.dir)", "blas_origin_wide, blas_dir_wide")
-                    .replace("tri_prims", "blas_prims")
-                    .replace("KIND_TRI", "KIND_INST");
-                modules.push((format!("{test}[blas]"), blas_test));
-                for kind in ["blas", "inst"] {
-                    let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", kind);
-                    modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
+                if !rq {
+                    // The scene's triangle test, reading the object-space triangles.
+                    let test = if f.moller_trumbore { "lib/triangle_mt.wgsl" } else { "lib/triangle_watertight.wgsl" };
+                    let blas_test = source(test)
+                        .expect("embedded")
+                        .replace("tri_leaf", "blas_leaf")
+                        .replace("tri_delta_t", "blas_delta_t")
+                        .replace("tri_plane_t", "blas_plane_t")
+                        .replace("vec3<wide>(ray.origin), vec3<wide>(ray.dir)", "blas_origin_wide, blas_dir_wide")
+                        .replace("tri_prims", "blas_prims")
+                        .replace("KIND_TRI", "KIND_INST");
+                    modules.push((format!("{test}[blas]"), blas_test));
+                    for kind in ["blas", "inst"] {
+                        let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", kind);
+                        modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
+                    }
+                    modules.push(lib("lib/instance.wgsl"));
                 }
-                modules.push(lib("lib/instance.wgsl"));
-                trace.push_str("    if traverse_inst(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
+                modules.push(lib("lib/instance_hit.wgsl"));
+                traverse_call(&mut trace, "traverse_inst");
                 let _ =
                     writeln!(finalize, "        case KIND_INST: {{\n            inst_finalize(ray, &hit);\n        }}");
             }
             if f.planes > 0 {
                 modules.push(lib("lib/plane.wgsl"));
-                trace.push_str("    if plane_all(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
+                if !rq {
+                    trace.push_str("    if plane_all(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
+                }
                 let _ = writeln!(
                     finalize,
                     "        case KIND_PLANE: {{\n            plane_finalize(ray, &hit);\n        }}"
@@ -722,6 +784,106 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
     }
     Ok(Composition { stage, source, modules: names, bindings, line_map })
 }
+
+/// `rq_trace`: the scene's kinds through the driver's acceleration structure (the ray-query
+/// backend). The top level instances one bottom level per kind (its
+/// `instance_custom_data` says which: RQ_TRIANGLES, RQ_SPHERES, RQ_SHAPES) and one per
+/// placed mesh (custom data: the slot in inst_prims; record offset: the mesh's first slot
+/// in blas_prims). Triangles are opaque and committed by the driver; a candidate box is
+/// intersected by the kind's own leaf test against the closest hit so far, and committed
+/// with its t. Leaves the hit as the BVH traversal does (kind tag, slot, barycentrics or
+/// part) for the finalize step; returns true when any_hit and something was hit.
+fn ray_query_trace(f: &Features) -> String {
+    let mut candidates = String::new();
+    if f.spheres.is_some() {
+        candidates.push_str(
+            "            case RQ_SPHERES: {
+                _ = sphere_leaf(c.primitive_index, 1u, ray, false, &cand);
+            }
+",
+        );
+    }
+    if f.shapes.is_some() {
+        candidates.push_str(
+            "            case RQ_SHAPES: {
+                _ = shape_leaf(c.primitive_index, 1u, ray, false, &cand);
+            }
+",
+        );
+    }
+    let instances = if f.instances.is_some() {
+        "    if c.instance_custom_data != RQ_TRIANGLES {
+        (*hit).object = KIND_INST;
+        (*hit).prim = c.sbt_record_offset + c.primitive_index;
+        (*hit).material = c.instance_custom_data;
+    }
+"
+    } else {
+        ""
+    };
+    format!(
+        "const RQ_TRIANGLES: u32 = {tri}u;
+const RQ_SPHERES: u32 = {sph}u;
+const RQ_SHAPES: u32 = {shp}u;
+
+fn rq_trace(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {{
+    let tmax = (*hit).t;
+    let flags = select(RAY_FLAG_FORCE_OPAQUE, RAY_FLAG_FORCE_OPAQUE | RAY_FLAG_TERMINATE_ON_FIRST_HIT, any_hit);
+    var rq: ray_query;
+    rayQueryInitialize(&rq, tlas, RayDesc(flags, 0xFFu, ray.tmin, tmax, ray.origin, ray.dir));
+    var generated = *hit;
+    // The closest box hit committed so far (the driver's committed triangles are not seen
+    // here: a box hit beyond one is refused by the driver, and the triangle stays).
+    var closest = tmax;
+    while rayQueryProceed(&rq) {{
+        // Only boxes reach here: triangles are opaque.
+        let c = rayQueryGetCandidateIntersection(&rq);
+        var cand = no_hit();
+        cand.t = closest;
+        let before = cand.t;
+        switch c.instance_custom_data {{
+{candidates}            default: {{}}
+        }}
+        if cand.t < before {{
+            rayQueryGenerateIntersection(&rq, cand.t);
+            generated = cand;
+            closest = cand.t;
+            if any_hit {{
+                rayQueryTerminate(&rq);
+            }}
+        }}
+    }}
+    let c = rayQueryGetCommittedIntersection(&rq);
+    if c.kind == RAY_QUERY_INTERSECTION_NONE {{
+        return false;
+    }}
+    if any_hit {{
+        return true;
+    }}
+    if c.kind == RAY_QUERY_INTERSECTION_GENERATED {{
+        *hit = generated;
+        return false;
+    }}
+    // A triangle, of a mesh or of a placed mesh: the driver's t and barycentrics.
+    (*hit).t = c.t;
+    (*hit).u = c.barycentrics.x;
+    (*hit).v = c.barycentrics.y;
+    (*hit).object = KIND_TRI;
+    (*hit).prim = c.primitive_index;
+{instances}    return false;
+}}
+",
+        tri = RQ_TRIANGLES,
+        sph = RQ_SPHERES,
+        shp = RQ_SHAPES,
+    )
+}
+
+/// The ray-query backend's `instance_custom_data` of the bottom levels of the scene's
+/// kinds (placed meshes have their slot in inst_prims, below these).
+pub const RQ_TRIANGLES: u32 = 0xff_ffff;
+pub const RQ_SPHERES: u32 = 0xff_fffe;
+pub const RQ_SHAPES: u32 = 0xff_fffd;
 
 /// generate.wgsl with its entry renamed `generate_active` (Stage::Adaptive), for
 /// `params.depth` samples from `params.sample` of each pixel of the active list from entry
@@ -887,7 +1049,7 @@ fn csg_prim_surface(node: Shape, p: vec3<f32>, part: u32) -> ShapeSurface {{
 
 /// naga's capabilities that our WGSL uses: push constants, and f64 for the f64 mode.
 fn capabilities() -> naga::valid::Capabilities {
-    naga::valid::Capabilities::IMMEDIATES | naga::valid::Capabilities::FLOAT64
+    naga::valid::Capabilities::IMMEDIATES | naga::valid::Capabilities::FLOAT64 | naga::valid::Capabilities::RAY_QUERY
 }
 
 fn shader_error(c: &Composition, what: &str, report: String, line: Option<u32>) -> Error {
@@ -1163,6 +1325,50 @@ mod tests {
                 environment: Some((0, 2.0)),
                 transmit_shadows: true,
             },
+            ray_query: false,
+        }
+    }
+
+    #[test]
+    fn ray_query_backend_composes_the_query_and_no_bvh() {
+        // Every kind under the ray-query backend: one query, the kinds' leaf tests for
+        // candidate boxes and their finalize steps, no traversal and no node buffer.
+        let f = Features { ray_query: true, ..all_features() };
+        let c = compose(Stage::Intersect, &f).unwrap();
+        assert!(c.source.starts_with("enable wgpu_f64;\nenable wgpu_ray_query;"), "{}", &c.source[..80]);
+        assert!(c.source.contains("var tlas: acceleration_structure;") && c.source.contains("fn rq_trace("));
+        assert!(!c.modules.iter().any(|m| m.starts_with("lib/bvh.wgsl") || m.starts_with("lib/cwbvh.wgsl")));
+        assert!(!c.modules.iter().any(|m| m.contains("triangle_watertight") || m.contains("triangle_mt")));
+        assert!(!c.modules.iter().any(|m| m == "lib/instance.wgsl"), "{:?}", c.modules);
+        assert!(c.modules.iter().any(|m| m == "lib/instance_hit.wgsl"));
+        assert!(c.source.contains("case RQ_SPHERES") && c.source.contains("case RQ_SHAPES"));
+        assert!(c.bindings.iter().all(|b| !b.name.ends_with("_nodes") && !b.name.ends_with("cwnodes")));
+        assert_eq!(c.bindings.last().map(|b| b.ty), Some(ACCELERATION_STRUCTURE));
+        // Planes stay our own test, before the query.
+        assert!(c.source.contains("if plane_all(ray, any_hit, &hit)") && c.source.contains("fn plane_finalize"));
+        compile(&c).unwrap();
+        // Triangles alone: no sphere or shape candidates, no instance code.
+        let tri = Features { triangles: Some(BvhShape { root: 0, depth: 5 }), ray_query: true, ..Default::default() };
+        let c = compose(Stage::Intersect, &tri).unwrap();
+        assert!(
+            !c.source.contains("case RQ_SPHERES")
+                && !c.source.contains("case RQ_SHAPES")
+                && !c.source.contains("KIND_INST")
+        );
+        assert_eq!(
+            c.bindings.iter().map(|b| b.name).collect::<Vec<_>>(),
+            ["rays", "hits", "occluded", "tri_prims", "tlas"]
+        );
+        compile(&c).unwrap();
+        // Planes alone need no structure at all; the compute backend has no query code.
+        let planes = Features { planes: 1, ray_query: true, ..Default::default() };
+        let c = compose(Stage::Intersect, &planes).unwrap();
+        assert!(!c.source.contains("ray_query") && !c.bindings.iter().any(|b| b.name == "tlas"));
+        let compute = compose(Stage::Intersect, &all_features()).unwrap();
+        assert!(!compute.source.contains("ray_query") && !compute.source.contains("rq_trace"));
+        // Other stages are the same under both backends.
+        for stage in [Stage::Generate, Stage::Shade, Stage::Accumulate, Stage::Compact, Stage::Spawn] {
+            assert_eq!(compose(stage, &f).unwrap().source, compose(stage, &all_features()).unwrap().source);
         }
     }
 

@@ -16,8 +16,8 @@ use glam::{DAffine3, DVec3, Vec3};
 use raywave::bvh::BvhPreset;
 use raywave::scene::default_scene::icosphere;
 use raywave::scene::{
-    Ball, Blob, Csg, CsgNode, CsgOp, Implicit, Instance, Light, Mesh, Plane, RayOrigin, Scene, Shape, ShapeKind,
-    Sphere, TriangleTest,
+    Backend, Ball, Blob, Csg, CsgNode, CsgOp, Implicit, Instance, Light, Mesh, Plane, RayOrigin, Scene, Shape,
+    ShapeKind, Sphere, TriangleTest,
 };
 use raywave::{Hit, Ray, SpawnTo, Tracer};
 
@@ -434,7 +434,14 @@ fn closed_meshes() -> Vec<NamedMesh> {
 fn closed_meshes_are_watertight_at_every_scale() {
     let ctx = common::context();
     let per_case = if heavy() { 1_000_000 } else { 12_000 };
-    let mut table = String::from("| mesh | triangles | scale | rays | escapes, watertight | escapes, Moller-Trumbore |\n|---|---|---|---|---|---|\n");
+    // The ray-query backend's triangles are the driver's own test: measured, not required
+    // to be watertight (where the device has the backend).
+    let driver = ctx.info().ray_query;
+    let mut table = String::from(if driver {
+        "| mesh | triangles | scale | rays | escapes, watertight | escapes, Moller-Trumbore | escapes, driver (ray-query) |\n|---|---|---|---|---|---|---|\n"
+    } else {
+        "| mesh | triangles | scale | rays | escapes, watertight | escapes, Moller-Trumbore |\n|---|---|---|---|---|---|\n"
+    });
     let mut failures = Vec::new();
     for (name, positions, indices) in closed_meshes() {
         for scale in [1e-4f32, 1e-2, 1.0, 1e2, 1e4, 1e6] {
@@ -460,10 +467,16 @@ fn closed_meshes_are_watertight_at_every_scale() {
                     tmax: f32::INFINITY,
                 }));
             }
-            let mut escapes = [0usize; 2];
-            for (k, test) in [TriangleTest::Watertight, TriangleTest::MollerTrumbore].into_iter().enumerate() {
+            let mut escapes = [0usize; 3];
+            let variants = [
+                (TriangleTest::Watertight, Backend::Compute),
+                (TriangleTest::MollerTrumbore, Backend::Compute),
+                (TriangleTest::Watertight, Backend::RayQuery),
+            ];
+            for (k, (test, backend)) in variants.into_iter().enumerate().take(if driver { 3 } else { 2 }) {
                 let mut scene = common::empty_scene();
                 scene.settings.triangle_test = test;
+                scene.settings.backend = backend;
                 scene.meshes.push(Mesh::new(name, placed.clone(), indices.clone(), 0));
                 let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
                 let hits = tracer.trace(&rays).unwrap();
@@ -471,18 +484,23 @@ fn closed_meshes_are_watertight_at_every_scale() {
                 let missed = hits.iter().filter(|h| !h.is_hit()).count();
                 let unblocked = tracer.occluded(&rays).unwrap().iter().filter(|&&o| !o).count();
                 escapes[k] = missed;
-                if test == TriangleTest::Watertight && (missed, unblocked) != (0, 0) {
+                if k == 0 && (missed, unblocked) != (0, 0) {
                     failures.push(format!("{name} at {scale:e}: {missed} escaped, {unblocked} by any-hit"));
                 }
             }
+            let percent = |n: usize| 100.0 * n as f64 / rays.len() as f64;
             table.push_str(&format!(
-                "| {name} | {} | {scale:e} | {} | {} | {} ({:.2}%) |\n",
+                "| {name} | {} | {scale:e} | {} | {} | {} ({:.2}%) |",
                 indices.len(),
                 rays.len(),
                 escapes[0],
                 escapes[1],
-                100.0 * escapes[1] as f64 / rays.len() as f64
+                percent(escapes[1])
             ));
+            if driver {
+                table.push_str(&format!(" {} ({:.3}%) |", escapes[2], percent(escapes[2])));
+            }
+            table.push('\n');
         }
     }
     report("watertight", &table);

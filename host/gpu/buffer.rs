@@ -41,9 +41,22 @@ impl Drop for RawBuffer {
 
 impl RawBuffer {
     pub(super) fn new(ctx: &Context, size: u64, location: BufferLocation, name: &str) -> Result<Self> {
+        Self::with_usage(ctx, size, location, vk::BufferUsageFlags::empty(), name)
+    }
+
+    /// A buffer with `extra` usages beside storage and transfer (acceleration-structure
+    /// storage and build inputs, device addresses).
+    pub(super) fn with_usage(
+        ctx: &Context,
+        size: u64,
+        location: BufferLocation,
+        extra: vk::BufferUsageFlags,
+        name: &str,
+    ) -> Result<Self> {
         let inner = &ctx.inner;
         let size = size.max(16);
-        if size > inner.info.max_storage_buffer_range as u64 && location == BufferLocation::Device {
+        let bound = extra.is_empty(); // bound as a storage buffer: maxStorageBufferRange holds
+        if bound && size > inner.info.max_storage_buffer_range as u64 && location == BufferLocation::Device {
             return Err(Error::Unsupported(format!(
                 "buffer '{name}' needs {size} bytes, more than the device's maxStorageBufferRange of {}",
                 inner.info.max_storage_buffer_range
@@ -51,7 +64,8 @@ impl RawBuffer {
         }
         let usage = vk::BufferUsageFlags::STORAGE_BUFFER
             | vk::BufferUsageFlags::TRANSFER_SRC
-            | vk::BufferUsageFlags::TRANSFER_DST;
+            | vk::BufferUsageFlags::TRANSFER_DST
+            | extra;
         let info = vk::BufferCreateInfo::default().size(size).usage(usage).sharing_mode(vk::SharingMode::EXCLUSIVE);
         // SAFETY: valid create info; the buffer is destroyed on every error path below.
         unsafe {
@@ -84,7 +98,15 @@ impl RawBuffer {
         }
     }
 
-    fn mapped(&mut self) -> Option<&mut [u8]> {
+    /// The buffer's device address (made with SHADER_DEVICE_ADDRESS usage).
+    pub(super) fn device_address(&self) -> u64 {
+        // SAFETY: a live buffer of this device, created with device-address usage.
+        unsafe {
+            self.ctx.device.get_buffer_device_address(&vk::BufferDeviceAddressInfo::default().buffer(self.buffer))
+        }
+    }
+
+    pub(super) fn mapped(&mut self) -> Option<&mut [u8]> {
         self.allocation.as_mut().and_then(|a| a.mapped_slice_mut())
     }
 

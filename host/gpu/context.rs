@@ -77,6 +77,10 @@ pub struct DeviceInfo {
     pub pipeline_cache_uuid: [u8; 16], // which pipeline cache data the driver accepts
     /// Bytes of the largest device-local memory heap (where kernels' buffers live).
     pub device_memory_bytes: u64,
+    /// The device has VK_KHR_acceleration_structure, VK_KHR_ray_query and
+    /// VK_KHR_deferred_host_operations with the features they need (the `ray-query`
+    /// backend): a context on it enables them.
+    pub ray_query: bool,
     /// Devices below Vulkan 1.3 or without a compute queue are listed but not usable.
     pub usable: bool,
 }
@@ -117,8 +121,10 @@ pub(super) struct Inner {
     _entry: ash::Entry, // keeps the loader library loaded
     pub instance: ash::Instance,
     debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
-    _physical: vk::PhysicalDevice,
+    pub physical: vk::PhysicalDevice,
     pub device: ash::Device,
+    /// VK_KHR_acceleration_structure's functions, where the device has the ray-query backend.
+    pub accel: Option<ash::khr::acceleration_structure::Device>,
     pub queue: Mutex<vk::Queue>,
     pub queue_family: u32,
     pub allocator: ManuallyDrop<Mutex<Allocator>>,
@@ -238,6 +244,7 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             .max()
             .unwrap_or(0);
         let name = props.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned());
+        let ray_query = ray_query_supported(instance, pd);
         let driver_name = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         DeviceInfo {
             index,
@@ -258,8 +265,34 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             device_id: props.device_id,
             pipeline_cache_uuid: props.pipeline_cache_uuid,
             device_memory_bytes,
+            ray_query,
             usable: has_compute && props.api_version >= vk::API_VERSION_1_3,
         }
+    }
+}
+
+/// The device extensions the ray-query backend needs.
+const RAY_QUERY_EXTENSIONS: [&CStr; 3] =
+    [ash::khr::acceleration_structure::NAME, ash::khr::ray_query::NAME, ash::khr::deferred_host_operations::NAME];
+
+/// Whether a device has the extensions and features of the ray-query backend.
+fn ray_query_supported(instance: &ash::Instance, pd: vk::PhysicalDevice) -> bool {
+    // SAFETY: queries on a physical device enumerated from this instance.
+    unsafe {
+        let Ok(extensions) = instance.enumerate_device_extension_properties(pd) else {
+            return false;
+        };
+        let has = |name: &CStr| extensions.iter().any(|e| e.extension_name_as_c_str().is_ok_and(|n| n == name));
+        if !RAY_QUERY_EXTENSIONS.iter().all(|n| has(n)) {
+            return false;
+        }
+        let mut accel = vk::PhysicalDeviceAccelerationStructureFeaturesKHR::default();
+        let mut query = vk::PhysicalDeviceRayQueryFeaturesKHR::default();
+        let mut v12 = vk::PhysicalDeviceVulkan12Features::default();
+        let mut features =
+            vk::PhysicalDeviceFeatures2::default().push_next(&mut accel).push_next(&mut query).push_next(&mut v12);
+        instance.get_physical_device_features2(pd, &mut features);
+        accel.acceleration_structure == vk::TRUE && query.ray_query == vk::TRUE && v12.buffer_device_address == vk::TRUE
     }
 }
 
@@ -401,8 +434,23 @@ impl Context {
             let queue_info =
                 [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
             let features = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64);
-            let device_info =
+            // Where the device has them, the ray-query backend's extensions and features
+            // (buffer device addresses for acceleration-structure builds).
+            let mut accel_features =
+                vk::PhysicalDeviceAccelerationStructureFeaturesKHR::default().acceleration_structure(true);
+            let mut query_features = vk::PhysicalDeviceRayQueryFeaturesKHR::default().ray_query(true);
+            let mut v12_features = vk::PhysicalDeviceVulkan12Features::default().buffer_device_address(true);
+            let extension_names: Vec<*const std::ffi::c_char> =
+                RAY_QUERY_EXTENSIONS.iter().map(|n| n.as_ptr()).collect();
+            let mut device_info =
                 vk::DeviceCreateInfo::default().queue_create_infos(&queue_info).enabled_features(&features);
+            if info.ray_query {
+                device_info = device_info
+                    .enabled_extension_names(&extension_names)
+                    .push_next(&mut accel_features)
+                    .push_next(&mut query_features)
+                    .push_next(&mut v12_features);
+            }
             let device = match instance.create_device(physical, &device_info, None) {
                 Ok(d) => d,
                 Err(e) => {
@@ -411,12 +459,13 @@ impl Context {
                 }
             };
             let queue = device.get_device_queue(queue_family, 0);
+            let accel = info.ray_query.then(|| ash::khr::acceleration_structure::Device::new(&instance, &device));
             let allocator = match Allocator::new(&AllocatorCreateDesc {
                 instance: instance.clone(),
                 device: device.clone(),
                 physical_device: physical,
                 debug_settings: Default::default(),
-                buffer_device_address: false,
+                buffer_device_address: info.ray_query,
                 allocation_sizes: Default::default(),
             }) {
                 Ok(a) => a,
@@ -431,8 +480,9 @@ impl Context {
                     _entry: entry.clone(),
                     instance,
                     debug,
-                    _physical: physical,
+                    physical,
                     device,
+                    accel,
                     queue: Mutex::new(queue),
                     queue_family,
                     allocator: ManuallyDrop::new(Mutex::new(allocator)),

@@ -8,15 +8,33 @@ use std::ffi::CString;
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
-/// A compute pipeline whose interface is `bindings` storage buffers at set 0, bindings
-/// 0..bindings, and `push_bytes` bytes of push constants (WGSL `var<immediate>`).
+/// What a kernel binds at one binding of set 0.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BindingKind {
+    StorageBuffer,
+    /// A top-level acceleration structure (WGSL `acceleration_structure`, the ray-query backend).
+    AccelerationStructure,
+}
+
+impl BindingKind {
+    fn descriptor_type(self) -> vk::DescriptorType {
+        match self {
+            BindingKind::StorageBuffer => vk::DescriptorType::STORAGE_BUFFER,
+            BindingKind::AccelerationStructure => vk::DescriptorType::ACCELERATION_STRUCTURE_KHR,
+        }
+    }
+}
+
+/// A compute pipeline whose interface is `bindings` (storage buffers, and at most an
+/// acceleration structure) at set 0, bindings 0.., and `push_bytes` bytes of push
+/// constants (WGSL `var<immediate>`).
 pub struct Kernel {
     ctx: Arc<Inner>,
     pub name: String,
     set_layout: vk::DescriptorSetLayout,
     layout: vk::PipelineLayout,
     pipeline: vk::Pipeline,
-    bindings: u32,
+    bindings: Vec<BindingKind>,
     push_bytes: u32,
     pub workgroup_size: u32,
     /// Time vkCreateComputePipelines took (the driver's compile, on most drivers).
@@ -46,7 +64,7 @@ impl Kernel {
         name: &str,
         spirv: &[u32],
         entry: &str,
-        bindings: u32,
+        bindings: &[BindingKind],
         push_bytes: u32,
         workgroup_size: u32,
     ) -> Result<Kernel> {
@@ -59,10 +77,17 @@ impl Kernel {
             )));
         }
         let most = ctx.inner.info.max_per_stage_storage_buffers;
-        if bindings > most {
+        let storage = bindings.iter().filter(|b| **b == BindingKind::StorageBuffer).count() as u32;
+        if storage > most {
             return Err(Error::Unsupported(format!(
-                "kernel {name} binds {bindings} storage buffers, more than the device's \
+                "kernel {name} binds {storage} storage buffers, more than the device's \
                  maxPerStageDescriptorStorageBuffers of {most} (scene arrays split into parts count one each)"
+            )));
+        }
+        if bindings.contains(&BindingKind::AccelerationStructure) && ctx.inner.accel.is_none() {
+            return Err(Error::Unsupported(format!(
+                "kernel {name} binds an acceleration structure, which device \"{}\" lacks",
+                ctx.inner.info.name
             )));
         }
         let entry_c = CString::new(entry)
@@ -72,11 +97,13 @@ impl Kernel {
             let module = d
                 .create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None)
                 .map_err(vk_call("vkCreateShaderModule"))?;
-            let binding_info: Vec<_> = (0..bindings)
-                .map(|b| {
+            let binding_info: Vec<_> = bindings
+                .iter()
+                .enumerate()
+                .map(|(b, kind)| {
                     vk::DescriptorSetLayoutBinding::default()
-                        .binding(b)
-                        .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                        .binding(b as u32)
+                        .descriptor_type(kind.descriptor_type())
                         .descriptor_count(1)
                         .stage_flags(vk::ShaderStageFlags::COMPUTE)
                 })
@@ -128,7 +155,7 @@ impl Kernel {
                 set_layout,
                 layout,
                 pipeline,
-                bindings,
+                bindings: bindings.to_vec(),
                 push_bytes,
                 workgroup_size,
                 create_time,
@@ -151,7 +178,16 @@ impl Kernel {
 }
 
 pub trait Bind: Send + Sync {
+    /// The buffer bound (an acceleration structure's: its storage).
     fn raw(&self) -> &RawBuffer;
+    /// The acceleration structure bound, for a binding of that kind.
+    fn acceleration_structure(&self) -> Option<vk::AccelerationStructureKHR> {
+        None
+    }
+    /// Bytes of device memory it takes.
+    fn size_bytes(&self) -> u64 {
+        self.raw().size_bytes()
+    }
 }
 
 impl<T: Pod> Bind for Buffer<T> {
@@ -167,14 +203,14 @@ pub const MAX_GROUPS_X: u32 = 65535;
 /// A command buffer being recorded: dispatches separated by full compute barriers,
 /// submitted at once by [`Recording::submit`], which waits for completion.
 pub struct Recording {
-    ctx: Context,
+    pub(super) ctx: Context,
     pool: vk::CommandPool,
-    cmd: vk::CommandBuffer,
+    pub(super) cmd: vk::CommandBuffer,
     descriptor_pool: vk::DescriptorPool,
     dispatches: u32,
     descriptors: u32,
-    commands: u32,     // recorded since the last flush
-    flushed: Duration, // submission to completion of the flushed parts
+    pub(super) commands: u32, // recorded since the last flush
+    flushed: Duration,        // submission to completion of the flushed parts
 }
 
 impl Drop for Recording {
@@ -206,9 +242,16 @@ impl Recording {
                     None,
                 )
                 .map_err(vk_call("vkCreateCommandPool"))?;
-            let sizes = [vk::DescriptorPoolSize::default()
+            let mut sizes = vec![vk::DescriptorPoolSize::default()
                 .ty(vk::DescriptorType::STORAGE_BUFFER)
                 .descriptor_count(MAX_DESCRIPTORS)];
+            if ctx.inner.accel.is_some() {
+                sizes.push(
+                    vk::DescriptorPoolSize::default()
+                        .ty(vk::DescriptorType::ACCELERATION_STRUCTURE_KHR)
+                        .descriptor_count(MAX_SETS),
+                );
+            }
             let descriptor_pool = match d.create_descriptor_pool(
                 &vk::DescriptorPoolCreateInfo::default().max_sets(MAX_SETS).pool_sizes(&sizes),
                 None,
@@ -269,7 +312,7 @@ impl Recording {
     /// as `shaders/lib/index.wgsl` expects), with `buffers` at bindings 0.. and `push`
     /// as its push constants. Later commands see this dispatch's writes.
     pub fn dispatch<P: Pod>(&mut self, kernel: &Kernel, buffers: &[&dyn Bind], push: &P, threads: u32) -> Result<()> {
-        assert_eq!(buffers.len() as u32, kernel.bindings, "kernel {} binding count", kernel.name);
+        assert_eq!(buffers.len(), kernel.bindings.len(), "kernel {} binding count", kernel.name);
         assert_eq!(size_of::<P>() as u32, kernel.push_bytes, "kernel {} push-constant size", kernel.name);
         if threads == 0 {
             return Ok(());
@@ -277,7 +320,8 @@ impl Recording {
         if self.dispatches >= MAX_SETS {
             return Err(Error::Unsupported(format!("more than {MAX_SETS} dispatches in one submission")));
         }
-        if self.descriptors + kernel.bindings > MAX_DESCRIPTORS {
+        let bindings = kernel.bindings.len() as u32;
+        if self.descriptors + bindings > MAX_DESCRIPTORS {
             return Err(Error::Unsupported(format!("more than {MAX_DESCRIPTORS} buffer bindings in one submission")));
         }
         // A kernel's first dispatch goes alone in a submission of its own, so that its
@@ -287,7 +331,7 @@ impl Recording {
             self.flush()?;
         }
         self.dispatches += 1;
-        self.descriptors += kernel.bindings;
+        self.descriptors += bindings;
         self.commands += 1;
         let groups = threads.div_ceil(kernel.workgroup_size);
         let (gx, gy) = if groups <= MAX_GROUPS_X { (groups, 1) } else { (MAX_GROUPS_X, groups.div_ceil(MAX_GROUPS_X)) };
@@ -307,17 +351,36 @@ impl Recording {
                 .iter()
                 .map(|b| [vk::DescriptorBufferInfo::default().buffer(b.raw().buffer).offset(0).range(vk::WHOLE_SIZE)])
                 .collect();
-            let writes: Vec<_> = infos
+            let structures: Vec<[vk::AccelerationStructureKHR; 1]> = buffers
                 .iter()
-                .enumerate()
-                .map(|(i, info)| {
-                    vk::WriteDescriptorSet::default()
-                        .dst_set(set)
-                        .dst_binding(i as u32)
-                        .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
-                        .buffer_info(info)
-                })
+                .map(|b| [b.acceleration_structure().unwrap_or(vk::AccelerationStructureKHR::null())])
                 .collect();
+            let mut as_writes: Vec<vk::WriteDescriptorSetAccelerationStructureKHR> = structures
+                .iter()
+                .map(|s| vk::WriteDescriptorSetAccelerationStructureKHR::default().acceleration_structures(s))
+                .collect();
+            let mut writes = Vec::with_capacity(buffers.len());
+            for (i, (info, as_write)) in infos.iter().zip(as_writes.iter_mut()).enumerate() {
+                let write = vk::WriteDescriptorSet::default().dst_set(set).dst_binding(i as u32);
+                writes.push(match kernel.bindings[i] {
+                    BindingKind::StorageBuffer => {
+                        write.descriptor_type(vk::DescriptorType::STORAGE_BUFFER).buffer_info(info)
+                    }
+                    BindingKind::AccelerationStructure => {
+                        assert!(
+                            buffers[i].acceleration_structure().is_some(),
+                            "kernel {} binding {i}: an acceleration structure",
+                            kernel.name
+                        );
+                        // push_next does not set the count of an acceleration-structure
+                        // write: it is the pNext struct's count, set by hand.
+                        let mut w =
+                            write.descriptor_type(vk::DescriptorType::ACCELERATION_STRUCTURE_KHR).push_next(as_write);
+                        w.descriptor_count = 1;
+                        w
+                    }
+                });
+            }
             d.update_descriptor_sets(&writes, &[]);
             d.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, kernel.pipeline);
             d.cmd_bind_descriptor_sets(self.cmd, vk::PipelineBindPoint::COMPUTE, kernel.layout, 0, &[set], &[]);

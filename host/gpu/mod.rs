@@ -1,15 +1,17 @@
 //! The Vulkan facade: every `unsafe` block of raywave lives in this module, behind safe
 //! types ([`Context`], [`Buffer`], [`Kernel`], [`Recording`]). It knows nothing of scenes.
 
+mod accel;
 mod buffer;
 mod context;
 mod kernel;
 mod pipeline_cache;
 
+pub use accel::{build as build_acceleration_structures, AccelerationStructures, Geometry, Placement};
 pub use buffer::{Buffer, BufferLocation, RawBuffer};
 use context::Inner;
 pub use context::{list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo};
-pub use kernel::{Bind, Kernel, Recording, MAX_GROUPS_X};
+pub use kernel::{Bind, BindingKind, Kernel, Recording, MAX_GROUPS_X};
 pub use pipeline_cache::PipelineCacheLoad;
 
 use crate::error::Error;

@@ -7,7 +7,7 @@
 use crate::bvh::{self, BvhPreset};
 use crate::gpu::Context;
 use crate::layout::{Ray, NO_HIT};
-use crate::scene::{BvhLayout, Precision, Scene};
+use crate::scene::{Backend, BvhLayout, Precision, Scene};
 use crate::Tracer;
 use anyhow::{bail, ensure, Context as _, Result};
 use glam::Vec3;
@@ -151,6 +151,11 @@ struct RaysArgs {
     /// and size, their repetitions alternating.
     #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = crate::scene::parse_workgroup_size, default_values_t = [crate::scene::DEFAULT_WORKGROUP_SIZE])]
     workgroup_size: Vec<u32>,
+    /// Backends, comma-separated (compute, ray-query: the driver's acceleration structures):
+    /// one row each (ray-query once, whatever the layouts), their repetitions alternating.
+    /// --export writes each backend's figures (ray-query's sets named NAME-ray-query).
+    #[arg(long, value_name = "BACKEND,...", value_delimiter = ',', default_values_t = [Backend::Compute])]
+    backend: Vec<Backend>,
     #[command(flatten)]
     gpu: DeviceArgs,
 }
@@ -515,17 +520,25 @@ fn fitted_mesh(path: &Path) -> Result<(Vec<Vec3>, Vec<[u32; 3]>)> {
 }
 
 /// Write a ray set, raywave's hits and figures, and the JSON header that names them all.
+#[allow(clippy::too_many_arguments)]
 fn export_set(
     dir: &Path,
     mesh: &ExportedMesh,
     set: RaySet,
+    backend: Backend,
     rays: &[Ray],
     result: &Throughput,
+    tracer: &Tracer,
     ctx: &Context,
     preset: BvhPreset,
 ) -> Result<()> {
-    let set_name = format!("{}-{}", mesh.name, set.name());
-    let label = format!("{}, {}", mesh.label, set.name());
+    // The compute backend's sets keep their names; the ray-query backend's say so.
+    let (set_name, label) = match backend {
+        Backend::Compute => (format!("{}-{}", mesh.name, set.name()), format!("{}, {}", mesh.label, set.name())),
+        Backend::RayQuery => {
+            (format!("{}-{}-ray-query", mesh.name, set.name()), format!("{}, {}, ray-query", mesh.label, set.name()))
+        }
+    };
     let rays_file = format!("{set_name}.rays.f32");
     let prim_file = format!("{set_name}.raywave-prim.u32");
     let t_file = format!("{set_name}.raywave-t.f32");
@@ -556,7 +569,9 @@ fn export_set(
   "raywave": {{
     "device": {dev},
     "driver": {driver},
+    "backend": {backend},
     "bvh": {bvh},
+    "build_seconds": {build:e},
     "hits": {hits},
     "prim_file": {prim_file},
     "t_file": {t_file},
@@ -581,7 +596,9 @@ fn export_set(
         rfile = json_str(&rays_file),
         dev = json_str(&info.name),
         driver = json_str(&info.driver),
-        bvh = json_str(&preset_name(preset)),
+        backend = json_str(&backend.to_string()),
+        build = tracer.accel_build.unwrap_or(tracer.bvh_build).as_secs_f64(),
+        bvh = json_str(&if backend == Backend::RayQuery { "driver".to_string() } else { preset_name(preset) }),
         hits = result.hit_count(),
         prim_file = json_str(&prim_file),
         t_file = json_str(&t_file),
@@ -629,15 +646,33 @@ fn rays(args: &RaysArgs) -> Result<()> {
     let ctx = args.gpu.context()?;
     println!("device: {}", device_line(&ctx));
     ensure!(!args.bvh_layout.is_empty(), "--bvh-layout: name one layout at least");
+    ensure!(!args.backend.is_empty(), "--backend: name one backend at least");
+    if args.backend.contains(&Backend::RayQuery) && !ctx.info().ray_query {
+        bail!(
+            "--backend ray-query: device \"{}\" has no VK_KHR_ray_query (lavapipe has it from Mesa 24.1)",
+            ctx.info().name
+        );
+    }
+    // (backend, layout, threads): the ray-query backend has no layout of ours.
+    let mut variants: Vec<(Backend, BvhLayout, u32)> = Vec::new();
+    for &backend in &args.backend {
+        for &layout in &args.bvh_layout {
+            for &threads in &args.workgroup_size {
+                let v = (backend, if backend == Backend::RayQuery { args.bvh_layout[0] } else { layout }, threads);
+                if !variants.contains(&v) {
+                    variants.push(v);
+                }
+            }
+        }
+    }
     let mut rows = Vec::new();
     for workload in &meshes {
         let (name, mesh_label, positions, indices) = workload()?;
         let mut scene = mesh_scene(positions, indices);
-        let variants: Vec<(BvhLayout, u32)> =
-            args.bvh_layout.iter().flat_map(|&l| args.workgroup_size.iter().map(move |&w| (l, w))).collect();
         let mut tracers = Vec::new();
-        for &(layout, threads) in &variants {
-            (scene.settings.bvh_layout, scene.settings.workgroup_size) = (layout, threads);
+        for &(backend, layout, threads) in &variants {
+            (scene.settings.backend, scene.settings.bvh_layout, scene.settings.workgroup_size) =
+                (backend, layout, threads);
             tracers.push(Tracer::new(&ctx, &scene, args.gpu.bvh)?);
         }
         let exported = args.export.as_deref().map(|dir| export_mesh(dir, &name, &mesh_label, &scene)).transpose()?;
@@ -646,17 +681,25 @@ fn rays(args: &RaysArgs) -> Result<()> {
             let results = measure_alternating(&tracers.iter().collect::<Vec<_>>(), rays, args.sets.reps)?;
             let label = format!("{mesh_label}, {}", set.name());
             if let (Some(dir), Some(mesh)) = (&args.export, &exported) {
-                export_set(dir, mesh, *set, rays, &results[0], &ctx, args.gpu.bvh)?;
+                // The first variant of each backend.
+                for &backend in &args.backend {
+                    let i = variants.iter().position(|v| v.0 == backend).expect("a variant per backend");
+                    export_set(dir, mesh, *set, backend, rays, &results[i], &tracers[i], &ctx, args.gpu.bvh)?;
+                }
             }
-            for (((layout, threads), tracer), result) in variants.iter().zip(&tracers).zip(&results) {
+            for (((backend, layout, threads), tracer), result) in variants.iter().zip(&tracers).zip(&results) {
                 let parts = tracer.splits().iter().find(|(n, _)| *n == "tri_prims").map_or(1, |(_, s)| s.parts);
+                let layout = if *backend == Backend::RayQuery { "driver".to_string() } else { layout.to_string() };
+                let build = tracer.accel_build.unwrap_or(tracer.bvh_build);
                 let mut row = vec![
                     label.clone(),
-                    layout.to_string(),
+                    backend.to_string(),
+                    layout,
                     threads.to_string(),
                     parts.to_string(),
                     scene.triangle_count().to_string(),
                     tracer.scene_bytes().to_string(),
+                    ms(build.as_secs_f64()),
                 ];
                 row.extend(result.cells());
                 rows.push(row);
@@ -669,11 +712,13 @@ fn rays(args: &RaysArgs) -> Result<()> {
     print_table(
         &[
             "mesh, rays",
-            "layout",            // of the triangles' BVH (--bvh-layout)
+            "backend",           // --backend: compute (our BVH) or ray-query (the driver's)
+            "layout",            // of the triangles' BVH (--bvh-layout); driver: the driver's own
             "workgroup",         // threads per workgroup (--workgroup-size)
             "triangle bindings", // parts of the triangle array (--split-mib)
             "triangles",
-            "scene bytes", // Tracer::scene_bytes(): BVH nodes and triangles on the device
+            "scene bytes", // Tracer::scene_bytes(): BVH nodes (or structures) and triangles on the device
+            "build ms",    // our BVH on the host (compute), the driver's structures (ray-query)
             "rays",
             "hit fraction",
             "device Mrays/s median", // rays / device time of the intersect dispatch

@@ -112,6 +112,8 @@ pub fn everything_enabled(data: &SceneData) -> SceneData {
             blas_nodes: Vec::new(),
             blas_prims: vec![degenerate([0.0; 3])],
             blas_roots: vec![LEAF_BIT],
+            blas_ranges: vec![(0, 1)],
+            record_mesh: vec![0],
             blas_depth: 0,
             build_time: Default::default(),
         });

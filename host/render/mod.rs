@@ -14,7 +14,7 @@ pub use wavefront::{
 };
 
 use crate::error::Result;
-use crate::gpu::{Bind, Buffer, Context, Kernel};
+use crate::gpu::{AccelerationStructures, Bind, BindingKind, Buffer, Context, Geometry, Kernel, Placement};
 use crate::layout;
 use crate::shaders::{self, Binding, CacheOutcome, Composition, Features, Stage};
 use std::time::{Duration, Instant};
@@ -25,6 +25,47 @@ use std::time::{Duration, Instant};
 pub struct GpuScene {
     pub features: Features,
     arrays: Vec<(&'static str, Vec<Box<dyn Bind>>)>, // name, parts
+    accel_build: Option<Duration>,                   // see acceleration_structure_build_time
+}
+
+/// The ray-query backend's acceleration structures for a scene: a bottom level of the
+/// meshes' triangles, one of the spheres' boxes, one of the shapes' boxes, one per
+/// instanced mesh, and the top level placing them (lib: shaders::ray_query_trace).
+fn acceleration_structures(ctx: &Context, data: &SceneData) -> Result<AccelerationStructures> {
+    let identity = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]];
+    let mut kinds: Vec<(Geometry, u32)> = Vec::new();
+    if let Some((_, tris)) = &data.triangles {
+        kinds.push((Geometry::Triangles(bytemuck::cast_slice(tris)), shaders::RQ_TRIANGLES));
+    }
+    if data.spheres.is_some() {
+        kinds.push((Geometry::Boxes(&data.sphere_bounds), shaders::RQ_SPHERES));
+    }
+    if data.shapes.is_some() {
+        kinds.push((Geometry::Boxes(&data.shape_bounds), shaders::RQ_SHAPES));
+    }
+    let mut placements: Vec<Placement> = (0..kinds.len())
+        .map(|blas| Placement { blas, to_world: identity, custom_index: kinds[blas].1, record_offset: 0 })
+        .collect();
+    let mut geometry: Vec<Geometry> = kinds.into_iter().map(|(g, _)| g).collect();
+    if let Some(inst) = &data.instances {
+        // One bottom level per mesh that some record places.
+        let mut mesh_blas = vec![None; inst.blas_ranges.len()];
+        for (slot, (record, &mesh)) in inst.records.iter().zip(&inst.record_mesh).enumerate() {
+            let (first, count) = inst.blas_ranges[mesh as usize];
+            let blas = *mesh_blas[mesh as usize].get_or_insert_with(|| {
+                let tris = &inst.blas_prims[first as usize..(first + count) as usize];
+                geometry.push(Geometry::Triangles(bytemuck::cast_slice(tris)));
+                geometry.len() - 1
+            });
+            placements.push(Placement {
+                blas,
+                to_world: [record.to_world0, record.to_world1, record.to_world2],
+                custom_index: slot as u32,
+                record_offset: first,
+            });
+        }
+    }
+    crate::gpu::build_acceleration_structures(ctx, &geometry, &placements)
 }
 
 /// Uploads scene arrays, splitting those that may be split where they must be.
@@ -69,11 +110,24 @@ impl GpuScene {
             let msg = format!("precision f64 needs shaderFloat64, which device \"{}\" lacks", ctx.info().name);
             return Err(crate::error::Error::Unsupported(msg));
         }
+        let features = data.features();
+        if features.ray_query && !ctx.info().ray_query {
+            return Err(crate::error::Error::Unsupported(format!(
+                "backend ray-query needs VK_KHR_acceleration_structure and VK_KHR_ray_query, which device \"{}\" \
+                 lacks (lavapipe has them from Mesa 24.1; `raywave devices` lists what each device has); \
+                 the compute backend runs everywhere",
+                ctx.info().name
+            )));
+        }
         let mut up = Uploader { ctx, arrays: Vec::new(), splits: Vec::new() };
         // A BVH whose root is a leaf has no nodes; kernels never read the buffer then (it
-        // is bound all the same, as Vulkan's smallest buffer).
+        // is bound all the same, as Vulkan's smallest buffer). The ray-query backend has
+        // the driver's structure instead of our BVHs: no nodes at all.
+        let nodes = !features.ray_query;
         if let Some((bvh, tris)) = &data.triangles {
-            up.add("tri_nodes", &bvh.nodes)?;
+            if nodes {
+                up.add("tri_nodes", &bvh.nodes)?;
+            }
             up.add("tri_prims", tris)?;
         }
         if let Some((cwbvh, tris)) = &data.tri_cwbvh {
@@ -81,18 +135,32 @@ impl GpuScene {
             up.add("tri_prims", tris)?;
         }
         if let Some((bvh, spheres)) = &data.spheres {
-            up.add("sphere_nodes", &bvh.nodes)?;
+            if nodes {
+                up.add("sphere_nodes", &bvh.nodes)?;
+            }
             up.add("sphere_prims", spheres)?;
         }
         if let Some((bvh, shapes)) = &data.shapes {
-            up.add("shape_nodes", &bvh.nodes)?;
+            if nodes {
+                up.add("shape_nodes", &bvh.nodes)?;
+            }
             up.add("shape_prims", shapes)?;
         }
         if let Some(i) = &data.instances {
-            up.add("inst_nodes", &i.tlas.nodes)?;
+            if nodes {
+                up.add("inst_nodes", &i.tlas.nodes)?;
+            }
             up.add("inst_prims", &i.records)?;
-            up.add("blas_nodes", &i.blas_nodes)?;
+            if nodes {
+                up.add("blas_nodes", &i.blas_nodes)?;
+            }
             up.add("blas_prims", &i.blas_prims)?;
+        }
+        let mut accel_build = None;
+        if features.traces_tlas() {
+            let structures = acceleration_structures(ctx, data)?;
+            accel_build = Some(structures.build_time);
+            up.arrays.push(("tlas", vec![Box::new(structures)]));
         }
         up.add_nonempty("plane_prims", &data.planes)?;
         up.add("materials", &data.materials)?;
@@ -103,8 +171,14 @@ impl GpuScene {
             up.add("tri_uvs", &data.tri_uvs)?;
             up.add("object_uv_base", &data.object_uv_base)?;
         }
-        let features = Features { device_f64: ctx.info().shader_float64, splits: up.splits, ..data.features() };
-        Ok(GpuScene { features, arrays: up.arrays })
+        let features = Features { device_f64: ctx.info().shader_float64, splits: up.splits, ..features };
+        Ok(GpuScene { features, arrays: up.arrays, accel_build })
+    }
+
+    /// Submission to completion of the driver's acceleration-structure builds (the
+    /// ray-query backend), or None under the compute backend.
+    pub fn acceleration_structure_build_time(&self) -> Option<Duration> {
+        self.accel_build
     }
 
     /// Part `part` of the scene buffer a binding names, if it is one of the scene's.
@@ -115,7 +189,7 @@ impl GpuScene {
 
     /// Bytes of device memory the scene's buffers take.
     pub fn size_bytes(&self) -> u64 {
-        self.arrays.iter().flat_map(|(_, parts)| parts).map(|b| b.raw().size_bytes()).sum()
+        self.arrays.iter().flat_map(|(_, parts)| parts).map(|b| b.size_bytes()).sum()
     }
 }
 
@@ -167,6 +241,17 @@ impl StageKernels {
         stats.compose_and_translate += start.elapsed();
         stats.spirv_bytes += spirv.len() * 4;
         stats.cache_hits += (outcome != CacheOutcome::Compiled) as u32;
+        let kinds: Vec<BindingKind> = composition
+            .bindings
+            .iter()
+            .map(|b| {
+                if b.ty == shaders::ACCELERATION_STRUCTURE {
+                    BindingKind::AccelerationStructure
+                } else {
+                    BindingKind::StorageBuffer
+                }
+            })
+            .collect();
         let mut kernels = Vec::new();
         for entry in entries {
             let k = Kernel::new(
@@ -174,7 +259,7 @@ impl StageKernels {
                 &format!("{stage:?}::{entry}"),
                 &spirv,
                 entry,
-                composition.bindings.len() as u32,
+                &kinds,
                 size_of::<layout::PassParams>() as u32,
                 features.threads_per_group(),
             )?;

@@ -17,6 +17,11 @@ pub struct SceneData {
     /// one of `triangles` and `tri_cwbvh` is set.
     pub tri_cwbvh: Option<(FlatCwbvh, Vec<layout::Triangle>)>,
     pub spheres: Option<(FlatBvh, Vec<layout::Sphere>)>,
+    /// The spheres' and shapes' boxes in the order of their records (the ray-query
+    /// backend's box geometry; empty under the compute backend).
+    pub sphere_bounds: Vec<([f32; 3], [f32; 3])>,
+    pub shape_bounds: Vec<([f32; 3], [f32; 3])>,
+    pub backend: crate::scene::Backend,
     pub planes: Vec<layout::Plane>,
     /// Analytic shapes (scene::Shape) in leaf order, and a bit set of the kinds present
     /// (1 << layout::SHAPE_*).
@@ -53,6 +58,8 @@ pub struct InstanceData {
     pub blas_nodes: Vec<layout::BvhNode>,
     pub blas_prims: Vec<layout::Triangle>, // object space; `object` and `material` unused
     pub blas_roots: Vec<u32>,              // per instance mesh: its rebased root word
+    pub blas_ranges: Vec<(u32, u32)>,      // per instance mesh: (first, count) of its triangles in blas_prims
+    pub record_mesh: Vec<u32>,             // per record: its instance mesh
     pub blas_depth: u32,                   // the deepest BLAS
     pub build_time: Duration,              // every BLAS and the TLAS
 }
@@ -135,6 +142,7 @@ fn world_bounds(m: &DAffine3, lo: DVec3, hi: DVec3) -> ([f32; 3], [f32; 3]) {
 }
 
 fn instance_data(scene: &Scene, preset: BvhPreset) -> Option<InstanceData> {
+    let backend = scene.settings.backend;
     // Instances of a mesh without triangles (possible in scenes built in code; the scene
     // file rejects empty meshes) can never be hit: leave them out.
     let visible = |inst: &&crate::scene::Instance| !scene.instance_meshes[inst.mesh as usize].indices.is_empty();
@@ -165,12 +173,13 @@ fn instance_data(scene: &Scene, preset: BvhPreset) -> Option<InstanceData> {
             (lo.min(Vec3::from(*a)), hi.max(Vec3::from(*b)))
         });
         mesh_bounds.push((lo.as_dvec3(), hi.as_dvec3()));
+        let (nodes, prims) = (data.blas_nodes.len() as u32, data.blas_prims.len() as u32);
+        data.blas_ranges.push((prims, tris.len() as u32));
         if boxes.is_empty() {
             data.blas_roots.push(0); // never referenced: its instances are left out
             continue;
         }
-        let flat = bvh::build(&boxes, preset);
-        let (nodes, prims) = (data.blas_nodes.len() as u32, data.blas_prims.len() as u32);
+        let flat = tree(&boxes, preset, backend);
         data.blas_nodes.extend(flat.nodes.iter().map(|n| layout::BvhNode {
             left: rebase(n.left, nodes, prims),
             right: rebase(n.right, nodes, prims),
@@ -201,13 +210,35 @@ fn instance_data(scene: &Scene, preset: BvhPreset) -> Option<InstanceData> {
                 det_sign: if inst.transform.matrix3.determinant() < 0.0 { -1.0 } else { 1.0 },
             };
             let (lo, hi) = mesh_bounds[inst.mesh as usize];
-            (record, world_bounds(&inst.transform, lo, hi))
+            ((record, inst.mesh), world_bounds(&inst.transform, lo, hi))
         })
         .unzip();
-    data.tlas = bvh::build(&boxes, preset);
-    data.records = data.tlas.primitive_order.iter().map(|&i| records[i as usize]).collect();
+    data.tlas = tree(&boxes, preset, backend);
+    let ordered = in_leaf_order(&data.tlas, &records);
+    data.records = ordered.iter().map(|(r, _)| *r).collect();
+    data.record_mesh = ordered.iter().map(|(_, m)| *m).collect();
     data.build_time = start.elapsed();
     Some(data)
+}
+
+/// The BVH over `boxes` that the compute backend traverses; under the ray-query backend
+/// the driver builds its own, so none is built: the records stay in scene order.
+fn tree(boxes: &[([f32; 3], [f32; 3])], preset: BvhPreset, backend: crate::scene::Backend) -> FlatBvh {
+    match backend {
+        crate::scene::Backend::Compute => bvh::build(boxes, preset),
+        crate::scene::Backend::RayQuery => FlatBvh {
+            nodes: Vec::new(),
+            root: layout::LEAF_BIT,
+            depth: 0,
+            primitive_order: (0..boxes.len() as u32).collect(),
+            build_time: Duration::ZERO,
+        },
+    }
+}
+
+/// `items` in the order of `flat`'s leaves.
+fn in_leaf_order<T: Copy>(flat: &FlatBvh, items: &[T]) -> Vec<T> {
+    flat.primitive_order.iter().map(|&i| items[i as usize]).collect()
 }
 
 fn arr(v: Vec3) -> [f32; 3] {
@@ -232,10 +263,13 @@ impl SceneData {
                 })
                 .collect()
         };
-        let cw = scene.settings.bvh_layout == crate::scene::BvhLayout::Cwbvh;
+        let backend = scene.settings.backend;
+        // The ray-query backend has the driver's structures: no layout of ours applies.
+        let cw =
+            scene.settings.bvh_layout == crate::scene::BvhLayout::Cwbvh && backend == crate::scene::Backend::Compute;
         let triangles = (!tris.is_empty() && !cw).then(|| {
-            let flat = bvh::build(&tri_boxes(), preset);
-            let ordered = flat.primitive_order.iter().map(|&i| tris[i as usize]).collect();
+            let flat = tree(&tri_boxes(), preset, backend);
+            let ordered = in_leaf_order(&flat, &tris);
             (flat, ordered)
         });
         let tri_cwbvh = (!tris.is_empty() && cw).then(|| {
@@ -255,6 +289,7 @@ impl SceneData {
                 ..Default::default()
             })
             .collect();
+        let mut sphere_bounds = Vec::new();
         let spheres = (!spheres.is_empty()).then(|| {
             let boxes: Vec<_> = spheres
                 .iter()
@@ -265,8 +300,11 @@ impl SceneData {
                     ((c - r).to_array().map(f32_below), (c + r).to_array().map(f32_above))
                 })
                 .collect();
-            let flat = bvh::build(&boxes, preset);
-            let ordered = flat.primitive_order.iter().map(|&i| spheres[i as usize]).collect();
+            let flat = tree(&boxes, preset, backend);
+            if backend == crate::scene::Backend::RayQuery {
+                sphere_bounds = in_leaf_order(&flat, &boxes);
+            }
+            let ordered = in_leaf_order(&flat, &spheres);
             (flat, ordered)
         });
         let planes = scene
@@ -280,8 +318,11 @@ impl SceneData {
                 material: p.material,
             })
             .collect();
-        let (shapes, shape_kinds) = shape_data(scene, preset);
+        let (shapes, shape_kinds, shape_bounds) = shape_data(scene, preset);
         SceneData {
+            sphere_bounds,
+            shape_bounds,
+            backend,
             instances: instance_data(scene, preset),
             triangles,
             tri_cwbvh,
@@ -347,6 +388,7 @@ impl SceneData {
             splits: Vec::new(), // a property of the device too
             workgroup_size: self.workgroup_size,
             shading: self.shading.clone(),
+            ray_query: self.backend == crate::scene::Backend::RayQuery,
         }
     }
 
@@ -395,9 +437,13 @@ pub fn shape_record(shape: &Shape, object: u32) -> (layout::Shape, ([f32; 3], [f
     (placed_shape(&m, kind, object, shape.material, param), bounds)
 }
 
-fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout::Shape>)>, u32) {
+/// The shapes' BVH and records (leaf records in leaf order, then CSG and blob trees), the
+/// bit set of their kinds, and (under the ray-query backend) the leaf records' boxes.
+type ShapeData = (Option<(FlatBvh, Vec<layout::Shape>)>, u32, Vec<([f32; 3], [f32; 3])>);
+
+fn shape_data(scene: &Scene, preset: BvhPreset) -> ShapeData {
     if scene.shapes.is_empty() && scene.csgs.is_empty() && scene.blobs.is_empty() && scene.implicits.is_empty() {
-        return (None, 0);
+        return (None, 0, Vec::new());
     }
     let (mut records, mut boxes): (Vec<_>, Vec<_>) =
         scene.shapes.iter().enumerate().map(|(i, s)| shape_record(s, scene.object_id(ObjectRef::Shape(i)))).unzip();
@@ -433,8 +479,10 @@ fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout:
         boxes.push(world_bounds(&imp.transform, imp.bounds.0.as_dvec3(), imp.bounds.1.as_dvec3()));
     }
     let kinds = records.iter().chain(&trees).filter(|r| r.kind < 16).fold(0, |k, r| k | (1 << r.kind));
-    let flat = bvh::build(&boxes, preset);
-    let mut ordered: Vec<layout::Shape> = flat.primitive_order.iter().map(|&i| records[i as usize]).collect();
+    let backend = scene.settings.backend;
+    let flat = tree(&boxes, preset, backend);
+    let mut ordered = in_leaf_order(&flat, &records);
+    let bounds = if backend == crate::scene::Backend::RayQuery { in_leaf_order(&flat, &boxes) } else { Vec::new() };
     let base = ordered.len() as u32;
     for r in &mut ordered {
         if r.kind == layout::SHAPE_CSG || r.kind == layout::SHAPE_BLOB {
@@ -442,7 +490,7 @@ fn shape_data(scene: &Scene, preset: BvhPreset) -> (Option<(FlatBvh, Vec<layout:
         }
     }
     ordered.extend(trees);
-    (Some((flat, ordered)), kinds)
+    (Some((flat, ordered)), kinds, bounds)
 }
 
 /// A blob's BVH leaf (its header index relative to `out`, made absolute by the caller)

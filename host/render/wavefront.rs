@@ -194,6 +194,9 @@ pub fn format_bytes(n: u64) -> String {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct RenderStats {
     pub bvh_build: Duration,
+    /// The ray-query backend: submission to completion of the driver's acceleration-
+    /// structure builds (None under the compute backend, whose BVH is `bvh_build`).
+    pub accel_build: Option<Duration>,
     pub compile: CompileStats,
     pub upload: Duration,
     pub trace: Duration,     // submission to completion of every render pass
@@ -273,6 +276,7 @@ impl Renderer {
             StageKernels::new(ctx, Stage::Compact, &f, &["scan_blocks", "scan_sums", "scatter"], &mut compile)?;
         let stats = RenderStats {
             bvh_build: data.bvh_build_time(),
+            accel_build: gpu.acceleration_structure_build_time(),
             compile,
             upload,
             scene_bytes: gpu.size_bytes(),

@@ -399,6 +399,7 @@ pub struct RenderSettings {
     pub ray_origin: RayOrigin, // how spawned rays avoid the surface they leave
     pub precision: Precision,  // arithmetic of the ray-primitive tests
     pub bvh_layout: BvhLayout, // node layout of the triangles' BVH
+    pub backend: Backend,      // who traverses: raywave's kernels or the driver's ray queries
     pub workgroup_size: u32,   // threads per workgroup of every kernel (a power of two)
     pub sampling: Sampling,    // the same spp everywhere, or more where the image needs them
     pub target_error: f32,     // adaptive: a pixel stops when its estimated error is at most this
@@ -445,6 +446,20 @@ pub enum BvhLayout {
 }
 
 spelled!(BvhLayout { Bvh2 => "bvh2", Cwbvh => "cwbvh" });
+
+/// Who finds the hits: raywave's own BVH traversal in the intersect kernel (`compute`, any
+/// Vulkan 1.3 device), or the driver's acceleration structures through VK_KHR_ray_query
+/// (`ray-query`: triangles as the driver's triangles, every other kind as boxes whose
+/// candidates raywave's own tests intersect; see docs/ray_query.md). Written
+/// `compute` / `ray-query`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Backend {
+    #[default]
+    Compute,
+    RayQuery,
+}
+
+spelled!(Backend { Compute => "compute", RayQuery => "ray-query" });
 
 /// How rays spawned at a hit point (shadow, mirror and glass rays) avoid re-hitting the
 /// surface they leave. Written as `error-bounds`, `epsilon` or `epsilon=VALUE`
@@ -531,6 +546,7 @@ impl Default for RenderSettings {
             ray_origin: RayOrigin::ErrorBounds,
             precision: Precision::F32,
             bvh_layout: BvhLayout::Bvh2,
+            backend: Backend::Compute,
             workgroup_size: DEFAULT_WORKGROUP_SIZE,
             sampling: Sampling::Uniform,
             target_error: DEFAULT_TARGET_ERROR,

@@ -76,6 +76,7 @@ pub(super) struct RenderTable {
     ray_origin: Option<Spanned<RayOriginValue>>, // "error-bounds" (default), "epsilon" or { epsilon = d }
     precision: Option<Spanned<String>>,     // "f32" (default) or "f64"
     bvh_layout: Option<Spanned<String>>,    // "bvh2" (default) or "cwbvh"
+    backend: Option<Spanned<String>>,       // "compute" (default) or "ray-query"
     workgroup_size: Option<Spanned<u32>>,   // threads per workgroup, a power of two, default 64
     sampling: Option<Spanned<String>>,      // "uniform" (default) or "adaptive"
     target_error: Option<Number>,           // adaptive: > 0, default DEFAULT_TARGET_ERROR
@@ -371,6 +372,7 @@ pub(super) fn render_settings(
     };
     let precision = spelled(&render.precision, "precision", defaults.precision, source)?;
     let bvh_layout = spelled(&render.bvh_layout, "bvh_layout", defaults.bvh_layout, source)?;
+    let backend = spelled(&render.backend, "backend", defaults.backend, source)?;
     let workgroup_size = match &render.workgroup_size {
         None => defaults.workgroup_size,
         Some(w) => check_workgroup_size(*w.get_ref()).map_err(|e| source.error(w.span(), e))?,
@@ -396,6 +398,7 @@ pub(super) fn render_settings(
         max_spp,
         precision,
         bvh_layout,
+        backend,
         workgroup_size,
         glass_shadows,
         triangle_test,
