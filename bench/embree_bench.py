@@ -166,10 +166,10 @@ def cmd_table(args):
     order = sorted(sets, key=lambda s: (sets[s][0]["triangles"], sets[s][0]["label"]))
     print(
         "| mesh, rays | rays | rounds | raywave Mrays/s (device) | raywave Mrays/s (wall) "
-        "| Embree Mrays/s | raywave / Embree (device) | Embree BVH build ms "
+        "| Embree Mrays/s | raywave / Embree (device) | raywave build ms | Embree BVH build ms "
         "| hits raywave | hits Embree | hit/miss differ | raywave farther | other triangle, same t |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name in order:
         rs = sets[name]
         n = rs[0]["rays"]
@@ -178,6 +178,10 @@ def cmd_table(args):
         rw_wall = [n / s / 1e6 for r in rs for s in r["raywave"]["wall_seconds"]]
         em = [m for r in rs for m in r["embree"]["mrays"]]
         build = statistics.median(r["embree"]["commit_seconds"] for r in rs)
+        # Our BVH on the host (compute backend) or the driver's structures (ray-query);
+        # exports before the backends were named have no figure.
+        rw_builds = [r["raywave"]["build_seconds"] for r in rs if "build_seconds" in r["raywave"]]
+        rw_build = f"{statistics.median(rw_builds) * 1e3:.0f}" if rw_builds else "-"
         last = rs[-1]["agreement"]
         # Agreement of the last round (every round traces the same rays).
         disagree = last["raywave_only"] + last["embree_only"]
@@ -187,7 +191,7 @@ def cmd_table(args):
 
         print(
             f"| {rs[0]['label']} | {n} | {len(rs)} | {cell(rw_dev)} | {cell(rw_wall)} | {cell(em)} "
-            f"| {statistics.median(rw_dev) / statistics.median(em):.2f} | {build * 1e3:.0f} "
+            f"| {statistics.median(rw_dev) / statistics.median(em):.2f} | {rw_build} | {build * 1e3:.0f} "
             f"| {last['raywave_hits']} | {last['embree_hits']} | {disagree} ({100 * disagree / n:.4f}%) "
             f"| {last.get('raywave_farther', '-')} | {last.get('different_triangle_tie', '-')} |"
         )

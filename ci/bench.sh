@@ -14,7 +14,12 @@
 # MESH a mesh file (OBJ, PLY or glTF) raced instead of the UV spheres (fitted into the
 # unit sphere the rays aim at; raywave exports it, so Embree traces the same triangles),
 # EXTRAS=0 skips the build, memory and cold-start benchmarks, EMBREE=0 the Embree rounds,
-# RAYWAVE a prebuilt raywave binary used instead of `cargo build --release`.
+# RAYWAVE a prebuilt raywave binary used instead of `cargo build --release`,
+# BACKENDS the raywave backends raced against Embree, comma-separated (default
+# compute,ray-query where the device has VK_KHR_ray_query, else compute): each backend's
+# figures are exported and compared with Embree's on the same rays (ray-query's sets are
+# named NAME-ray-query), and `bench build` times the driver's acceleration structures
+# beside our BVH build.
 #
 # Mitsuba stage (MITSUBA=0 skips it): bench/mitsuba_bench.py renders scenes/whitted.toml at
 # 640x480, 16 spp, with raywave and with Mitsuba 3 (PyPI `mitsuba`, llvm_ad_rgb variant,
@@ -62,6 +67,12 @@ if [ -z "$raywave" ]; then
 fi
 echo "raywave $(git rev-parse --short HEAD 2>/dev/null || echo '?')$(git diff --quiet 2>/dev/null || echo ' (uncommitted changes)')"
 "$raywave" devices
+if [ -z "${BACKENDS:-}" ]; then
+  if "$raywave" devices | head -n 1 | grep -q "ray-query"; then backends=compute,ray-query; else backends=compute; fi
+else
+  backends=$BACKENDS
+fi
+echo "backends: $backends"
 echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $(nproc) cores; load: $(cut -d' ' -f1-3 /proc/loadavg)"
 
 rm -rf "$data" "$results"
@@ -81,9 +92,13 @@ for round in $(seq 1 "$rounds"); do
     if [ -n "$mesh" ]; then input=(--mesh "$mesh"); else input=(--tris "${workload#sphere-}"); fi
     for set in coherent incoherent; do
       name=$workload-$set
-      "$raywave" bench rays "${input[@]}" --sets "$set" --rays "$rays" --reps "$reps" --export "$data" | tail -n 1
-      "$venv/bin/python" bench/embree_bench.py run "$data/$name.json" --reps "$reps" --threads 2 \
-        --tag "round $round" --out "$results/$name-round$round.json"
+      "$raywave" bench rays "${input[@]}" --sets "$set" --rays "$rays" --reps "$reps" --backend "$backends" \
+        --export "$data" | tail -n "$(echo "$backends" | tr ',' '\n' | wc -l)"
+      for backend in ${backends//,/ }; do
+        suffix=""; [ "$backend" = compute ] || suffix="-$backend"
+        "$venv/bin/python" bench/embree_bench.py run "$data/$name$suffix.json" --reps "$reps" --threads 2 \
+          --tag "round $round" --out "$results/$name$suffix-round$round.json"
+      done
     done
   done
 done
@@ -120,7 +135,7 @@ fi
 
 if [ "$extras" = 1 ]; then
   echo
-  "$raywave" bench build --tris 1000000 --reps 3
+  "$raywave" bench build --tris 1000000 --reps 3 --backend "$backends"
   echo
   "$raywave" bench memory --tris "$tris"
   echo

@@ -573,7 +573,8 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
             ];
             // Under the ray-query backend the driver's structure replaces every BVH and
             // the triangle tests: the kinds bring their leaf tests for candidate boxes
-            // and their finalize steps only, and planes are tested before the query.
+            // and their finalize steps only. Planes are tested after the query, as after
+            // the traversals: a surface lying in a plane wins the tie under both backends.
             let rq = f.traces_tlas();
             let traverse_call = |trace: &mut String, traverse: &str| {
                 if !rq {
@@ -583,9 +584,6 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                     );
                 }
             };
-            if rq && f.planes > 0 {
-                trace.push_str("    if plane_all(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
-            }
             if rq {
                 trace.push_str("    if rq_trace(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
                 header.push_str(&ray_query_trace(f));
@@ -669,9 +667,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
             }
             if f.planes > 0 {
                 modules.push(lib("lib/plane.wgsl"));
-                if !rq {
-                    trace.push_str("    if plane_all(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
-                }
+                trace.push_str("    if plane_all(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
                 let _ = writeln!(
                     finalize,
                     "        case KIND_PLANE: {{\n            plane_finalize(ray, &hit);\n        }}"
@@ -1344,8 +1340,9 @@ mod tests {
         assert!(c.source.contains("case RQ_SPHERES") && c.source.contains("case RQ_SHAPES"));
         assert!(c.bindings.iter().all(|b| !b.name.ends_with("_nodes") && !b.name.ends_with("cwnodes")));
         assert_eq!(c.bindings.last().map(|b| b.ty), Some(ACCELERATION_STRUCTURE));
-        // Planes stay our own test, before the query.
-        assert!(c.source.contains("if plane_all(ray, any_hit, &hit)") && c.source.contains("fn plane_finalize"));
+        // Planes stay our own test, after the query (ties go to the other surface).
+        let (query, planes) = (c.source.find("if rq_trace(ray").unwrap(), c.source.find("if plane_all(ray").unwrap());
+        assert!(query < planes && c.source.contains("fn plane_finalize"));
         compile(&c).unwrap();
         // Triangles alone: no sphere or shape candidates, no instance code.
         let tri = Features { triangles: Some(BvhShape { root: 0, depth: 5 }), ray_query: true, ..Default::default() };

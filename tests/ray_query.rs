@@ -113,17 +113,35 @@ fn point_difference(ray: &Ray, a: &Hit, b: &Hit) -> f32 {
     (Vec3::from(a.point) - Vec3::from(b.point)).abs().max_element() / scale
 }
 
-/// How two hits of the same ray agree: both miss, or the same object and primitive at
-/// nearly the same point with nearly the same normal.
-fn agree(ray: &Ray, a: &Hit, b: &Hit) -> bool {
+/// How two hits of the same ray compare.
+#[derive(PartialEq)]
+enum Agreement {
+    /// Both miss, or the same object and primitive at nearly the same point with nearly
+    /// the same normal.
+    Same,
+    /// Other surfaces at the same point to a few ulps (coincident surfaces, such as a
+    /// mesh's face lying in a ground plane, or an edge two triangles share): the two
+    /// backends' arithmetic may break the tie either way.
+    Tie,
+    Differ,
+}
+
+fn compare(ray: &Ray, a: &Hit, b: &Hit) -> Agreement {
     if a.is_hit() != b.is_hit() {
-        return false;
+        return Agreement::Differ;
     }
     if !a.is_hit() {
-        return true;
+        return Agreement::Same;
     }
+    let d = point_difference(ray, a, b);
     let close_n = Vec3::from(a.normal).dot(Vec3::from(b.normal)) > 0.999;
-    a.object == b.object && a.prim == b.prim && point_difference(ray, a, b) <= 1e-5 && close_n
+    if a.object == b.object && a.prim == b.prim && d <= 1e-5 && close_n {
+        Agreement::Same
+    } else if d <= 1e-6 {
+        Agreement::Tie
+    } else {
+        Agreement::Differ
+    }
 }
 
 #[test]
@@ -147,7 +165,7 @@ fn hits_agree_with_the_compute_backend_in_every_example_scene() {
         "glass_spheres.toml",
     ];
     let mut table = String::from(
-        "| scene | rays | hits | closest hits differ | any-hit differs | largest hit-point difference, relative |\n|---|---|---|---|---|---|\n",
+        "| scene | rays | hits | closest hits differ | ties (another surface, same point) | any-hit differs | largest hit-point difference, relative |\n|---|---|---|---|---|---|---|\n",
     );
     let mut failures = Vec::new();
     for file in files {
@@ -158,7 +176,9 @@ fn hits_agree_with_the_compute_backend_in_every_example_scene() {
         let rays = scene_rays(&scene, &compute, &mut rng);
         let (a, b) = (compute.trace(&rays).unwrap(), rq.trace(&rays).unwrap());
         assert!(b.iter().all(common::no_nan), "{file}: NaN in a ray-query hit");
-        let differ: Vec<usize> = (0..rays.len()).filter(|&i| !agree(&rays[i], &a[i], &b[i])).collect();
+        let verdicts: Vec<Agreement> = (0..rays.len()).map(|i| compare(&rays[i], &a[i], &b[i])).collect();
+        let differ: Vec<usize> = (0..rays.len()).filter(|&i| verdicts[i] == Agreement::Differ).collect();
+        let ties = verdicts.iter().filter(|v| **v == Agreement::Tie).count();
         let (oa, ob) = (compute.occluded(&rays).unwrap(), rq.occluded(&rays).unwrap());
         let any_differ = oa.iter().zip(&ob).filter(|(x, y)| x != y).count();
         let worst = (0..rays.len())
@@ -167,7 +187,7 @@ fn hits_agree_with_the_compute_backend_in_every_example_scene() {
             .fold(0.0, f32::max);
         let hits = a.iter().filter(|h| h.is_hit()).count();
         table.push_str(&format!(
-            "| {file} | {} | {hits} | {} | {any_differ} | {worst:.1e} |\n",
+            "| {file} | {} | {hits} | {} | {ties} | {any_differ} | {worst:.1e} |\n",
             rays.len(),
             differ.len()
         ));
@@ -197,6 +217,55 @@ fn hits_agree_with_the_compute_backend_in_every_example_scene() {
         }
     }
     common::report("ray-query-agreement", &table);
+    assert!(failures.is_empty(), "{failures:#?}");
+    common::assert_no_validation_errors();
+}
+
+/// Rays from a sphere of radius 6 about the scenes' centre towards points near it, with
+/// unnormalised directions, and for a fifth of them a tmin above 0 or a finite tmax (in
+/// units of the direction's length), as the Python suite draws them.
+fn query_rays(n: usize, rng: &mut Rng) -> Vec<Ray> {
+    let c = DVec3::new(0.0, 0.8, 0.0);
+    (0..n)
+        .map(|_| {
+            let o = c + rng.unit() * 6.0;
+            let target = c + DVec3::new(rng.range(-2.5, 2.5), rng.range(-2.5, 2.5), rng.range(-2.5, 2.5));
+            let d = (target - o) * rng.range(0.5, 2.0);
+            let mut ray = common::to_ray(o, d);
+            if rng.next() < 0.2 {
+                ray.tmin = rng.range(0.0, 0.5) as f32;
+            }
+            if rng.next() < 0.2 {
+                ray.tmax = rng.range(0.2, 1.5) as f32;
+            }
+            ray
+        })
+        .collect()
+}
+
+#[test]
+fn rays_with_their_own_interval_and_length_agree() {
+    let ctx = common::context();
+    if !has_ray_query(&ctx) {
+        return;
+    }
+    let mut failures = Vec::new();
+    for file in ["default.toml", "spheres.toml", "mesh.toml", "shapes.toml", "csg.toml", "instances.toml"] {
+        let scene = common::scene(file);
+        let compute = Tracer::new(&ctx, &with_backend(scene.clone(), Backend::Compute), BvhPreset::default()).unwrap();
+        let rq = Tracer::new(&ctx, &with_backend(scene.clone(), Backend::RayQuery), BvhPreset::default()).unwrap();
+        let rays = query_rays(4000, &mut Rng(11));
+        let (a, b) = (compute.trace(&rays).unwrap(), rq.trace(&rays).unwrap());
+        let differ: Vec<usize> =
+            (0..rays.len()).filter(|&i| compare(&rays[i], &a[i], &b[i]) == Agreement::Differ).collect();
+        let (oa, ob) = (compute.occluded(&rays).unwrap(), rq.occluded(&rays).unwrap());
+        let any_differ = oa.iter().zip(&ob).filter(|(x, y)| x != y).count();
+        if differ.len() > rays.len() / 1000 || any_differ > rays.len() / 1000 {
+            let show: Vec<String> =
+                differ.iter().take(3).map(|&i| format!("{:?}: {:?} vs {:?}", rays[i], a[i], b[i])).collect();
+            failures.push(format!("{file}: {} closest and {any_differ} any-hit differ: {show:#?}", differ.len()));
+        }
+    }
     assert!(failures.is_empty(), "{failures:#?}");
     common::assert_no_validation_errors();
 }

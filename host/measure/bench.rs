@@ -174,6 +174,13 @@ struct BuildArgs {
     /// Layout of the BVH built: bvh2 or cwbvh (obvhs's CWBVH and its re-quantization).
     #[arg(long, value_name = "bvh2|cwbvh", default_value_t = BvhLayout::Bvh2)]
     bvh_layout: BvhLayout,
+    /// Backends, comma-separated: compute (our BVH, on the host) and ray-query (the
+    /// driver's acceleration structures, built on the device): one row each, alternating.
+    #[arg(long, value_name = "BACKEND,...", value_delimiter = ',', default_values_t = [Backend::Compute])]
+    backend: Vec<Backend>,
+    /// Device index or part of its name, for the ray-query backend.
+    #[arg(long)]
+    device: Option<String>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -749,42 +756,112 @@ pub(crate) fn triangle_boxes(scene: &Scene) -> Vec<([f32; 3], [f32; 3])> {
 fn build(args: &BuildArgs) -> Result<()> {
     ensure!(args.reps >= 1, "--reps must be at least 1");
     ensure!(args.tris >= 8, "--tris must be at least 8");
+    ensure!(!args.backend.is_empty(), "--backend: name one backend at least");
     let (positions, indices) = uv_sphere(args.tris);
     let scene = mesh_scene(positions, indices);
     let boxes = triangle_boxes(&scene);
-    let mut times = Vec::new();
-    let mut last = None;
+    let ctx = if args.backend.contains(&Backend::RayQuery) {
+        let device = args.device.as_deref().map_or(crate::gpu::DeviceChoice::Best, |d| d.parse().expect("infallible"));
+        let ctx = Context::new(&crate::gpu::ContextOptions { device, ..Default::default() })?;
+        ensure!(ctx.info().ray_query, "--backend ray-query: device \"{}\" has no VK_KHR_ray_query", ctx.info().name);
+        println!("device: {}", device_line(&ctx));
+        Some(ctx)
+    } else {
+        None
+    };
+    let mut rq_scene = scene.clone();
+    rq_scene.settings.backend = Backend::RayQuery;
+    // Per backend: build times, (inner nodes, depth) of our BVH, bytes on the device.
+    let mut times = vec![Vec::new(); args.backend.len()];
+    let mut shape = None;
+    let mut rq_bytes = 0;
     for _ in 0..args.reps {
-        // obvhs build + flattening (BVH2) or re-quantization (CWBVH), single thread.
-        let (time, nodes, depth) = match args.bvh_layout {
-            BvhLayout::Bvh2 => {
-                let flat = bvh::build(&boxes, args.bvh);
-                (flat.build_time, flat.nodes.len(), flat.depth)
+        for (k, backend) in args.backend.iter().enumerate() {
+            match backend {
+                // obvhs build + flattening (BVH2) or re-quantization (CWBVH).
+                Backend::Compute => {
+                    let (time, nodes, depth) = match args.bvh_layout {
+                        BvhLayout::Bvh2 => {
+                            let flat = bvh::build(&boxes, args.bvh);
+                            (flat.build_time, flat.nodes.len(), flat.depth)
+                        }
+                        BvhLayout::Cwbvh => {
+                            let flat = bvh::cwbvh::build(&boxes, args.bvh);
+                            (flat.build_time, flat.nodes.len(), flat.depth)
+                        }
+                    };
+                    times[k].push(time.as_secs_f64());
+                    shape = Some((nodes, depth));
+                }
+                // The driver's bottom and top levels, built on the device: input upload,
+                // build and wait (GpuScene::acceleration_structure_build_time).
+                Backend::RayQuery => {
+                    let ctx = ctx.as_ref().expect("made above");
+                    let data = crate::render::SceneData::new(&rq_scene, args.bvh);
+                    let gpu = crate::render::GpuScene::upload(ctx, &data)?;
+                    let time = gpu.acceleration_structure_build_time().expect("the ray-query backend builds");
+                    times[k].push(time.as_secs_f64());
+                    rq_bytes = gpu.size_bytes();
+                }
             }
-            BvhLayout::Cwbvh => {
-                let flat = bvh::cwbvh::build(&boxes, args.bvh);
-                (flat.build_time, flat.nodes.len(), flat.depth)
-            }
-        };
-        times.push(time.as_secs_f64());
-        last = Some((nodes, depth));
+        }
     }
-    let Some((nodes, depth)) = last else { bail!("no build ran") };
-    println!("BVH build ({}, {}, obvhs single-threaded, {} builds)", preset_name(args.bvh), args.bvh_layout, args.reps);
+    let threads = rayon_threads();
+    println!(
+        "BVH build of {} triangles, {} builds each: compute = obvhs {} {} on {threads} rayon threads; ray-query = the driver's structures, on the device",
+        boxes.len(),
+        args.reps,
+        preset_name(args.bvh),
+        args.bvh_layout
+    );
     println!();
+    let rows: Vec<Vec<String>> = args
+        .backend
+        .iter()
+        .zip(&times)
+        .map(|(backend, t)| {
+            let (nodes, depth, bytes) = match (backend, shape) {
+                (Backend::Compute, Some((n, d))) => (n.to_string(), d.to_string(), "-".to_string()),
+                _ => ("-".into(), "-".into(), rq_bytes.to_string()),
+            };
+            vec![
+                backend.to_string(),
+                boxes.len().to_string(),
+                ms(median(t)),
+                ms(min(t)),
+                ms(max(t)),
+                nodes,
+                depth,
+                bytes,
+                format!("{:.2}", boxes.len() as f64 / median(t) / 1e6),
+            ]
+        })
+        .collect();
     print_table(
-        &["triangles", "median ms", "min ms", "max ms", "inner nodes", "depth", "Mtris/s (median)"],
-        &[vec![
-            boxes.len().to_string(),
-            ms(median(&times)),
-            ms(min(&times)),
-            ms(max(&times)),
-            nodes.to_string(),
-            depth.to_string(),
-            format!("{:.2}", boxes.len() as f64 / median(&times) / 1e6),
-        ]],
+        &[
+            "backend",
+            "triangles",
+            "median ms",
+            "min ms",
+            "max ms",
+            "inner nodes",
+            "depth",
+            "structure bytes",
+            "Mtris/s (median)",
+        ],
+        &rows,
     );
     Ok(())
+}
+
+/// Threads obvhs's parallel build runs on (rayon's global pool: RAYON_NUM_THREADS, else
+/// the cores).
+fn rayon_threads() -> usize {
+    std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|&n| n > 0)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
 }
 
 // ---------------------------------------------------------------------------------------

@@ -82,11 +82,14 @@ class Tracer:
         precision: str = "f32",
         ray_origin: str = "error-bounds",
         bvh_layout: str = "bvh2",
+        backend: str = "compute",
     ) -> Tracer:
         """device: None (the best), an index or part of a name (raywave.devices());
         precision "f32" or "f64" (devices with shaderFloat64); ray_origin
         "error-bounds", "epsilon" or "epsilon=VALUE" (how spawn() leaves surfaces);
-        bvh_layout "bvh2" or "cwbvh"."""
+        bvh_layout "bvh2" or "cwbvh"; backend "compute" (raywave's BVH traversal) or
+        "ray-query" (the driver's acceleration structures: devices whose
+        raywave.devices() entry has ray_query True)."""
     def trace(
         self,
         origins: _FloatArray,
@@ -179,7 +182,8 @@ def save(image: npt.NDArray[np.float32], path: Union[str, PathLike[str]], tonema
     """Write an image as `raywave render -o` writes it (.png or .exr), atomically."""
 
 def devices() -> List[Dict[str, object]]:
-    """The Vulkan devices, in the order device= indexes them."""
+    """The Vulkan devices, in the order device= indexes them: index, name, type, vulkan,
+    driver, usable, ray_query (whether backend="ray-query" runs on it)."""
 
 def validation_error_count() -> int:
     """Errors the Khronos validation layer reported (RAYWAVE_VALIDATION=1 enables it)."""

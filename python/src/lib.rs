@@ -19,7 +19,7 @@ use pyo3::types::PyDict;
 use raywave::bvh::BvhPreset;
 use raywave::gpu::{Context, ContextOptions, DeviceChoice};
 use raywave::render::{Region, RenderOptions, Renderer};
-use raywave::scene::{BvhLayout, Light, Material, Mesh, Plane, Precision, RayOrigin, Scene, Sphere};
+use raywave::scene::{Backend, BvhLayout, Light, Material, Mesh, Plane, Precision, RayOrigin, Scene, Sphere};
 use raywave::{Hit, Ray, SpawnTo, NO_HIT};
 use std::ops::Range;
 use std::path::PathBuf;
@@ -606,9 +606,10 @@ impl PyTracer {
     /// released meanwhile). device: None (the best device), an index or part of a name
     /// (raywave.devices()); precision: "f32" or "f64" (shaderFloat64 devices only);
     /// ray_origin: "error-bounds", "epsilon" or "epsilon=VALUE" (for spawn);
-    /// bvh_layout: "bvh2" or "cwbvh".
+    /// bvh_layout: "bvh2" or "cwbvh"; backend: "compute" (raywave's BVH traversal) or
+    /// "ray-query" (the driver's acceleration structures, devices with VK_KHR_ray_query).
     #[new]
-    #[pyo3(signature = (scene, device=None, precision="f32", ray_origin="error-bounds", bvh_layout="bvh2"))]
+    #[pyo3(signature = (scene, device=None, precision="f32", ray_origin="error-bounds", bvh_layout="bvh2", backend="compute"))]
     fn new(
         py: Python<'_>,
         scene: &PyScene,
@@ -616,12 +617,14 @@ impl PyTracer {
         precision: &str,
         ray_origin: &str,
         bvh_layout: &str,
+        backend: &str,
     ) -> PyResult<PyTracer> {
         let setting = |name: &str, e: String| PyValueError::new_err(format!("{name}: {e}"));
         let mut scene = scene.scene.clone();
         scene.settings.precision = precision.parse::<Precision>().map_err(|e| setting("precision", e))?;
         scene.settings.ray_origin = ray_origin.parse::<RayOrigin>().map_err(|e| setting("ray_origin", e))?;
         scene.settings.bvh_layout = bvh_layout.parse::<BvhLayout>().map_err(|e| setting("bvh_layout", e))?;
+        scene.settings.backend = backend.parse::<Backend>().map_err(|e| setting("backend", e))?;
         let ctx = context(py, device_choice(device)?)?;
         let tracer = py.detach(|| raywave::Tracer::new(&ctx, &scene, BvhPreset::default())).map_err(to_py)?;
         Ok(PyTracer { tracer, device: ctx.info().name.clone(), last_device_seconds: Mutex::new(0.0) })
@@ -1039,6 +1042,7 @@ fn devices(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
             dict.set_item("vulkan", d.api_version_string())?;
             dict.set_item("driver", &d.driver)?;
             dict.set_item("usable", d.usable)?;
+            dict.set_item("ray_query", d.ray_query)?;
             Ok(dict)
         })
         .collect()

@@ -208,3 +208,34 @@ def test_threads_share_a_tracer():
         t.join()
     for r in results:
         np.testing.assert_array_equal(r, want)
+
+
+def ray_query_device():
+    return any(d["usable"] and d["ray_query"] for d in raywave.devices())
+
+
+@pytest.mark.parametrize("name", SCENE_FILES)
+def test_ray_query_backend_agrees_with_compute(name):
+    if not ray_query_device():
+        pytest.skip("no device with VK_KHR_ray_query (lavapipe has it from Mesa 24.1)")
+    scene = raywave.Scene.load(str(SCENES / name))
+    origins, directions, tmin, tmax = query_rays(2000, seed=5)
+    compute = raywave.Tracer(scene).trace(origins, directions, tmin, tmax)
+    rq = raywave.Tracer(scene, backend="ray-query").trace(origins, directions, tmin, tmax)
+    both = (compute["object"] >= 0) & (rq["object"] >= 0)
+    scale = np.maximum(np.abs(origins).max(axis=1), 1.0)
+    apart = np.where(both, np.abs(np.nan_to_num(compute["point"] - rq["point"])).max(axis=1) / scale, 0.0)
+    same = (compute["object"] == rq["object"]) & (compute["prim"] == rq["prim"]) & (apart <= 1e-5)
+    # Another surface at the same point (a face lying in the ground plane, a shared edge):
+    # the two backends' arithmetic may break such ties either way.
+    tie = both & (apart <= 1e-6)
+    agree = same | tie
+    assert agree.mean() >= 0.999, f"{(~agree).sum()} of {len(agree)} hits differ"
+    assert (raywave.Tracer(scene, backend="ray-query").occluded(origins, directions, tmin, tmax)
+            == raywave.Tracer(scene).occluded(origins, directions, tmin, tmax)).mean() >= 0.999
+
+
+def test_unknown_backend_is_a_value_error():
+    scene = raywave.Scene.load(str(SCENES / "spheres.toml"))
+    with pytest.raises(ValueError, match=r"backend: expected compute or ray-query"):
+        raywave.Tracer(scene, backend="optix")
