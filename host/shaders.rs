@@ -33,6 +33,7 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/triangle.wgsl", include_str!("../shaders/lib/triangle.wgsl")),
     ("lib/triangle_mt.wgsl", include_str!("../shaders/lib/triangle_mt.wgsl")),
     ("lib/triangle_watertight.wgsl", include_str!("../shaders/lib/triangle_watertight.wgsl")),
+    ("lib/triangle_plane.wgsl", include_str!("../shaders/lib/triangle_plane.wgsl")),
     ("lib/sphere.wgsl", include_str!("../shaders/lib/sphere.wgsl")),
     ("lib/plane.wgsl", include_str!("../shaders/lib/plane.wgsl")),
     ("compact.wgsl", include_str!("../shaders/compact.wgsl")),
@@ -584,6 +585,11 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                     );
                 }
             };
+            // The triangles' t from their plane (lib/triangle_plane.wgsl): the watertight
+            // test's t, and the ray-query backend's for the driver's triangles.
+            if (f.triangles.is_some() || f.instances.is_some()) && (rq || !f.moller_trumbore) {
+                modules.push(lib("lib/triangle_plane.wgsl"));
+            }
             if rq {
                 trace.push_str("    if rq_trace(ray, any_hit, &hit) {\n        return any_hit_found();\n    }\n");
                 header.push_str(&ray_query_trace(f));
@@ -649,7 +655,6 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                         .expect("embedded")
                         .replace("tri_leaf", "blas_leaf")
                         .replace("tri_delta_t", "blas_delta_t")
-                        .replace("tri_plane_t", "blas_plane_t")
                         .replace("vec3<wide>(ray.origin), vec3<wide>(ray.dir)", "blas_origin_wide, blas_dir_wide")
                         .replace("tri_prims", "blas_prims")
                         .replace("KIND_TRI", "KIND_INST");
@@ -794,7 +799,7 @@ fn ray_query_trace(f: &Features) -> String {
     if f.spheres.is_some() {
         candidates.push_str(
             "            case RQ_SPHERES: {
-                _ = sphere_leaf(c.primitive_index, 1u, ray, false, &cand);
+                _ = sphere_leaf(c.primitive_index, 1u, box_ray, false, &cand);
             }
 ",
         );
@@ -802,16 +807,28 @@ fn ray_query_trace(f: &Features) -> String {
     if f.shapes.is_some() {
         candidates.push_str(
             "            case RQ_SHAPES: {
-                _ = shape_leaf(c.primitive_index, 1u, ray, false, &cand);
+                _ = shape_leaf(c.primitive_index, 1u, box_ray, false, &cand);
             }
 ",
         );
     }
+    // The triangle's t from its plane in `wide`, as the watertight test takes it (the
+    // driver's t is its own f32 arithmetic's), where that lies in the ray's interval.
+    let mesh = if f.triangles.is_some() {
+        "    if c.instance_custom_data == RQ_TRIANGLES {
+        tp = tri_plane_t(tri_prims_at(c.primitive_index), vec3<wide>(ray.origin), vec3<wide>(ray.dir));
+    }
+"
+    } else {
+        ""
+    };
     let instances = if f.instances.is_some() {
         "    if c.instance_custom_data != RQ_TRIANGLES {
         (*hit).object = KIND_INST;
         (*hit).prim = c.sbt_record_offset + c.primitive_index;
         (*hit).material = c.instance_custom_data;
+        let inst = inst_prims_at(c.instance_custom_data);
+        tp = tri_plane_t(blas_prims_at((*hit).prim), inst_origin_wide(inst, ray.origin), inst_linear_wide(inst, vec3<wide>(ray.dir)));
     }
 "
     } else {
@@ -824,9 +841,19 @@ const RQ_SHAPES: u32 = {shp}u;
 
 fn rq_trace(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {{
     let tmax = (*hit).t;
+    // A ray query needs 0 <= tmin <= tmax and a finite origin and direction (else its
+    // result is undefined): an empty interval or a non-finite ray finds nothing, as under
+    // the compute backend, and nothing is reported behind the origin.
+    let finite = all(abs(ray.origin) <= vec3<f32>(3.4028235e38)) && all(abs(ray.dir) <= vec3<f32>(3.4028235e38));
+    let tmin = max(ray.tmin, 0.0);
+    if !(tmin <= tmax) || !finite {{
+        return false;
+    }}
+    var box_ray = ray; // the boxes' own tests, over the same interval
+    box_ray.tmin = tmin;
     let flags = select(RAY_FLAG_FORCE_OPAQUE, RAY_FLAG_FORCE_OPAQUE | RAY_FLAG_TERMINATE_ON_FIRST_HIT, any_hit);
     var rq: ray_query;
-    rayQueryInitialize(&rq, tlas, RayDesc(flags, 0xFFu, ray.tmin, tmax, ray.origin, ray.dir));
+    rayQueryInitialize(&rq, tlas, RayDesc(flags, 0xFFu, tmin, tmax, ray.origin, ray.dir));
     var generated = *hit;
     // The closest box hit committed so far (the driver's committed triangles are not seen
     // here: a box hit beyond one is refused by the driver, and the triangle stays).
@@ -866,7 +893,11 @@ fn rq_trace(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {{
     (*hit).v = c.barycentrics.y;
     (*hit).object = KIND_TRI;
     (*hit).prim = c.primitive_index;
-{instances}    return false;
+    var tp = c.t;
+{mesh}{instances}    if tp > tmin && tp < tmax && tp < f32_infinity() {{
+        (*hit).t = tp;
+    }}
+    return false;
 }}
 ",
         tri = RQ_TRIANGLES,

@@ -1,6 +1,6 @@
 //! Batch ray queries against a host-side f64 reference: >= 10,000 random rays at a
 //! sphere and at a triangle mesh; hit or miss the same (away from silhouettes), t within
-//! 1e-4 relative.
+//! 1e-4 relative. On both backends (compute, and ray-query where the device has it).
 
 mod common;
 
@@ -27,7 +27,12 @@ fn sphere_hits_match_f64_reference() {
     let mut scene = common::empty_scene();
     let (center, radius) = (DVec3::new(0.1, -0.2, 0.3), 1.1);
     scene.spheres.push(Sphere { center: center.as_vec3(), radius: radius as f32, material: 0 });
-    let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
+    common::on_each_backend(&ctx, &mut scene, |ctx, scene| sphere_hits(ctx, scene, center, radius));
+}
+
+fn sphere_hits(ctx: &raywave::gpu::Context, scene: &raywave::scene::Scene, center: DVec3, radius: f64) {
+    let backend = scene.settings.backend;
+    let tracer = Tracer::new(ctx, scene, BvhPreset::default()).unwrap();
     let rays = random_rays(20_000, 1);
     // Use the f32-rounded ray in the reference too: we test the intersector, not the rounding of inputs.
     let gpu_rays: Vec<Ray> = rays.iter().map(|&(o, d)| common::to_ray(o, d)).collect();
@@ -48,7 +53,7 @@ fn sphere_hits_match_f64_reference() {
         let t_ref = if disc >= 0.0 { Some((-b - disc.sqrt()) / a).filter(|&t| t > 0.0) } else { None };
         match t_ref {
             Some(t) => {
-                assert!(hit.is_hit(), "ray {ray:?} should hit at t = {t}");
+                assert!(hit.is_hit(), "{backend}: ray {ray:?} should hit at t = {t}");
                 assert!(((hit.t as f64) - t).abs() <= 1e-4 * t, "t = {} vs {t}", hit.t);
                 let n = Vec3::from(hit.normal).as_dvec3();
                 let expected_n = (o + t * d - center) / radius;
@@ -56,11 +61,10 @@ fn sphere_hits_match_f64_reference() {
                 assert_eq!(hit.object, 0);
                 hit_count += 1;
             }
-            None => assert!(!hit.is_hit(), "ray {ray:?} should miss, got t = {}", hit.t),
+            None => assert!(!hit.is_hit(), "{backend}: ray {ray:?} should miss, got t = {}", hit.t),
         }
     }
     assert!(compared > 19_000 && hit_count > 5_000, "compared {compared}, hits {hit_count}");
-    common::assert_no_validation_errors();
 }
 
 /// Moller-Trumbore in f64; returns (t, margin) of the closest hit, where margin is the
@@ -102,7 +106,12 @@ fn mesh_hits_match_f64_reference() {
     let mut scene = common::empty_scene();
     let (positions, indices) = icosphere(3, Vec3::new(0.05, 0.1, -0.1), 1.2);
     scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
-    let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
+    common::on_each_backend(&ctx, &mut scene, |ctx, scene| mesh_hits(ctx, scene));
+}
+
+fn mesh_hits(ctx: &raywave::gpu::Context, scene: &raywave::scene::Scene) {
+    let backend = scene.settings.backend;
+    let tracer = Tracer::new(ctx, scene, BvhPreset::default()).unwrap();
     let mesh = &scene.meshes[0];
     let pos: Vec<DVec3> = mesh.positions.iter().map(|p| p.as_dvec3()).collect();
     let rays = random_rays(12_000, 2);
@@ -119,18 +128,19 @@ fn mesh_hits_match_f64_reference() {
         compared += 1;
         match best {
             Some((t, prim)) => {
-                assert!(hit.is_hit(), "ray {ray:?} should hit triangle {prim} at t = {t}");
-                assert_eq!(hit.prim as usize, prim, "closest triangle");
+                assert!(hit.is_hit(), "{backend}: ray {ray:?} should hit triangle {prim} at t = {t}");
+                assert_eq!(hit.prim as usize, prim, "{backend}: closest triangle");
                 assert!(((hit.t as f64) - t).abs() <= 1e-4 * t, "t = {} vs {t}", hit.t);
                 let p = Vec3::from(hit.point).as_dvec3();
                 assert!((p - (o + t * d)).length() < 1e-4 * (1.0 + t * d.length()), "hit point");
                 hit_count += 1;
             }
-            None => assert!(!hit.is_hit(), "ray {ray:?} should miss, got t = {} on {}", hit.t, hit.prim),
+            None => {
+                assert!(!hit.is_hit(), "{backend}: ray {ray:?} should miss, got t = {} on {}", hit.t, hit.prim)
+            }
         }
     }
     assert!(compared > 10_000 && hit_count > 3_000, "compared {compared}, hits {hit_count}");
-    common::assert_no_validation_errors();
 }
 
 #[test]
@@ -140,7 +150,12 @@ fn any_hit_agrees_with_closest_hit() {
     let (positions, indices) = icosphere(2, Vec3::ZERO, 1.0);
     scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
     scene.spheres.push(Sphere { center: Vec3::new(0.5, 0.5, 0.5), radius: 0.6, material: 0 });
-    let tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
+    common::on_each_backend(&ctx, &mut scene, |ctx, scene| any_hits(ctx, scene));
+}
+
+fn any_hits(ctx: &raywave::gpu::Context, scene: &raywave::scene::Scene) {
+    let backend = scene.settings.backend;
+    let tracer = Tracer::new(ctx, scene, BvhPreset::default()).unwrap();
     let mut rays: Vec<Ray> = random_rays(10_000, 3).iter().map(|&(o, d)| common::to_ray(o, d)).collect();
     // Half of them stop short at t = 0.5, a quarter are empty intervals.
     for (i, r) in rays.iter_mut().enumerate() {
@@ -153,11 +168,10 @@ fn any_hit_agrees_with_closest_hit() {
     let hits = tracer.trace(&rays).unwrap();
     let occluded = tracer.occluded(&rays).unwrap();
     for ((r, h), o) in rays.iter().zip(&hits).zip(&occluded) {
-        assert_eq!(h.is_hit(), *o, "ray {r:?}");
+        assert_eq!(h.is_hit(), *o, "{backend}: ray {r:?}");
         if h.is_hit() {
             assert!(h.t > r.tmin && h.t < r.tmax);
         }
     }
     assert!(occluded.iter().filter(|&&o| o).count() > 1000);
-    common::assert_no_validation_errors();
 }

@@ -16,11 +16,6 @@ var<private> blas_ROOT: u32;
 var<private> blas_origin_wide: vec3<wide>;
 var<private> blas_dir_wide: vec3<wide>;
 
-// M^-1's linear part in `wide`, applied to v.
-fn inst_linear_wide(s: Instance, v: vec3<wide>) -> vec3<wide> {
-    return vec3<wide>(dot(vec3<wide>(s.to_object0.xyz), v), dot(vec3<wide>(s.to_object1.xyz), v), dot(vec3<wide>(s.to_object2.xyz), v));
-}
-
 fn inst_point_to_object(s: Instance, p: vec3<f32>) -> vec3<f32> {
     return affine_point_to_object(Affine(s.to_object0, s.to_object1, s.to_object2), Affine(s.to_world0, s.to_world1, s.to_world2), p);
 }
@@ -35,9 +30,7 @@ fn inst_leaf(first: u32, count: u32, ray: Ray, any_hit: bool, hit: ptr<function,
         let inst = inst_prims_at(i);
         let local = Ray(inst_point_to_object(inst, ray.origin), ray.tmin, inst_dir_to_object(inst, ray.dir), ray.tmax);
         blas_ROOT = inst.root;
-        let t_hi = vec3<wide>(vec3<f32>(inst.to_world0.w, inst.to_world1.w, inst.to_world2.w));
-        let t_lo = vec3<wide>(vec3<f32>(inst.to_object0.w, inst.to_object1.w, inst.to_object2.w));
-        blas_origin_wide = inst_linear_wide(inst, (vec3<wide>(ray.origin) - t_hi) - t_lo);
+        blas_origin_wide = inst_origin_wide(inst, ray.origin);
         blas_dir_wide = inst_linear_wide(inst, vec3<wide>(ray.dir));
         let before = (*hit).t;
         let found = traverse_blas(local, any_hit, hit);

@@ -4,6 +4,18 @@
 // blas_prims, Hit.material = the slot in inst_prims and (Hit.u, Hit.v) the barycentrics
 // of v1 and v2 in the mesh's object space.
 
+// M^-1's linear part in `wide`, applied to v.
+fn inst_linear_wide(s: Instance, v: vec3<wide>) -> vec3<wide> {
+    return vec3<wide>(dot(vec3<wide>(s.to_object0.xyz), v), dot(vec3<wide>(s.to_object1.xyz), v), dot(vec3<wide>(s.to_object2.xyz), v));
+}
+
+// A world point in the instance's object space, in `wide`: L^-1 ((p - T_hi) - T_lo).
+fn inst_origin_wide(s: Instance, p: vec3<f32>) -> vec3<wide> {
+    let t_hi = vec3<wide>(vec3<f32>(s.to_world0.w, s.to_world1.w, s.to_world2.w));
+    let t_lo = vec3<wide>(vec3<f32>(s.to_object0.w, s.to_object1.w, s.to_object2.w));
+    return inst_linear_wide(s, (vec3<wide>(p) - t_hi) - t_lo);
+}
+
 fn inst_finalize(ray: Ray, hit: ptr<function, Hit>) {
     let inst = inst_prims_at((*hit).material);
     let tri = blas_prims_at((*hit).prim);

@@ -40,6 +40,27 @@ pub fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The backends to test on this device: compute, and ray-query where the device has
+/// VK_KHR_ray_query (else it says it skips it).
+pub fn backends(ctx: &Context) -> Vec<raywave::scene::Backend> {
+    use raywave::scene::Backend;
+    if ctx.info().ray_query {
+        vec![Backend::Compute, Backend::RayQuery]
+    } else {
+        eprintln!("ray-query backend skipped: device \"{}\" has no VK_KHR_ray_query", ctx.info().name);
+        vec![Backend::Compute]
+    }
+}
+
+/// Run `check` on `scene` under each of `backends`, then the validation check.
+pub fn on_each_backend(ctx: &Context, scene: &mut Scene, check: impl Fn(&Context, &Scene)) {
+    for backend in backends(ctx) {
+        scene.settings.backend = backend;
+        check(ctx, scene);
+    }
+    assert_no_validation_errors();
+}
+
 pub fn scene(name: &str) -> raywave::scene::Scene {
     raywave::scene::load_scene(&root().join("scenes").join(name)).expect("example scene loads")
 }
