@@ -106,7 +106,7 @@ fn mesh_hits_match_f64_reference() {
     let mut scene = common::empty_scene();
     let (positions, indices) = icosphere(3, Vec3::new(0.05, 0.1, -0.1), 1.2);
     scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
-    common::on_each_backend(&ctx, &mut scene, |ctx, scene| mesh_hits(ctx, scene));
+    common::on_each_backend(&ctx, &mut scene, mesh_hits);
 }
 
 fn mesh_hits(ctx: &raywave::gpu::Context, scene: &raywave::scene::Scene) {
@@ -150,7 +150,7 @@ fn any_hit_agrees_with_closest_hit() {
     let (positions, indices) = icosphere(2, Vec3::ZERO, 1.0);
     scene.meshes.push(Mesh::new("icosphere", positions, indices, 0));
     scene.spheres.push(Sphere { center: Vec3::new(0.5, 0.5, 0.5), radius: 0.6, material: 0 });
-    common::on_each_backend(&ctx, &mut scene, |ctx, scene| any_hits(ctx, scene));
+    common::on_each_backend(&ctx, &mut scene, any_hits);
 }
 
 fn any_hits(ctx: &raywave::gpu::Context, scene: &raywave::scene::Scene) {
