@@ -57,6 +57,13 @@ pub struct Knob {
     pub current: fn(&Setting) -> String,
 }
 
+/// Set a scene setting written as its spelling (`scene::spelled!` types), or say which knob
+/// could not read it.
+fn spelled<T: std::str::FromStr<Err = String>>(field: &mut T, v: &str, knob: &str) -> std::result::Result<(), String> {
+    *field = v.parse().map_err(|e| format!("{knob}: {e}"))?;
+    Ok(())
+}
+
 fn parse<T: std::str::FromStr>(v: &str, what: &str) -> std::result::Result<T, String> {
     v.parse().map_err(|_| format!("{what}: cannot read {v:?}"))
 }
@@ -159,10 +166,7 @@ pub const KNOBS: &[Knob] = &[
         sweep: &["moller-trumbore"],
         quick: &["moller-trumbore"],
         applies: |s| s.triangle_count() > 0,
-        apply: |s, v| {
-            s.scene.triangle_test = v.parse().map_err(|e| format!("triangle_test: {e}"))?;
-            Ok(())
-        },
+        apply: |s, v| spelled(&mut s.scene.triangle_test, v, "triangle_test"),
         current: |s| s.scene.triangle_test.to_string(),
     },
     Knob {
@@ -200,10 +204,7 @@ pub const KNOBS: &[Knob] = &[
         sweep: &["epsilon=1e-4", "epsilon=1e-3", "epsilon=1e-2"],
         quick: &["epsilon=1e-3"],
         applies: |_| true,
-        apply: |s, v| {
-            s.scene.ray_origin = v.parse().map_err(|e| format!("ray_origin: {e}"))?;
-            Ok(())
-        },
+        apply: |s, v| spelled(&mut s.scene.ray_origin, v, "ray_origin"),
         current: |s| s.scene.ray_origin.to_string(),
     },
     Knob {
@@ -215,10 +216,7 @@ pub const KNOBS: &[Knob] = &[
         sweep: &["f32", "f64"], // whichever the scene does not use
         quick: &["f32", "f64"],
         applies: |s| s.triangle_count() > 0 || !s.spheres.is_empty() || !s.planes.is_empty(),
-        apply: |s, v| {
-            s.scene.precision = v.parse().map_err(|e| format!("precision: {e}"))?;
-            Ok(())
-        },
+        apply: |s, v| spelled(&mut s.scene.precision, v, "precision"),
         current: |s| s.scene.precision.to_string(),
     },
     Knob {
@@ -231,11 +229,30 @@ pub const KNOBS: &[Knob] = &[
         sweep: &["bvh2", "cwbvh"], // whichever the scene does not use
         quick: &["bvh2", "cwbvh"],
         applies: |s| s.triangle_count() > 0,
-        apply: |s, v| {
-            s.scene.bvh_layout = v.parse().map_err(|e| format!("bvh_layout: {e}"))?;
-            Ok(())
-        },
+        apply: |s, v| spelled(&mut s.scene.bvh_layout, v, "bvh_layout"),
         current: |s| s.scene.bvh_layout.to_string(),
+    },
+    Knob {
+        // Who finds the hits: our BVH traversal or the driver's acceleration structures
+        // (docs/ray_query.md). The same images to float rounding, but for the rays the
+        // driver's triangle test lets through; the reference is ours. `run_scene` takes
+        // it out of the sweep on a device without ray queries.
+        name: "backend",
+        reference: "compute",
+        quick_reference: "compute",
+        sweep: &["compute", "ray-query"], // whichever the scene does not use
+        quick: &["compute", "ray-query"],
+        applies: |s| {
+            s.triangle_count() > 0
+                || !s.spheres.is_empty()
+                || !s.shapes.is_empty()
+                || !s.csgs.is_empty()
+                || !s.blobs.is_empty()
+                || !s.implicits.is_empty()
+                || !s.instances.is_empty()
+        },
+        apply: |s, v| spelled(&mut s.scene.backend, v, "backend"),
+        current: |s| s.scene.backend.to_string(),
     },
     Knob {
         // Threads per workgroup of every kernel: speed only, the image is the same
@@ -818,6 +835,10 @@ pub fn run_scene(ctx: &Context, scene: &Scene, name: &str, args: &TradeoffArgs) 
         // No f64 on this device: the reference keeps f32 (and precision is not swept).
         args.references.insert(0, "precision=f32".into());
     }
+    if !ctx.info().ray_query {
+        // No ray queries on this device: the backend stays compute, and is not swept.
+        args.knobs.push("backend=compute".into());
+    }
     let args = &args;
     let plan = plan(scene, args)?;
     let (reference, rows) = measure(ctx, scene, &plan, args.reps, args.quiet)?;
@@ -1038,6 +1059,9 @@ mod tests {
         let mt = plan.iter().find(|s| s.label == "triangle_test=moller-trumbore").unwrap();
         assert_eq!(mt.scene.triangle_test, TriangleTest::MollerTrumbore);
         assert_ne!(mt.renderer_key(), plan[2].renderer_key());
+        let rq = plan.iter().find(|s| s.label == "backend=ray-query").unwrap();
+        assert_eq!(rq.scene.backend, crate::scene::Backend::RayQuery);
+        assert_ne!(rq.renderer_key(), plan[2].renderer_key(), "a backend is a new renderer");
         let cw = plan.iter().find(|s| s.label == "bvh_layout=cwbvh").unwrap();
         assert_eq!(cw.scene.bvh_layout, crate::scene::BvhLayout::Cwbvh);
         assert_ne!(cw.renderer_key(), plan[2].renderer_key(), "a layout is a new renderer");
