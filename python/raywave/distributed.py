@@ -147,12 +147,18 @@ def _renderer(bundle: Dict[str, Any], device: Any) -> Any:
 
 
 def _die_once(marker: Optional[str]) -> None:
-    """Tests: the first task to find no marker file creates it and kills its own worker
-    process (SIGKILL, as a lost node would), so Ray must run the task again."""
-    if marker and not os.path.exists(marker):
+    """Tests: the first task to create the marker file kills its own worker process
+    (SIGKILL, as a lost node would), so Ray must run the task again. Creating the file is
+    the test-and-set: of two tasks starting at once, one creates it and the other finds it
+    there (checking for it first and then creating it raced, and failed a task)."""
+    if not marker:
+        return
+    try:
         with open(marker, "x"):
             pass
-        os.kill(os.getpid(), signal.SIGKILL)
+    except FileExistsError:
+        return
+    os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _render_tile(bundle: Dict[str, Any], settings: Dict[str, Any], tile: Tile, device: Any, marker: Optional[str]):
