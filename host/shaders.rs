@@ -464,8 +464,9 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
         // A directive: it must come before every declaration.
         let _ = writeln!(header, "enable wgpu_f64;");
     }
-    let ray_query = stage == Stage::Intersect && f.traces_tlas();
-    if ray_query {
+    // The ray-query backend with something in the driver's structure (see Features).
+    let rq = f.traces_tlas();
+    if stage == Stage::Intersect && rq {
         let _ = writeln!(header, "enable wgpu_ray_query;");
     }
     let _ = writeln!(header, "// Generated for this scene by host/shaders.rs.");
@@ -576,7 +577,6 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
             // the triangle tests: the kinds bring their leaf tests for candidate boxes
             // and their finalize steps only. Planes are tested after the query, as after
             // the traversals: a surface lying in a plane wins the tie under both backends.
-            let rq = f.traces_tlas();
             let traverse_call = |trace: &mut String, traverse: &str| {
                 if !rq {
                     let _ = writeln!(

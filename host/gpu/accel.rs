@@ -173,7 +173,7 @@ pub fn build(ctx: &Context, geometry: &[Geometry], placements: &[Placement]) -> 
     let mut rec = Recording::new(ctx)?;
     let mut keep = Vec::new(); // inputs and scratch, alive until the submission completes
     let mut bottom = Vec::with_capacity(geometry.len());
-    for (i, g) in geometry.iter().enumerate() {
+    for g in geometry {
         let (data, geometry_data) = match g {
             Geometry::Triangles(v) => {
                 let input = upload_input(ctx, bytemuck::cast_slice(v), "triangle build input")?;
@@ -208,27 +208,16 @@ pub fn build(ctx: &Context, geometry: &[Geometry], placements: &[Placement]) -> 
         let geometries = [geometry_data.flags(vk::GeometryFlagsKHR::OPAQUE)];
         let count = g.primitives();
         let (structure, scratch) =
-            record_build(ctx, &mut rec, vk::AccelerationStructureTypeKHR::BOTTOM_LEVEL, &geometries, count, align, i)?;
+            record_build(ctx, &mut rec, vk::AccelerationStructureTypeKHR::BOTTOM_LEVEL, &geometries, count, align)?;
         keep.push(data);
         keep.push(scratch);
         bottom.push(structure);
     }
     // The bottom levels are built before the top level reads them.
-    let barrier = [vk::MemoryBarrier::default()
-        .src_access_mask(vk::AccessFlags::ACCELERATION_STRUCTURE_WRITE_KHR)
-        .dst_access_mask(vk::AccessFlags::ACCELERATION_STRUCTURE_READ_KHR)];
-    // SAFETY: recording state; the barrier outlives the call.
-    unsafe {
-        ctx.inner.device.cmd_pipeline_barrier(
-            rec.cmd,
-            vk::PipelineStageFlags::ACCELERATION_STRUCTURE_BUILD_KHR,
-            vk::PipelineStageFlags::ACCELERATION_STRUCTURE_BUILD_KHR,
-            vk::DependencyFlags::empty(),
-            &barrier,
-            &[],
-            &[],
-        );
-    }
+    let build = vk::PipelineStageFlags::ACCELERATION_STRUCTURE_BUILD_KHR;
+    let (write, read) =
+        (vk::AccessFlags::ACCELERATION_STRUCTURE_WRITE_KHR, vk::AccessFlags::ACCELERATION_STRUCTURE_READ_KHR);
+    rec.barrier_from(build, write, build, read);
     let records: Vec<InstanceRecord> = placements
         .iter()
         .map(|p| InstanceRecord {
@@ -257,27 +246,11 @@ pub fn build(ctx: &Context, geometry: &[Geometry], placements: &[Placement]) -> 
         &geometries,
         records.len() as u32,
         align,
-        usize::MAX,
     )?;
     keep.push(input);
     keep.push(scratch);
     // Kernels read the top level (and through it the bottom levels) after this.
-    let barrier = [vk::MemoryBarrier::default()
-        .src_access_mask(vk::AccessFlags::ACCELERATION_STRUCTURE_WRITE_KHR)
-        .dst_access_mask(vk::AccessFlags::ACCELERATION_STRUCTURE_READ_KHR | vk::AccessFlags::SHADER_READ)];
-    // SAFETY: recording state; the barrier outlives the call.
-    unsafe {
-        ctx.inner.device.cmd_pipeline_barrier(
-            rec.cmd,
-            vk::PipelineStageFlags::ACCELERATION_STRUCTURE_BUILD_KHR,
-            vk::PipelineStageFlags::COMPUTE_SHADER,
-            vk::DependencyFlags::empty(),
-            &barrier,
-            &[],
-            &[],
-        );
-    }
-    rec.commands += 1;
+    rec.barrier_from(build, write, vk::PipelineStageFlags::COMPUTE_SHADER, read | vk::AccessFlags::SHADER_READ);
     rec.submit()?;
     drop(keep);
     let size_bytes = bottom.iter().chain([&top]).map(|s| s.storage.size).sum();
@@ -293,7 +266,6 @@ fn record_build(
     geometries: &[vk::AccelerationStructureGeometryKHR],
     count: u32,
     align: u64,
-    index: usize,
 ) -> Result<(Structure, RawBuffer)> {
     let accel = ctx.inner.accel.as_ref().expect("checked by build");
     let mut info = vk::AccelerationStructureBuildGeometryInfoKHR::default()
@@ -311,15 +283,20 @@ fn record_build(
             &mut sizes,
         )
     };
-    let name =
-        if index == usize::MAX { "top-level acceleration structure" } else { "bottom-level acceleration structure" };
+    let name = if ty == vk::AccelerationStructureTypeKHR::TOP_LEVEL {
+        "top-level acceleration structure"
+    } else {
+        "bottom-level acceleration structure"
+    };
     let (structure, scratch, scratch_address) = allocate(ctx, ty, &sizes, align, name)?;
     info = info
         .dst_acceleration_structure(structure.handle)
         .scratch_data(vk::DeviceOrHostAddressKHR { device_address: scratch_address });
-    let ranges = [vk::AccelerationStructureBuildRangeInfoKHR::default().primitive_count(count)];
-    // SAFETY: recording state; the inputs, scratch and destination stay alive until the
-    // submission completes (the caller keeps them).
-    unsafe { accel.cmd_build_acceleration_structures(rec.cmd, &[info], &[&ranges]) };
+    // The inputs, scratch and destination stay alive until the submission completes (the
+    // caller keeps them).
+    rec.build_acceleration_structure(
+        &info,
+        &[vk::AccelerationStructureBuildRangeInfoKHR::default().primitive_count(count)],
+    );
     Ok((structure, scratch))
 }

@@ -203,14 +203,14 @@ pub const MAX_GROUPS_X: u32 = 65535;
 /// A command buffer being recorded: dispatches separated by full compute barriers,
 /// submitted at once by [`Recording::submit`], which waits for completion.
 pub struct Recording {
-    pub(super) ctx: Context,
+    ctx: Context,
     pool: vk::CommandPool,
-    pub(super) cmd: vk::CommandBuffer,
+    cmd: vk::CommandBuffer,
     descriptor_pool: vk::DescriptorPool,
     dispatches: u32,
     descriptors: u32,
-    pub(super) commands: u32, // recorded since the last flush
-    flushed: Duration,        // submission to completion of the flushed parts
+    commands: u32,     // recorded since the last flush
+    flushed: Duration, // submission to completion of the flushed parts
 }
 
 impl Drop for Recording {
@@ -290,15 +290,30 @@ impl Recording {
         }
     }
 
+    /// A memory barrier after compute and transfer writes.
     fn barrier(&self, dst_stage: vk::PipelineStageFlags, dst_access: vk::AccessFlags) {
-        let barrier = [vk::MemoryBarrier::default()
-            .src_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)
-            .dst_access_mask(dst_access)];
+        self.barrier_from(
+            vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+            vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE,
+            dst_stage,
+            dst_access,
+        );
+    }
+
+    /// A memory barrier between the given stages and accesses.
+    pub(super) fn barrier_from(
+        &self,
+        src_stage: vk::PipelineStageFlags,
+        src_access: vk::AccessFlags,
+        dst_stage: vk::PipelineStageFlags,
+        dst_access: vk::AccessFlags,
+    ) {
+        let barrier = [vk::MemoryBarrier::default().src_access_mask(src_access).dst_access_mask(dst_access)];
         // SAFETY: recording state; the barrier struct outlives the call.
         unsafe {
             self.ctx.inner.device.cmd_pipeline_barrier(
                 self.cmd,
-                vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+                src_stage,
                 dst_stage,
                 vk::DependencyFlags::empty(),
                 &barrier,
@@ -407,6 +422,20 @@ impl Recording {
             let _ = kernel.first_dispatch.set(took);
         }
         Ok(())
+    }
+
+    /// Record the build of one acceleration structure (accel.rs); its inputs, scratch and
+    /// destination must outlive the submission.
+    pub(super) fn build_acceleration_structure(
+        &mut self,
+        info: &vk::AccelerationStructureBuildGeometryInfoKHR,
+        ranges: &[vk::AccelerationStructureBuildRangeInfoKHR],
+    ) {
+        let accel = self.ctx.inner.accel.as_ref().expect("builds only on devices with the extension");
+        // SAFETY: recording state; the caller keeps what the build reads and writes alive
+        // until the submission completes.
+        unsafe { accel.cmd_build_acceleration_structures(self.cmd, std::slice::from_ref(info), &[ranges]) };
+        self.commands += 1;
     }
 
     /// Fill a whole buffer with a repeated 32-bit word.
