@@ -146,16 +146,30 @@ def cmd_run(args):
     }
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-    rw = header["raywave"]
     print(
         f"{header['label']}: Embree {args.threads} threads {statistics.median(mrays):.2f} Mrays/s "
-        f"(raywave {rw['device_mrays_median']:.2f} device), build {commit * 1e3:.0f} ms; "
+        f"(raywave {traced_mrays_median(header):.2f}), build {commit * 1e3:.0f} ms; "
         f"hits raywave {agree['raywave_hits']} Embree {agree['embree_hits']}, "
         f"raywave only {agree['raywave_only']}, Embree only {agree['embree_only']}, "
         f"other triangle {agree['different_triangle']} "
         f"(same t {agree.get('different_triangle_tie', '?')}, raywave farther {agree.get('raywave_farther', '?')}, "
         f"raywave nearer {agree.get('raywave_nearer', '?')})"
     )
+
+
+def traced_seconds(rw):
+    """Seconds of each rep of raywave's trace: the host's reordering of the rays (exports
+    from before it have none) plus the device time of the intersect dispatch."""
+    reorder = rw.get("reorder_seconds", [0.0] * len(rw["device_seconds"]))
+    return [d + r for d, r in zip(rw["device_seconds"], reorder)]
+
+
+def traced_mrays_median(header):
+    return header["rays"]["count"] / statistics.median(traced_seconds(header["raywave"])) / 1e6
+
+
+def ray_orders(sets):
+    return ", ".join(sorted({r["raywave"].get("ray_order", "given") for rs in sets.values() for r in rs}))
 
 
 def cmd_table(args):
@@ -165,8 +179,8 @@ def cmd_table(args):
         sets.setdefault(r["set"], []).append(r)
     order = sorted(sets, key=lambda s: (sets[s][0]["triangles"], sets[s][0]["label"]))
     print(
-        "| mesh, rays | rays | rounds | raywave Mrays/s (device) | raywave Mrays/s (wall) "
-        "| Embree Mrays/s | raywave / Embree (device) | raywave build ms | Embree BVH build ms "
+        "| mesh, rays | rays | rounds | raywave Mrays/s (reorder + device) | raywave Mrays/s (wall) "
+        "| Embree Mrays/s | raywave / Embree | raywave build ms | Embree BVH build ms "
         "| hits raywave | hits Embree | hit/miss differ | raywave farther | other triangle, same t |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -174,7 +188,7 @@ def cmd_table(args):
         rs = sets[name]
         n = rs[0]["rays"]
         # Medians over every rep of every round; in brackets the lowest and highest rep.
-        rw_dev = [n / s / 1e6 for r in rs for s in r["raywave"]["device_seconds"]]
+        rw_dev = [n / s / 1e6 for r in rs for s in traced_seconds(r["raywave"])]
         rw_wall = [n / s / 1e6 for r in rs for s in r["raywave"]["wall_seconds"]]
         em = [m for r in rs for m in r["embree"]["mrays"]]
         build = statistics.median(r["embree"]["commit_seconds"] for r in rs)
@@ -200,7 +214,8 @@ def cmd_table(args):
     print(
         f"Embree: embreex, {e['threads']} Python threads over equal slices of the rays, "
         f"robust={e['robust']}, {'primID only' if e['ids_only'] else 'full hit (t, u, v, Ng, primID)'}; "
-        f"raywave: device time of the intersect dispatch (wall: with ray upload and hit readback)."
+        f"raywave: the host's reordering of the rays (ray order: {ray_orders(sets)}) plus the device "
+        f"time of the intersect dispatch (wall: with ray upload and hit readback)."
     )
 
 

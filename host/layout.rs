@@ -329,7 +329,7 @@ pub struct PassParams {
     pub max_depth: u32,  // rays at this depth spawn no mirror or glass rays
     pub min_weight: f32, // secondary rays of a lower weight (max channel) are dropped
     pub tile_first: u32, // index of the tile's first pixel
-    pub query: u32,      // intersect stage: QUERY_CLOSEST or QUERY_ANY
+    pub query: u32,      // intersect stage: QUERY_CLOSEST or QUERY_ANY, | QUERY_ORDERED
 }
 const _: () = assert!(size_of::<PassParams>() == 36);
 
@@ -338,6 +338,9 @@ pub const QUERY_CLOSEST: u32 = 0;
 /// `PassParams::query` of the intersect kernel: whether anything blocks each ray, into
 /// `occluded` (shadow rays).
 pub const QUERY_ANY: u32 = 1;
+/// A flag of `PassParams::query` (batch queries composed with `Features::query_order`):
+/// thread k takes the ray and result slot `ray_order[k]`.
+pub const QUERY_ORDERED: u32 = 2;
 
 /// A shared struct's WGSL name, Rust size, and (member, offset) list.
 pub type StructLayout = (&'static str, usize, Vec<(&'static str, usize)>);

@@ -15,6 +15,7 @@ pub mod parts;
 pub mod query;
 pub mod rayfile;
 pub mod render;
+pub mod reorder;
 pub mod scene;
 pub mod shaders;
 

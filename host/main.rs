@@ -235,11 +235,23 @@ struct QueryArgs {
     /// the output holds those rays' rows, as a whole query's rows FIRST.. would be.
     #[arg(long, value_name = "FIRST,COUNT", value_parser = parse_range)]
     range: Option<(u64, u64)>,
+    /// Trace the rays sorted by where they enter and leave the scene (faster on
+    /// incoherent rays, the default on CPU devices) or in the file's order (the default
+    /// elsewhere). The output is the same either way.
+    #[arg(long, value_name = "sorted|given")]
+    ray_order: Option<RayOrder>,
     #[command(flatten)]
     settings: SettingOverrides,
     /// Device index or part of its name.
     #[arg(long)]
     device: Option<DeviceChoice>,
+}
+
+/// `raywave query --ray-order`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum RayOrder {
+    Sorted,
+    Given,
 }
 
 #[derive(clap::Args)]
@@ -361,7 +373,10 @@ fn query(args: QueryArgs) -> Result<()> {
         ..Default::default()
     })
     .context("starting Vulkan")?;
-    let tracer = raywave::Tracer::new(&ctx, &scene, BvhPreset::default())?;
+    let mut tracer = raywave::Tracer::new(&ctx, &scene, BvhPreset::default())?;
+    if let Some(order) = args.ray_order {
+        tracer.reorder = matches!(order, RayOrder::Sorted);
+    }
     let bytes = if args.any {
         let occluded = tracer.occluded(&rays)?;
         occluded.iter().map(|&o| if o { "1\n" } else { "0\n" }).collect::<String>().into_bytes()

@@ -4,12 +4,13 @@
 use crate::bvh::BvhPreset;
 use crate::error::Result;
 use crate::gpu::{Bind, Buffer, Context, ContextOptions, Recording};
-use crate::layout::{Hit, PassParams, Ray, QUERY_ANY, QUERY_CLOSEST};
+use crate::layout::{Hit, PassParams, Ray, QUERY_ANY, QUERY_CLOSEST, QUERY_ORDERED};
 use crate::render::{bind_list, CompileStats, GpuScene, SceneData, StageKernels};
 use crate::scene::Scene;
 use crate::shaders::Stage;
 use std::ops::Range;
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 /// Rays per submission: keeps every buffer well under lavapipe's 128 MiB storage range.
 const CHUNK: usize = 1 << 21;
@@ -40,6 +41,19 @@ pub struct Tracer {
     pub bvh_build: Duration,
     /// The ray-query backend: the driver's acceleration-structure builds (None: compute).
     pub accel_build: Option<Duration>,
+    /// Whether batches are traced in the order of `crate::reorder` (on by default on CPU
+    /// devices such as lavapipe, off elsewhere). The hits are the same either way, in the
+    /// caller's order; only the speed changes.
+    pub reorder: bool,
+    /// The box the rays are sorted by: every primitive but the planes (None: no sort).
+    bounds: Option<([f32; 3], [f32; 3])>,
+    /// Host time of the last query's reordering (keys, sort, the order's upload), ns.
+    reorder_ns: AtomicU64,
+    /// Whether the last query's rays (some submission of them) were traced sorted.
+    reordered: AtomicBool,
+    /// Tests: the order every submission gets, whatever `reorder` says.
+    #[cfg(test)]
+    forced_order: Option<Vec<u32>>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -59,6 +73,8 @@ impl Tracer {
         // Queries answer plain visibility: no shading options reach the intersect stage.
         let mut features = gpu.features.clone();
         features.shading.transmit_shadows = false;
+        let bounds = data.finite_bounds();
+        features.query_order = bounds.is_some();
         let intersect = StageKernels::new(ctx, Stage::Intersect, &features, &["intersect"], &mut compile)?;
         let spawn = StageKernels::new(ctx, Stage::Spawn, &features, &["spawn"], &mut compile)?;
         let accel_build = gpu.acceleration_structure_build_time();
@@ -70,6 +86,14 @@ impl Tracer {
             compile,
             bvh_build: data.bvh_build_time(),
             accel_build,
+            // Measured to pay on lavapipe (docs/benchmarks.md, "Ray reordering"); other
+            // devices keep the given order until measured.
+            reorder: ctx.info().is_cpu(),
+            bounds,
+            reorder_ns: AtomicU64::new(0),
+            reordered: AtomicBool::new(false),
+            #[cfg(test)]
+            forced_order: None,
         })
     }
 
@@ -160,8 +184,30 @@ impl Tracer {
         self.ranges(n, Query::Any, &mut fill, &mut |range, _, occluded| take(range, occluded))
     }
 
+    /// Host time the last query spent on reordering its rays: the sort keys, the sort and
+    /// the order's upload, or the look at a sample of keys that left a coherent batch in
+    /// its order (zero when `reorder` is off or the scene has only planes). Not part of
+    /// the device time the `_timed` queries return.
+    pub fn reorder_time(&self) -> Duration {
+        Duration::from_nanos(self.reorder_ns.load(Ordering::Relaxed))
+    }
+
+    /// Whether the last query traced its rays (some submission of them) in a sorted
+    /// order: `reorder` on, something but planes in the scene, and rays not as coherent
+    /// already (`crate::reorder::order`).
+    pub fn reordered(&self) -> bool {
+        self.reordered.load(Ordering::Relaxed)
+    }
+
+    /// A new query's figures: no reordering yet.
+    fn start_query(&self) {
+        self.reorder_ns.store(0, Ordering::Relaxed);
+        self.reordered.store(false, Ordering::Relaxed);
+    }
+
     /// `query` over `n` rays in submissions of at most `CHUNK`.
     fn ranges(&self, n: usize, query: Query, fill: &mut FillRays<'_>, take: &mut TakeResults<'_>) -> Result<Duration> {
+        self.start_query();
         let mut time = Duration::ZERO;
         for start in (0..n).step_by(CHUNK) {
             let range = start..(start + CHUNK).min(n);
@@ -180,6 +226,7 @@ impl Tracer {
         query: Query,
         pick: impl Fn(&[Hit], &[u32]) -> Vec<T>,
     ) -> Result<(Vec<T>, Duration)> {
+        self.start_query();
         let mut out = Vec::with_capacity(rays.len());
         let mut time = Duration::ZERO;
         for chunk in rays.chunks(CHUNK) {
@@ -191,7 +238,9 @@ impl Tracer {
     }
 
     /// One submission of `n` rays, written by `fill` into the upload buffer; `take` gets
-    /// the hits (closest) or the occlusion words (any) where they were read back.
+    /// the hits (closest) or the occlusion words (any) where they were read back, in the
+    /// order `fill` wrote the rays (traced in the order of `crate::reorder` when on: the
+    /// kernel takes ray `order[k]` at thread k and writes its result at the same index).
     fn run<R>(
         &self,
         n: usize,
@@ -201,14 +250,40 @@ impl Tracer {
     ) -> Result<(R, Duration)> {
         let ctx = &self.ctx;
         let mut ray_buf = Buffer::<Ray>::new(ctx, n, "query rays")?;
-        ray_buf.write_with(ctx, n, fill)?;
+        let mut order = None;
+        let mut reorder_time = Duration::ZERO;
+        // The sort keys are read from the rays where `fill` wrote them.
+        ray_buf.write_with(ctx, n, |rays| {
+            fill(rays);
+            if let Some((lo, hi)) = self.bounds.filter(|_| self.reorder) {
+                let start = Instant::now();
+                order = crate::reorder::order(rays, lo, hi);
+                reorder_time = start.elapsed();
+            }
+        })?;
+        #[cfg(test)]
+        if let Some(forced) = &self.forced_order {
+            order = Some(forced.clone());
+        }
+        let start = Instant::now();
+        // Without an order of the host's the kernel reads no `ray_order`: bind one word.
+        let order_buf = Buffer::from_slice(ctx, order.as_deref().unwrap_or(&[0]), "query ray order")?;
+        // The sort's cost: its keys (or the look at the given order that kept it) and
+        // the order's upload.
+        if order.is_some() {
+            reorder_time += start.elapsed();
+        }
+        self.reorder_ns.fetch_add(reorder_time.as_nanos() as u64, Ordering::Relaxed);
         let mut hits = Buffer::<Hit>::new(ctx, if query == Query::Closest { n } else { 0 }, "query hits")?;
         let mut occluded = Buffer::<u32>::new(ctx, if query == Query::Any { n } else { 0 }, "query occluded")?;
-        let extra: [(&str, &dyn Bind); 3] = [("rays", &ray_buf), ("hits", &hits), ("occluded", &occluded)];
+        let extra: [(&str, &dyn Bind); 4] =
+            [("rays", &ray_buf), ("hits", &hits), ("occluded", &occluded), ("ray_order", &order_buf)];
         let buffers = bind_list(&self.intersect.composition.bindings, &self.scene, &extra);
         let which = if query == Query::Closest { QUERY_CLOSEST } else { QUERY_ANY };
+        let ordered = if order.is_some() { QUERY_ORDERED } else { 0 };
+        self.reordered.fetch_or(order.is_some(), Ordering::Relaxed);
         let mut rec = Recording::new(ctx)?;
-        let params = PassParams { count: n as u32, query: which, ..Default::default() };
+        let params = PassParams { count: n as u32, query: which | ordered, ..Default::default() };
         rec.dispatch(&self.intersect.kernels[0], &buffers, &params, n as u32)?;
         let time = rec.submit()?;
         let picked = match query {
@@ -224,4 +299,30 @@ impl Tracer {
 pub fn trace(scene: &Scene, rays: &[Ray]) -> Result<Vec<Hit>> {
     let ctx = Context::new(&ContextOptions::default())?;
     Tracer::new(&ctx, scene, BvhPreset::default())?.trace(rays)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The kernel takes the ray and the result slot of thread k from the order: with every
+    /// thread told to take ray 5, only slot 5 gets its hit.
+    #[test]
+    fn the_intersect_kernel_follows_the_order() {
+        let ctx = Context::new(&ContextOptions::default()).unwrap();
+        let mut scene = Scene::empty();
+        scene.spheres.push(crate::scene::Sphere { center: glam::Vec3::ZERO, radius: 1.0, material: 0 });
+        let rays: Vec<Ray> = (0..64)
+            .map(|i| Ray { origin: [0.0, 0.0, 2.0 + i as f32], tmin: 0.0, dir: [0.0, 0.0, -1.0], tmax: f32::INFINITY })
+            .collect();
+        let mut tracer = Tracer::new(&ctx, &scene, BvhPreset::default()).unwrap();
+        let expected = tracer.trace(&rays).unwrap();
+        assert!(expected.iter().enumerate().all(|(i, h)| h.is_hit() && h.t == 1.0 + i as f32));
+        tracer.forced_order = Some(vec![5; rays.len()]);
+        let hits = tracer.trace(&rays).unwrap();
+        assert_eq!(hits[5].t, expected[5].t);
+        for (j, (h, e)) in hits.iter().zip(&expected).enumerate() {
+            assert!(j == 5 || h.t != e.t, "slot {j} was written although no thread was given it");
+        }
+    }
 }

@@ -117,6 +117,10 @@ pub struct Features {
     // The ray-query backend: the driver's acceleration structure (binding `tlas`) finds the
     // triangles and the candidate boxes of every other kind but planes; no BVH of ours.
     pub ray_query: bool,
+    // Batch queries in an order of the host's (crate::reorder): the intersect kernel binds
+    // `ray_order`, and thread k takes ray ray_order[k] when PassParams::query has
+    // QUERY_ORDERED. Render kernels never have it.
+    pub query_order: bool,
 }
 
 impl Features {
@@ -332,6 +336,9 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             }
             if f.traces_tlas() {
                 v.push(b("tlas", ACCELERATION_STRUCTURE, false));
+            }
+            if f.query_order {
+                v.push(b("ray_order", "u32", false));
             }
         }
         Stage::Shade => {
@@ -563,6 +570,12 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
         Stage::Generate => modules.push(lib("lib/rng.wgsl")),
         Stage::Intersect => {
             modules.push(lib("lib/ray.wgsl"));
+            // The ray (and result slot) thread i takes: its own, or the host's order's.
+            header.push_str(if f.query_order {
+                "fn query_slot(i: u32) -> u32 {\n    if (params.query & QUERY_ORDERED) != 0u {\n        return ray_order[i];\n    }\n    return i;\n}\n"
+            } else {
+                "fn query_slot(i: u32) -> u32 {\n    return i;\n}\n"
+            });
             // One traversal of every kind for both queries (any_hit a runtime value, so the
             // kernel holds one copy of it); trace_closest and trace_any for other callers.
             let mut trace = String::from(
@@ -1353,6 +1366,20 @@ mod tests {
                 transmit_shadows: true,
             },
             ray_query: false,
+            query_order: true,
+        }
+    }
+
+    #[test]
+    fn only_batch_queries_compose_the_ray_order() {
+        let query = compose(Stage::Intersect, &all_features()).unwrap();
+        assert!(query.bindings.iter().any(|b| b.name == "ray_order") && query.source.contains("return ray_order[i];"));
+        compile(&query).unwrap();
+        let render = Features { query_order: false, ..all_features() };
+        for stage in [Stage::Intersect, Stage::Shade] {
+            let c = compose(stage, &render).unwrap();
+            let declared = c.source.contains("> ray_order:") || c.source.contains("return ray_order[i]");
+            assert!(c.bindings.iter().all(|b| b.name != "ray_order") && !declared, "{stage:?}");
         }
     }
 
@@ -1370,7 +1397,7 @@ mod tests {
         assert!(c.modules.iter().any(|m| m == "lib/instance_hit.wgsl"));
         assert!(c.source.contains("case RQ_SPHERES") && c.source.contains("case RQ_SHAPES"));
         assert!(c.bindings.iter().all(|b| !b.name.ends_with("_nodes") && !b.name.ends_with("cwnodes")));
-        assert_eq!(c.bindings.last().map(|b| b.ty), Some(ACCELERATION_STRUCTURE));
+        assert_eq!(c.bindings.iter().filter(|b| b.ty == ACCELERATION_STRUCTURE).count(), 1);
         // Planes stay our own test, after the query (ties go to the other surface).
         let (query, planes) = (c.source.find("if rq_trace(ray").unwrap(), c.source.find("if plane_all(ray").unwrap());
         assert!(query < planes && c.source.contains("fn plane_finalize"));

@@ -1,7 +1,8 @@
 // The intersect stage: closest hit of each ray (camera rays, query rays) or whether
 // anything blocks it (shadow rays). trace(ray, any_hit) is composed by the host from the
 // kinds the scene has (host/shaders.rs). Rays are read from
-// params.offset on; results are written from 0.
+// params.offset on; results are written from 0. A batch query may give the order to take
+// them in (query_slot: QUERY_ORDERED, host/reorder.rs).
 
 var<immediate> params: PassParams;
 
@@ -13,11 +14,12 @@ fn intersect(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_
     if i >= params.count {
         return;
     }
-    let any_hit = params.query == QUERY_ANY;
-    let hit = trace(rays[params.offset + i], any_hit);
+    let any_hit = (params.query & QUERY_ANY) != 0u;
+    let slot = query_slot(i);
+    let hit = trace(rays[params.offset + slot], any_hit);
     if any_hit {
-        occluded[i] = select(0u, 1u, hit.object != NO_HIT);
+        occluded[slot] = select(0u, 1u, hit.object != NO_HIT);
     } else {
-        hits[i] = hit;
+        hits[slot] = hit;
     }
 }

@@ -156,8 +156,28 @@ struct RaysArgs {
     /// --export writes each backend's figures (ray-query's sets named NAME-ray-query).
     #[arg(long, value_name = "BACKEND,...", value_delimiter = ',', default_values_t = [Backend::Compute])]
     backend: Vec<Backend>,
+    /// Orders to trace the rays in, comma-separated (sorted: raywave's reordering, the
+    /// default of every query; given: the set's own order): one row each, their
+    /// repetitions alternating. --export writes the first order's figures.
+    #[arg(long, value_name = "ORDER,...", value_delimiter = ',', default_values_t = [RayOrder::Sorted])]
+    ray_order: Vec<RayOrder>,
     #[command(flatten)]
     gpu: DeviceArgs,
+}
+
+/// The order a query's rays are traced in (`Tracer::reorder`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum RayOrder {
+    /// Sorted by `crate::reorder` (octant, entry and exit cells).
+    Sorted,
+    /// As given.
+    Given,
+}
+
+impl std::fmt::Display for RayOrder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if *self == RayOrder::Sorted { "sorted" } else { "given" })
+    }
 }
 
 #[derive(clap::Args, Debug)]
@@ -553,7 +573,7 @@ fn export_set(
     write_file(&dir.join(&prim_file), &u32_le(result.hits.iter().map(|h| if h.is_hit() { h.prim } else { NO_HIT })))?;
     write_file(&dir.join(&t_file), &f32_le(result.hits.iter().map(|h| if h.is_hit() { h.t } else { f32::INFINITY })))?;
     let info = ctx.info();
-    let (device, wall) = (&result.device, &result.wall);
+    let (device, wall, traced) = (&result.device, &result.wall, &result.traced());
     let header = format!(
         r#"{{
   "format": "raywave-bench 1",
@@ -584,11 +604,13 @@ fn export_set(
     "t_file": {t_file},
     "hits_layout": "prim: u32 little-endian per ray, triangle index of the closest hit, 4294967295 on a miss; t: f32 little-endian per ray, inf on a miss",
     "first_dispatch_seconds": {first:e},
+    "ray_order": {order},
     "device_seconds": {dev_s},
+    "reorder_seconds": {reorder_s},
     "wall_seconds": {wall_s},
-    "device_mrays_median": {dmed:.4},
-    "device_mrays_min": {dmin:.4},
-    "device_mrays_max": {dmax:.4},
+    "trace_mrays_median": {dmed:.4},
+    "trace_mrays_min": {dmin:.4},
+    "trace_mrays_max": {dmax:.4},
     "wall_mrays_median": {wmed:.4}
   }}
 }}
@@ -610,11 +632,13 @@ fn export_set(
         prim_file = json_str(&prim_file),
         t_file = json_str(&t_file),
         first = result.first_dispatch,
+        order = json_str(if tracer.reorder { "sorted" } else { "given" }),
         dev_s = json_nums(device),
+        reorder_s = json_nums(&result.reorder),
         wall_s = json_nums(wall),
-        dmed = result.mrays(median(device)),
-        dmin = result.mrays(max(device)),
-        dmax = result.mrays(min(device)),
+        dmed = result.mrays(median(traced)),
+        dmin = result.mrays(max(traced)),
+        dmax = result.mrays(min(traced)),
         wmed = result.mrays(median(wall)),
     );
     write_file(&dir.join(format!("{set_name}.json")), header.as_bytes())
@@ -660,14 +684,18 @@ fn rays(args: &RaysArgs) -> Result<()> {
             ctx.info().name
         );
     }
-    // (backend, layout, threads): the ray-query backend has no layout of ours.
-    let mut variants: Vec<(Backend, BvhLayout, u32)> = Vec::new();
+    ensure!(!args.ray_order.is_empty(), "--ray-order: name one order at least");
+    // (backend, layout, threads, order): the ray-query backend has no layout of ours.
+    let mut variants: Vec<(Backend, BvhLayout, u32, RayOrder)> = Vec::new();
     for &backend in &args.backend {
         for &layout in &args.bvh_layout {
             for &threads in &args.workgroup_size {
-                let v = (backend, if backend == Backend::RayQuery { args.bvh_layout[0] } else { layout }, threads);
-                if !variants.contains(&v) {
-                    variants.push(v);
+                for &order in &args.ray_order {
+                    let layout = if backend == Backend::RayQuery { args.bvh_layout[0] } else { layout };
+                    let v = (backend, layout, threads, order);
+                    if !variants.contains(&v) {
+                        variants.push(v);
+                    }
                 }
             }
         }
@@ -677,10 +705,12 @@ fn rays(args: &RaysArgs) -> Result<()> {
         let (name, mesh_label, positions, indices) = workload()?;
         let mut scene = mesh_scene(positions, indices);
         let mut tracers = Vec::new();
-        for &(backend, layout, threads) in &variants {
+        for &(backend, layout, threads, order) in &variants {
             (scene.settings.backend, scene.settings.bvh_layout, scene.settings.workgroup_size) =
                 (backend, layout, threads);
-            tracers.push(Tracer::new(&ctx, &scene, args.gpu.bvh)?);
+            let mut tracer = Tracer::new(&ctx, &scene, args.gpu.bvh)?;
+            tracer.reorder = order == RayOrder::Sorted;
+            tracers.push(tracer);
         }
         let exported = args.export.as_deref().map(|dir| export_mesh(dir, &name, &mesh_label, &scene)).transpose()?;
         for (set, rays) in &ray_sets {
@@ -694,7 +724,7 @@ fn rays(args: &RaysArgs) -> Result<()> {
                     export_set(dir, mesh, *set, backend, rays, &results[i], &tracers[i], &ctx, args.gpu.bvh)?;
                 }
             }
-            for (((backend, layout, threads), tracer), result) in variants.iter().zip(&tracers).zip(&results) {
+            for (((backend, layout, threads, order), tracer), result) in variants.iter().zip(&tracers).zip(&results) {
                 let parts = tracer.splits().iter().find(|(n, _)| *n == "tri_prims").map_or(1, |(_, s)| s.parts);
                 let layout = if *backend == Backend::RayQuery { "driver".to_string() } else { layout.to_string() };
                 let build = tracer.accel_build.unwrap_or(tracer.bvh_build);
@@ -703,6 +733,7 @@ fn rays(args: &RaysArgs) -> Result<()> {
                     backend.to_string(),
                     layout,
                     threads.to_string(),
+                    order.to_string(),
                     parts.to_string(),
                     scene.triangle_count().to_string(),
                     tracer.scene_bytes().to_string(),
@@ -722,16 +753,18 @@ fn rays(args: &RaysArgs) -> Result<()> {
             "backend",           // --backend: compute (our BVH) or ray-query (the driver's)
             "layout",            // of the triangles' BVH (--bvh-layout); driver: the driver's own
             "workgroup",         // threads per workgroup (--workgroup-size)
+            "ray order",         // --ray-order: sorted (raywave's reordering) or given
             "triangle bindings", // parts of the triangle array (--split-mib)
             "triangles",
             "scene bytes", // Tracer::scene_bytes(): BVH nodes (or structures) and triangles on the device
             "build ms",    // our BVH on the host (compute), the driver's structures (ray-query)
             "rays",
             "hit fraction",
-            "device Mrays/s median", // rays / device time of the intersect dispatch
-            "device min",
-            "device max",
-            "wall Mrays/s median", // rays / (ray upload + dispatch + hit readback)
+            "Mrays/s median", // rays / (host reorder + device time of the intersect dispatch)
+            "min",
+            "max",
+            "reorder ms",          // the host's sort keys, sort and order upload (median)
+            "wall Mrays/s median", // rays / (ray upload + reorder + dispatch + hit readback)
             "first dispatch ms",   // a 1024-ray trace before timing: lavapipe compiles here
         ],
         &rows,
@@ -941,9 +974,10 @@ fn instances(args: &InstancesArgs) -> Result<()> {
             "rays",
             "count",
             "hit fraction",
-            "device Mrays/s median",
-            "device min",
-            "device max",
+            "Mrays/s median", // rays / (host reorder + device time of the intersect dispatch)
+            "min",
+            "max",
+            "reorder ms",
             "wall Mrays/s median",
             "first dispatch ms",
         ],

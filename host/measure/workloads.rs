@@ -306,6 +306,7 @@ pub(crate) struct Throughput {
     pub(crate) hits: Vec<Hit>,      // closest hits of the last repetition
     pub(crate) first_dispatch: f64, // seconds: a 1024-ray trace before timing, where lavapipe JIT-compiles
     pub(crate) device: Vec<f64>,    // seconds per repetition: device time of the intersect dispatch alone
+    pub(crate) reorder: Vec<f64>,   // seconds per repetition: the host's reordering (Tracer::reorder_time)
     pub(crate) wall: Vec<f64>,      // seconds per repetition: trace_timed's wall time (upload, dispatch, readback)
 }
 
@@ -318,16 +319,23 @@ impl Throughput {
         self.rays as f64 / seconds / 1e6
     }
 
-    /// Table cells: rays, hit fraction, device Mrays/s median, max and min, wall Mrays/s
-    /// median, first dispatch.
+    /// Seconds per repetition of the trace itself: the host's reordering of the rays
+    /// (zero when off) plus the device time of the intersect dispatch.
+    pub(crate) fn traced(&self) -> Vec<f64> {
+        self.device.iter().zip(&self.reorder).map(|(d, r)| d + r).collect()
+    }
+
+    /// Table cells: rays, hit fraction, Mrays/s median, max and min of the trace (reorder
+    /// + device), the reorder's median ms, wall Mrays/s median, first dispatch.
     pub(crate) fn cells(&self) -> Vec<String> {
-        let (device, wall) = (&self.device, &self.wall);
+        let (traced, wall) = (&self.traced(), &self.wall);
         vec![
             self.rays.to_string(),
             format!("{:.3}", self.hit_count() as f64 / self.rays as f64),
-            format!("{:.2}", self.mrays(median(device))),
-            format!("{:.2}", self.mrays(max(device))),
-            format!("{:.2}", self.mrays(min(device))),
+            format!("{:.2}", self.mrays(median(traced))),
+            format!("{:.2}", self.mrays(max(traced))),
+            format!("{:.2}", self.mrays(min(traced))),
+            ms(median(&self.reorder)),
             format!("{:.2}", self.mrays(median(wall))),
             ms(self.first_dispatch),
         ]
@@ -346,7 +354,14 @@ pub(crate) fn measure_alternating(tracers: &[&Tracer], rays: &[Ray], reps: usize
         let start = Instant::now();
         tracer.trace_timed(&rays[..rays.len().min(1024)])?;
         let first_dispatch = start.elapsed().as_secs_f64();
-        out.push(Throughput { rays: rays.len(), hits: vec![], first_dispatch, device: vec![], wall: vec![] });
+        out.push(Throughput {
+            rays: rays.len(),
+            hits: vec![],
+            first_dispatch,
+            device: vec![],
+            reorder: vec![],
+            wall: vec![],
+        });
     }
     for _ in 0..reps {
         for (tracer, t) in tracers.iter().zip(&mut out) {
@@ -354,6 +369,7 @@ pub(crate) fn measure_alternating(tracers: &[&Tracer], rays: &[Ray], reps: usize
             let (h, time) = tracer.trace_timed(rays)?;
             t.wall.push(start.elapsed().as_secs_f64());
             t.device.push(time.as_secs_f64());
+            t.reorder.push(tracer.reorder_time().as_secs_f64());
             t.hits = h;
         }
     }

@@ -116,6 +116,7 @@ pub fn everything_enabled(data: &SceneData) -> SceneData {
             record_mesh: vec![0],
             blas_depth: 0,
             build_time: Default::default(),
+            bounds: ([0.0; 3], [0.0; 3]), // never hit: no part of the box rays are sorted by
         });
     }
     let sh = &mut d.shading;

@@ -18,7 +18,7 @@ pub struct SceneData {
     pub tri_cwbvh: Option<(FlatCwbvh, Vec<layout::Triangle>)>,
     pub spheres: Option<(FlatBvh, Vec<layout::Sphere>)>,
     /// The spheres' and shapes' boxes in the order of their records (the ray-query
-    /// backend's box geometry; empty under the compute backend).
+    /// backend's box geometry, and the scene's bounds for reordering query rays).
     pub sphere_bounds: Vec<([f32; 3], [f32; 3])>,
     pub shape_bounds: Vec<([f32; 3], [f32; 3])>,
     pub backend: crate::scene::Backend,
@@ -62,6 +62,7 @@ pub struct InstanceData {
     pub record_mesh: Vec<u32>,             // per record: its instance mesh
     pub blas_depth: u32,                   // the deepest BLAS
     pub build_time: Duration,              // every BLAS and the TLAS
+    pub bounds: ([f32; 3], [f32; 3]),      // of every instance, in world space
 }
 
 /// A child word of a BVH moved `nodes` nodes and `prims` primitives along.
@@ -213,6 +214,7 @@ fn instance_data(scene: &Scene, preset: BvhPreset) -> Option<InstanceData> {
             ((record, inst.mesh), world_bounds(&inst.transform, lo, hi))
         })
         .unzip();
+    data.bounds = union_of(boxes.iter().copied()).expect("a visible instance");
     data.tlas = tree(&boxes, preset, backend);
     let ordered = in_leaf_order(&data.tlas, &records);
     data.records = ordered.iter().map(|(r, _)| *r).collect();
@@ -239,6 +241,13 @@ fn tree(boxes: &[([f32; 3], [f32; 3])], preset: BvhPreset, backend: crate::scene
 /// `items` in the order of `flat`'s leaves.
 fn in_leaf_order<T: Copy>(flat: &FlatBvh, items: &[T]) -> Vec<T> {
     flat.primitive_order.iter().map(|&i| items[i as usize]).collect()
+}
+
+/// The box around `boxes` (None for none).
+fn union_of(boxes: impl Iterator<Item = ([f32; 3], [f32; 3])>) -> Option<([f32; 3], [f32; 3])> {
+    boxes.reduce(|(alo, ahi), (blo, bhi)| {
+        (std::array::from_fn(|a| alo[a].min(blo[a])), std::array::from_fn(|a| ahi[a].max(bhi[a])))
+    })
 }
 
 fn arr(v: Vec3) -> [f32; 3] {
@@ -301,9 +310,7 @@ impl SceneData {
                 })
                 .collect();
             let flat = tree(&boxes, preset, backend);
-            if backend == crate::scene::Backend::RayQuery {
-                sphere_bounds = in_leaf_order(&flat, &boxes);
-            }
+            sphere_bounds = in_leaf_order(&flat, &boxes);
             let ordered = in_leaf_order(&flat, &spheres);
             (flat, ordered)
         });
@@ -389,7 +396,24 @@ impl SceneData {
             workgroup_size: self.workgroup_size,
             shading: self.shading.clone(),
             ray_query: self.backend == crate::scene::Backend::RayQuery,
+            query_order: false, // the batch query sets it (host/query.rs)
         }
+    }
+
+    /// The box of every primitive but the planes (None when there is none): what rays
+    /// are reordered by (`crate::reorder`).
+    pub fn finite_bounds(&self) -> Option<([f32; 3], [f32; 3])> {
+        let tris = self.triangles.iter().map(|(_, t)| t).chain(self.tri_cwbvh.iter().map(|(_, t)| t)).flatten();
+        let tri_boxes = tris.map(|t| {
+            let (a, b, c) = (Vec3::from(t.v0), Vec3::from(t.v1), Vec3::from(t.v2));
+            (arr(a.min(b).min(c)), arr(a.max(b).max(c)))
+        });
+        union_of(
+            tri_boxes
+                .chain(self.sphere_bounds.iter().copied())
+                .chain(self.shape_bounds.iter().copied())
+                .chain(self.instances.iter().map(|i| i.bounds)),
+        )
     }
 
     /// Time spent building BVHs.
@@ -438,7 +462,7 @@ pub fn shape_record(shape: &Shape, object: u32) -> (layout::Shape, ([f32; 3], [f
 }
 
 /// The shapes' BVH and records (leaf records in leaf order, then CSG and blob trees), the
-/// bit set of their kinds, and (under the ray-query backend) the leaf records' boxes.
+/// bit set of their kinds, and the leaf records' boxes.
 type ShapeData = (Option<(FlatBvh, Vec<layout::Shape>)>, u32, Vec<([f32; 3], [f32; 3])>);
 
 fn shape_data(scene: &Scene, preset: BvhPreset) -> ShapeData {
@@ -482,7 +506,7 @@ fn shape_data(scene: &Scene, preset: BvhPreset) -> ShapeData {
     let backend = scene.settings.backend;
     let flat = tree(&boxes, preset, backend);
     let mut ordered = in_leaf_order(&flat, &records);
-    let bounds = if backend == crate::scene::Backend::RayQuery { in_leaf_order(&flat, &boxes) } else { Vec::new() };
+    let bounds = in_leaf_order(&flat, &boxes);
     let base = ordered.len() as u32;
     for r in &mut ordered {
         if r.kind == layout::SHAPE_CSG || r.kind == layout::SHAPE_BLOB {

@@ -83,13 +83,16 @@ class Tracer:
         ray_origin: str = "error-bounds",
         bvh_layout: str = "bvh2",
         backend: str = "compute",
+        reorder: Optional[bool] = None,
     ) -> Tracer:
         """device: None (the best), an index or part of a name (raywave.devices());
         precision "f32" or "f64" (devices with shaderFloat64); ray_origin
         "error-bounds", "epsilon" or "epsilon=VALUE" (how spawn() leaves surfaces);
         bvh_layout "bvh2" or "cwbvh"; backend "compute" (raywave's BVH traversal) or
         "ray-query" (the driver's acceleration structures: devices whose
-        raywave.devices() entry has ray_query True)."""
+        raywave.devices() entry has ray_query True); reorder: trace incoherent
+        batches sorted by where the rays enter and leave the scene (None: the
+        device's default, on for CPU devices); the results are the same either way."""
     def trace(
         self,
         origins: _FloatArray,
@@ -128,6 +131,14 @@ class Tracer:
     @property
     def last_device_seconds(self) -> float:
         """Device time of the last trace/occluded call's dispatches, in seconds."""
+    @property
+    def last_reorder_seconds(self) -> float:
+        """Host time spent sorting the last trace/occluded call's rays, in seconds."""
+    @property
+    def last_reordered(self) -> bool:
+        """Whether the last trace/occluded call traced its rays sorted."""
+    @property
+    def reorder(self) -> bool: ...
     @property
     def device(self) -> str: ...
     @property

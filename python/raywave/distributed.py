@@ -322,7 +322,7 @@ def trace(
     n = len(origins)
     if len(directions) != n:
         raise ValueError(f"{n} origins but {len(directions)} directions")
-    options = {"precision": precision, "ray_origin": ray_origin, "bvh_layout": bvh_layout}
+    options: Dict[str, Any] = {"precision": precision, "ray_origin": ray_origin, "bvh_layout": bvh_layout}
     bundle_ref = ray.put(scene_bundle(scene, assets))
     o_ref, d_ref = ray.put(np.ascontiguousarray(origins)), ray.put(np.ascontiguousarray(directions))
     lim = lambda v: ray.put(v) if isinstance(v, np.ndarray) else v  # noqa: E731

@@ -607,9 +607,12 @@ impl PyTracer {
     /// (raywave.devices()); precision: "f32" or "f64" (shaderFloat64 devices only);
     /// ray_origin: "error-bounds", "epsilon" or "epsilon=VALUE" (for spawn);
     /// bvh_layout: "bvh2" or "cwbvh"; backend: "compute" (raywave's BVH traversal) or
-    /// "ray-query" (the driver's acceleration structures, devices with VK_KHR_ray_query).
+    /// "ray-query" (the driver's acceleration structures, devices with VK_KHR_ray_query);
+    /// reorder: trace incoherent batches sorted (None: the device's default, on for CPU
+    /// devices such as lavapipe); the results are the same either way.
     #[new]
-    #[pyo3(signature = (scene, device=None, precision="f32", ray_origin="error-bounds", bvh_layout="bvh2", backend="compute"))]
+    #[pyo3(signature = (scene, device=None, precision="f32", ray_origin="error-bounds", bvh_layout="bvh2", backend="compute", reorder=None))]
+    #[allow(clippy::too_many_arguments)] // the keyword arguments Python sees
     fn new(
         py: Python<'_>,
         scene: &PyScene,
@@ -618,6 +621,7 @@ impl PyTracer {
         ray_origin: &str,
         bvh_layout: &str,
         backend: &str,
+        reorder: Option<bool>,
     ) -> PyResult<PyTracer> {
         let setting = |name: &str, e: String| PyValueError::new_err(format!("{name}: {e}"));
         let mut scene = scene.scene.clone();
@@ -626,7 +630,8 @@ impl PyTracer {
         scene.settings.bvh_layout = bvh_layout.parse::<BvhLayout>().map_err(|e| setting("bvh_layout", e))?;
         scene.settings.backend = backend.parse::<Backend>().map_err(|e| setting("backend", e))?;
         let ctx = context(py, device_choice(device)?)?;
-        let tracer = py.detach(|| raywave::Tracer::new(&ctx, &scene, BvhPreset::default())).map_err(to_py)?;
+        let mut tracer = py.detach(|| raywave::Tracer::new(&ctx, &scene, BvhPreset::default())).map_err(to_py)?;
+        tracer.reorder = reorder.unwrap_or(tracer.reorder);
         Ok(PyTracer { tracer, device: ctx.info().name.clone(), last_device_seconds: Mutex::new(0.0) })
     }
 
@@ -832,6 +837,26 @@ impl PyTracer {
     #[getter]
     fn last_device_seconds(&self) -> f64 {
         *self.last_device_seconds.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Seconds the host spent sorting the last trace or occluded call's rays (0 when
+    /// they were traced in the given order).
+    #[getter]
+    fn last_reorder_seconds(&self) -> f64 {
+        self.tracer.reorder_time().as_secs_f64()
+    }
+
+    /// Whether the last trace or occluded call traced its rays sorted: reorder on and
+    /// the rays not coherent already (camera rows are left in their order).
+    #[getter]
+    fn last_reordered(&self) -> bool {
+        self.tracer.reordered()
+    }
+
+    /// Whether this tracer sorts incoherent batches.
+    #[getter]
+    fn reorder(&self) -> bool {
+        self.tracer.reorder
     }
 
     /// The device's name.

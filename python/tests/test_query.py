@@ -239,3 +239,29 @@ def test_unknown_backend_is_a_value_error():
     scene = raywave.Scene.load(str(SCENES / "spheres.toml"))
     with pytest.raises(ValueError, match=r"backend: expected compute or ray-query"):
         raywave.Tracer(scene, backend="optix")
+
+
+@pytest.mark.parametrize("name", SCENE_FILES)
+def test_sorted_and_given_orders_give_the_same_arrays(name):
+    scene = raywave.Scene.load(str(SCENES / name))
+    origins, directions, tmin, tmax = query_rays(20000, seed=9)
+    sorted_tracer = raywave.Tracer(scene, reorder=True)
+    given_tracer = raywave.Tracer(scene, reorder=False)
+    assert sorted_tracer.reorder and not given_tracer.reorder
+    a = sorted_tracer.trace(origins, directions, tmin, tmax)
+    assert sorted_tracer.last_reordered and sorted_tracer.last_reorder_seconds > 0
+    b = given_tracer.trace(origins, directions, tmin, tmax)
+    assert not given_tracer.last_reordered and given_tracer.last_reorder_seconds == 0
+    for key in ("t", "point", "normal", "error", "uv"):
+        np.testing.assert_array_equal(bits(a[key]), bits(b[key]), err_msg=key)
+    for key in ("object", "prim"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    np.testing.assert_array_equal(sorted_tracer.occluded(origins, directions, tmin, tmax),
+                                  given_tracer.occluded(origins, directions, tmin, tmax))
+
+
+def test_reorder_defaults_to_the_devices_choice():
+    scene = raywave.Scene.load(str(SCENES / "spheres.toml"))
+    tracer = raywave.Tracer(scene)
+    cpu = next(d for d in raywave.devices() if d["name"] == tracer.device)["type"] == "CPU"
+    assert tracer.reorder == cpu

@@ -204,11 +204,12 @@ struct PassParams {
     max_depth: u32,
     min_weight: f32,
     tile_first: u32, // first pixel of the tile
-    query: u32, // intersect stage: QUERY_CLOSEST or QUERY_ANY
+    query: u32, // intersect stage: QUERY_CLOSEST or QUERY_ANY, | QUERY_ORDERED
 }
 
 const QUERY_CLOSEST: u32 = 0u;
 const QUERY_ANY: u32 = 1u;
+const QUERY_ORDERED: u32 = 2u; // flag: thread k takes ray_order[k] (batch queries)
 
 const NO_HIT: u32 = 0xffffffffu;
 const LEAF_BIT: u32 = 0x80000000u;
