@@ -609,6 +609,10 @@ fn render(args: RenderArgs) -> Result<()> {
         let first: Vec<String> =
             renderer.first_dispatches().iter().map(|(name, t)| format!("{name} {}", ms(*t))).collect();
         println!("  first dispatch of each kernel (on lavapipe, its compile): {}", first.join(", "));
+        let warmed = renderer.warmed_kernels();
+        if !warmed.is_empty() {
+            println!("  handed to a second device to compile meanwhile: {}", warmed.join(", "));
+        }
         println!(
             "  GPU memory: scene {:.2} MiB, queues {:.2} MiB | total {}",
             stats.scene_bytes as f64 / 1048576.0,

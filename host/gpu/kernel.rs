@@ -34,8 +34,8 @@ pub struct Kernel {
     set_layout: vk::DescriptorSetLayout,
     layout: vk::PipelineLayout,
     pipeline: vk::Pipeline,
-    bindings: Vec<BindingKind>,
-    push_bytes: u32,
+    pub(super) bindings: Vec<BindingKind>,
+    pub(super) push_bytes: u32,
     pub workgroup_size: u32,
     /// Time vkCreateComputePipelines took (the driver's compile, on most drivers).
     pub create_time: Duration,
@@ -43,6 +43,13 @@ pub struct Kernel {
     /// on drivers that compile at the first dispatch (lavapipe), nearly all of it is
     /// that compile. Unset until the kernel has run.
     first_dispatch: OnceLock<Duration>,
+    /// What the kernel was made of, for a compile of the same pipeline elsewhere
+    /// (`warm_up`).
+    pub(super) spirv: Arc<[u32]>,
+    pub(super) entry: String,
+    /// Set when another device is compiling this kernel into the driver's shader cache
+    /// (`warm_up`): the first dispatch waits for it, then finds the compiled code there.
+    pub(super) warming: OnceLock<Arc<super::warmup::Ready>>,
 }
 
 impl Drop for Kernel {
@@ -160,6 +167,9 @@ impl Kernel {
                 workgroup_size,
                 create_time,
                 first_dispatch: OnceLock::new(),
+                spirv: spirv.into(),
+                entry: entry.into(),
+                warming: OnceLock::new(),
             })
         }
     }
@@ -172,6 +182,16 @@ impl Kernel {
 impl Kernel {
     /// Submission to completion of the first dispatch of this kernel (see the field), or
     /// None before it has run.
+    /// Whether a warm-up on another device compiled it for its first dispatch (`warm_up`).
+    pub fn warmed(&self) -> bool {
+        self.warming.get().is_some()
+    }
+
+    /// Words of the SPIR-V it was made from: a measure of how much there is to compile.
+    pub fn spirv_words(&self) -> usize {
+        self.spirv.len()
+    }
+
     pub fn first_dispatch(&self) -> Option<Duration> {
         self.first_dispatch.get().copied()
     }
@@ -327,8 +347,19 @@ impl Recording {
     /// as `shaders/lib/index.wgsl` expects), with `buffers` at bindings 0.. and `push`
     /// as its push constants. Later commands see this dispatch's writes.
     pub fn dispatch<P: Pod>(&mut self, kernel: &Kernel, buffers: &[&dyn Bind], push: &P, threads: u32) -> Result<()> {
+        self.dispatch_bytes(kernel, buffers, bytemuck::bytes_of(push), threads)
+    }
+
+    /// `dispatch` with the push constants as bytes.
+    pub(super) fn dispatch_bytes(
+        &mut self,
+        kernel: &Kernel,
+        buffers: &[&dyn Bind],
+        push: &[u8],
+        threads: u32,
+    ) -> Result<()> {
         assert_eq!(buffers.len(), kernel.bindings.len(), "kernel {} binding count", kernel.name);
-        assert_eq!(size_of::<P>() as u32, kernel.push_bytes, "kernel {} push-constant size", kernel.name);
+        assert_eq!(push.len() as u32, kernel.push_bytes, "kernel {} push-constant size", kernel.name);
         if threads == 0 {
             return Ok(());
         }
@@ -345,6 +376,11 @@ impl Recording {
         if first && self.commands > 0 {
             self.flush()?;
         }
+        let waited = Instant::now();
+        if let Some(ready) = kernel.warming.get().filter(|_| first) {
+            ready.wait();
+        }
+        let waited = if first { waited.elapsed() } else { Duration::ZERO };
         self.dispatches += 1;
         self.descriptors += bindings;
         self.commands += 1;
@@ -400,13 +436,7 @@ impl Recording {
             d.cmd_bind_pipeline(self.cmd, vk::PipelineBindPoint::COMPUTE, kernel.pipeline);
             d.cmd_bind_descriptor_sets(self.cmd, vk::PipelineBindPoint::COMPUTE, kernel.layout, 0, &[set], &[]);
             if kernel.push_bytes > 0 {
-                d.cmd_push_constants(
-                    self.cmd,
-                    kernel.layout,
-                    vk::ShaderStageFlags::COMPUTE,
-                    0,
-                    bytemuck::bytes_of(push),
-                );
+                d.cmd_push_constants(self.cmd, kernel.layout, vk::ShaderStageFlags::COMPUTE, 0, push);
             }
             d.cmd_dispatch(self.cmd, gx, gy, 1);
         }
@@ -418,8 +448,9 @@ impl Recording {
                 | vk::AccessFlags::TRANSFER_WRITE,
         );
         if first {
+            // With a warm-up elsewhere, the wait for it counts: it stood for the compile.
             let took = self.flush()?;
-            let _ = kernel.first_dispatch.set(took);
+            let _ = kernel.first_dispatch.set(waited + took);
         }
         Ok(())
     }

@@ -6,6 +6,7 @@ mod buffer;
 mod context;
 mod kernel;
 mod pipeline_cache;
+mod warmup;
 
 pub use accel::{build as build_acceleration_structures, AccelerationStructures, Geometry, Placement};
 pub use buffer::{Buffer, BufferLocation, RawBuffer};
@@ -13,6 +14,7 @@ use context::Inner;
 pub use context::{list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo};
 pub use kernel::{Bind, BindingKind, Kernel, Recording, MAX_GROUPS_X};
 pub use pipeline_cache::PipelineCacheLoad;
+pub use warmup::{warm_up, warm_up_helps, Warmup};
 
 use crate::error::Error;
 use ash::vk;

@@ -1073,7 +1073,15 @@ impl Drop for TempDir {
 /// the PNG written. `cache` becomes XDG_CACHE_HOME (raywave's SPIR-V cache) and holds
 /// Mesa's shader cache; `no_cache` sets RAYWAVE_NO_CACHE=1.
 fn timed_render(exe: &Path, png: &Path, cache: &Path, no_cache: bool, device: Option<&str>) -> Result<Timed> {
-    timed_render_with(exe, png, cache, no_cache, false, device)
+    timed_render_with(exe, png, cache, Caches { no_cache, ..Caches::default() }, device)
+}
+
+/// How a timed render's caches and compiles are set up.
+#[derive(Clone, Copy, Default)]
+struct Caches {
+    no_cache: bool, // RAYWAVE_NO_CACHE=1
+    mesa_off: bool, // MESA_SHADER_CACHE_DISABLE=true
+    serial: bool,   // RAYWAVE_PARALLEL_COMPILE=0: one device compiles every kernel
 }
 
 /// One spawned render: process spawn to exit, and the first dispatch of each kernel (ms)
@@ -1099,15 +1107,10 @@ fn parse_first_dispatches(stdout: &str) -> Vec<(String, f64)> {
 }
 
 /// `timed_render`, with Mesa's on-disk shader cache turned off when `mesa_off`
-/// (MESA_SHADER_CACHE_DISABLE=true): what raywave's own caches save alone.
-fn timed_render_with(
-    exe: &Path,
-    png: &Path,
-    cache: &Path,
-    no_cache: bool,
-    mesa_off: bool,
-    device: Option<&str>,
-) -> Result<Timed> {
+/// (MESA_SHADER_CACHE_DISABLE=true): what raywave's own caches save alone; and without
+/// the second device's compile (`gpu::warm_up`) when `serial`.
+fn timed_render_with(exe: &Path, png: &Path, cache: &Path, caches: Caches, device: Option<&str>) -> Result<Timed> {
+    let Caches { no_cache, mesa_off, serial } = caches;
     if png.exists() {
         std::fs::remove_file(png).with_context(|| format!("removing {}", png.display()))?;
     }
@@ -1128,6 +1131,11 @@ fn timed_render_with(
     } else {
         cmd.env_remove("MESA_SHADER_CACHE_DISABLE");
     }
+    if serial {
+        cmd.env("RAYWAVE_PARALLEL_COMPILE", "0");
+    } else {
+        cmd.env_remove("RAYWAVE_PARALLEL_COMPILE");
+    }
     let start = Instant::now();
     let output = cmd.output().with_context(|| format!("running {}", exe.display()))?;
     let seconds = start.elapsed().as_secs_f64();
@@ -1144,11 +1152,15 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
     let tmp = TempDir::new("cold-start")?;
     let png = tmp.0.join("cold-start.png");
     let device = args.device.as_deref();
-    // Cold: no raywave SPIR-V cache, an empty Mesa shader cache each run.
+    // Cold: no raywave SPIR-V cache, an empty Mesa shader cache each run; alternated
+    // with the same on one device alone (no second device compiling meanwhile).
     let mut cold = Vec::new();
+    let mut serial = Vec::new();
     for i in 0..args.runs {
         let cache = tmp.0.join(format!("cold-{i}"));
         cold.push(timed_render(&exe, &png, &cache, true, device)?);
+        let one = Caches { no_cache: true, serial: true, ..Caches::default() };
+        serial.push(timed_render_with(&exe, &png, &tmp.0.join(format!("serial-{i}")), one, device)?);
     }
     // Warm: both caches filled by one untimed run, then reused.
     let warm_cache = tmp.0.join("warm");
@@ -1160,12 +1172,14 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
     // raywave's caches (SPIR-V and Vulkan pipeline cache) warm, Mesa's shader cache off:
     // what raywave's own caches save; and both off for comparison.
     let own_cache = tmp.0.join("own");
-    timed_render_with(&exe, &png, &own_cache, false, true, device)?;
+    let mesa_off = Caches { mesa_off: true, ..Caches::default() };
+    timed_render_with(&exe, &png, &own_cache, mesa_off, device)?;
     let mut own = Vec::new();
     let mut none = Vec::new();
     for i in 0..args.runs {
-        own.push(timed_render_with(&exe, &png, &own_cache, false, true, device)?);
-        none.push(timed_render_with(&exe, &png, &tmp.0.join(format!("none-{i}")), true, true, device)?);
+        own.push(timed_render_with(&exe, &png, &own_cache, mesa_off, device)?);
+        let off = Caches { no_cache: true, mesa_off: true, ..Caches::default() };
+        none.push(timed_render_with(&exe, &png, &tmp.0.join(format!("none-{i}")), off, device)?);
     }
     let pipeline_cache_bytes: u64 = std::fs::read_dir(own_cache.join("raywave").join("pipelines"))
         .map(|d| d.filter_map(|e| e.ok()?.metadata().ok()).map(|m| m.len()).sum())
@@ -1176,13 +1190,15 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
     );
     println!();
     let seconds = |runs: &[Timed]| runs.iter().map(|r| r.seconds).collect::<Vec<_>>();
-    let (cold_runs, warm_runs) = (&cold, &warm);
-    let (cold, warm, own, none) = (seconds(&cold), seconds(&warm), seconds(&own), seconds(&none));
+    let (cold_runs, warm_runs, serial_runs) = (&cold, &warm, &serial);
+    let (cold, warm, own, none, serial) =
+        (seconds(&cold), seconds(&warm), seconds(&own), seconds(&none), seconds(&serial));
     let row = |name: &str, t: &[f64]| vec![name.to_string(), ms(median(t)), ms(min(t)), ms(max(t))];
     print_table(
         &["caches", "median ms", "min ms", "max ms"], // process spawn to exit, PNG written
         &[
             row("cold (RAYWAVE_NO_CACHE=1, empty Mesa cache)", &cold),
+            row("cold, one device compiling every kernel (RAYWAVE_PARALLEL_COMPILE=0)", &serial),
             row("warm (SPIR-V and Mesa caches filled)", &warm),
             row("raywave's caches filled, Mesa's off (MESA_SHADER_CACHE_DISABLE=true)", &own),
             row("no cache at all (RAYWAVE_NO_CACHE=1, Mesa's off)", &none),
@@ -1216,9 +1232,20 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
         println!();
         let rows: Vec<Vec<String>> = kernels
             .iter()
-            .map(|k| vec![k.to_string(), spread(&times(cold_runs, k)), spread(&times(warm_runs, k))])
+            .map(|k| {
+                let (cold, serial, warm) = (times(cold_runs, k), times(serial_runs, k), times(warm_runs, k));
+                vec![k.to_string(), spread(&serial), spread(&cold), spread(&warm)]
+            })
             .collect();
-        print_table(&["kernel", "cold (compile + dispatch)", "warm (dispatch)"], &rows);
+        print_table(
+            &[
+                "kernel",
+                "cold, one device (compile + dispatch)",
+                "cold (a second device compiling meanwhile: the wait and the dispatch)",
+                "warm (dispatch)",
+            ],
+            &rows,
+        );
     }
     Ok(())
 }

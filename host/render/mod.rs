@@ -213,6 +213,7 @@ pub struct CompileStats {
     pub pipeline_create: Duration,       // vkCreateComputePipelines, all kernels
     pub spirv_bytes: usize,
     pub cache_hits: u32,
+    pub compositions: u32, // stages composed (each a cache hit or a translation)
 }
 
 impl CompileStats {
@@ -241,6 +242,7 @@ impl StageKernels {
         stats.compose_and_translate += start.elapsed();
         stats.spirv_bytes += spirv.len() * 4;
         stats.cache_hits += (outcome != CacheOutcome::Compiled) as u32;
+        stats.compositions += 1;
         let kinds: Vec<BindingKind> = composition
             .bindings
             .iter()

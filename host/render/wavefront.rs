@@ -9,7 +9,7 @@
 use super::{bind_list, camera_params, CompileStats, GpuScene, SceneData, StageKernels};
 use crate::bvh::BvhPreset;
 use crate::error::{Error, Result};
-use crate::gpu::{Bind, Buffer, Context, Recording};
+use crate::gpu::{Bind, Buffer, Context, Kernel, Recording};
 use crate::layout::{CameraParams, Hit, PassParams, PathState, Ray, QUERY_ANY};
 use crate::output::{Image, Region};
 use crate::scene::{check_max_spp, check_target_error, Sampling, Scene, MAX_RAY_DEPTH};
@@ -227,6 +227,8 @@ pub struct Renderer {
     adaptive: Option<StageKernels>, // composed at the first adaptive render
     sample_counts: Option<Vec<u32>>,
     stats: RenderStats,
+    /// The kernels compiled on a second device meanwhile (lavapipe; `warm_kernels`).
+    _warmup: Option<crate::gpu::Warmup>,
 }
 
 /// One level of the ray tree: a queue of rays and their path states.
@@ -254,6 +256,20 @@ fn tile_pixels(ctx: &Context, pixels: u32, lights: u32, levels: u32) -> u32 {
     (range / widest).min(range / accum).min(QUEUE_BUDGET / per_pixel).min(1 << 20).min(pixels as u64).max(1) as u32
 }
 
+/// On a driver that compiles at the first dispatch (`gpu::warm_up_helps`), the kernels
+/// a render dispatches after its largest one (in `stages`' order, the order a render
+/// first dispatches them) are compiled on a second device meanwhile, while this one
+/// compiles the others at their first dispatch: on two cores, the intersect kernel
+/// beside shade and accumulate.
+fn warm_kernels(ctx: &Context, stages: &[&StageKernels]) -> Option<crate::gpu::Warmup> {
+    if !crate::gpu::warm_up_helps(ctx) {
+        return None;
+    }
+    let kernels: Vec<&Kernel> = stages.iter().flat_map(|s| &s.kernels).collect();
+    let largest = (0..kernels.len()).max_by_key(|&i| kernels[i].spirv_words())?;
+    Some(crate::gpu::warm_up(ctx, &kernels[largest + 1..]))
+}
+
 impl Renderer {
     pub fn new(ctx: &Context, scene: &Scene, preset: BvhPreset) -> Result<Renderer> {
         Renderer::from_data(ctx, scene, &SceneData::new(scene, preset))
@@ -274,6 +290,10 @@ impl Renderer {
         let accumulate = StageKernels::new(ctx, Stage::Accumulate, &f, &["accumulate"], &mut compile)?;
         let compact =
             StageKernels::new(ctx, Stage::Compact, &f, &["scan_blocks", "scan_sums", "scatter"], &mut compile)?;
+        // Kernels raywave's SPIR-V cache held were compiled on this machine before, so
+        // Mesa's shader cache most likely holds their code too: no warm-up then.
+        let all_cached = compile.cache_hits == compile.compositions;
+        let warmup = (!all_cached).then(|| warm_kernels(ctx, &[&generate, &intersect, &shade, &accumulate])).flatten();
         let stats = RenderStats {
             bvh_build: data.bvh_build_time(),
             accel_build: gpu.acceleration_structure_build_time(),
@@ -294,6 +314,7 @@ impl Renderer {
             adaptive: None,
             sample_counts: None,
             stats,
+            _warmup: warmup,
         })
     }
 
@@ -375,6 +396,17 @@ impl Renderer {
             .collect()
     }
 
+    /// The kernels compiled on a second device while this one compiled the others
+    /// (`warm_kernels`; empty on other drivers and when the caches were warm).
+    pub fn warmed_kernels(&self) -> Vec<&str> {
+        [&self.generate, &self.intersect, &self.shade, &self.accumulate]
+            .into_iter()
+            .flat_map(|k| &k.kernels)
+            .filter(|k| k.warmed())
+            .map(|k| k.name.as_str())
+            .collect()
+    }
+
     /// The samples each pixel got in the last render, row by row, when it was adaptive.
     pub fn sample_counts(&self) -> Option<&[u32]> {
         self.sample_counts.as_deref()
@@ -399,6 +431,7 @@ impl Renderer {
             self.stats.compile.pipeline_create += compile.pipeline_create;
             self.stats.compile.spirv_bytes += compile.spirv_bytes;
             self.stats.compile.cache_hits += compile.cache_hits;
+            self.stats.compile.compositions += compile.compositions;
             self.adaptive = Some(k);
         }
         self.sample_counts = None;
