@@ -289,16 +289,18 @@ fn shapes(args: &ShapesArgs) -> Result<()> {
         for set in [RaySet::Coherent, RaySet::Incoherent] {
             let rays = make_rays(set, side, 1);
             let runs = measure_alternating(&tracers, &rays, args.reps)?;
-            let base = median(&runs[0].device);
+            // The trace as a query pays it: the host's reordering and the device time.
+            let base = median(&runs[0].traced());
             for (precision, t) in args.precision.iter().zip(&runs) {
+                let traced = t.traced();
                 rows.push(vec![
                     name.to_string(),
                     set.name().to_string(),
                     precision.to_string(),
                     format!("{:.3}", t.hit_count() as f64 / t.rays as f64),
-                    format!("{:.2}", t.mrays(median(&t.device))),
-                    format!("{:.2}", t.mrays(min(&t.device))),
-                    format!("{:.2}", median(&t.device) / base),
+                    format!("{:.2}", t.mrays(median(&traced))),
+                    format!("{:.2}", t.mrays(min(&traced))),
+                    format!("{:.2}", median(&traced) / base),
                     format!("{:.1}", t.first_dispatch * 1e3),
                 ]);
             }
@@ -310,7 +312,7 @@ fn shapes(args: &ShapesArgs) -> Result<()> {
             "rays",
             "precision",
             "hit fraction",
-            "device Mrays/s median",
+            "Mrays/s median", // rays / (host reorder + device time)
             "at the fastest rep",
             "time / first precision's",
             "first dispatch ms",

@@ -110,7 +110,7 @@ pub(super) fn precision(args: &PrecisionArgs) -> Result<()> {
             for _ in 0..args.reps {
                 for (k, tracer) in tracers.iter().enumerate() {
                     let t = measure(tracer, &rays, 1)?;
-                    times[k].push(t.device[0]);
+                    times[k].push(t.traced()[0]); // the host's reordering and the device time
                     hits[k] = t.hits;
                 }
             }

@@ -1,7 +1,8 @@
 //! `raywave bench scaling`: how cost grows with the scene and the image. A generated UV
-//! sphere of 10^3 .. 10^7 triangles: BVH build time, scene bytes on the GPU and device time
-//! per ray (the `bench rays` sets) against N; then the Whitted scene at 256^2 .. 4096^2
-//! pixels: time per pixel. Markdown tables, a CSV and a log-log plot (PNG).
+//! sphere of 10^3 .. 10^7 triangles: BVH build time, scene bytes on the GPU and trace time
+//! per ray (the `bench rays` sets; the host's reordering and the device time) against N;
+//! then the Whitted scene at 256^2 .. 4096^2 pixels: time per pixel. Markdown tables, a
+//! CSV and a log-log plot (PNG).
 //!
 //! Scene arrays beyond the device's maxStorageBufferRange (128 MiB on lavapipe: 2.8 M
 //! triangles of 48 B) are split over several bindings (`shaders::Split`), so every size is
@@ -108,7 +109,7 @@ pub fn run(args: &ScalingArgs) -> Result<()> {
             let mut times = Vec::new();
             for _ in 0..args.reps {
                 let (h, t) = tracer.trace_timed(rays)?;
-                times.push(t.as_secs_f64());
+                times.push((t + tracer.reorder_time()).as_secs_f64()); // with the host's reordering
                 row.hit_fraction[k] = h.iter().filter(|h| h.is_hit()).count() as f64 / rays.len() as f64;
             }
             row.ns_per_ray[k] = median(&times) / rays.len() as f64 * 1e9;
