@@ -175,3 +175,23 @@ fn any_hits(ctx: &raywave::gpu::Context, scene: &raywave::scene::Scene) {
     }
     assert!(occluded.iter().filter(|&&o| o).count() > 1000);
 }
+
+#[test]
+fn a_plane_that_beats_a_triangle_reports_its_own_uv() {
+    // The triangles are traversed before the planes: the triangle below the ground plane
+    // is recorded first, with its barycentrics, and the plane then wins.
+    let ctx = common::context();
+    let mut scene = common::empty_scene();
+    let tri = vec![Vec3::new(-5.0, -1.0, -5.0), Vec3::new(5.0, -1.0, -5.0), Vec3::new(0.0, -1.0, 5.0)];
+    scene.meshes.push(Mesh::new("below", tri, vec![[0, 2, 1]], 0));
+    scene.planes.push(raywave::scene::Plane { point: Vec3::ZERO, normal: Vec3::Y, material: 0 });
+    common::on_each_backend(&ctx, &mut scene, |ctx, scene| {
+        let tracer = Tracer::new(ctx, scene, BvhPreset::default()).unwrap();
+        let rays: Vec<Ray> =
+            (0..64).map(|i| common::to_ray(DVec3::new(i as f64 * 0.05 - 1.6, 2.0, 0.3), DVec3::NEG_Y)).collect();
+        for (r, h) in rays.iter().zip(tracer.trace(&rays).unwrap()) {
+            assert!(h.is_hit() && h.t == 2.0 && h.normal == [0.0, 1.0, 0.0], "{r:?}: {h:?}");
+            assert_eq!((h.u, h.v), (0.0, 0.0), "{r:?}: the plane's (u, v), not the triangle's barycentrics");
+        }
+    });
+}

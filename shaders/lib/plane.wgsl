@@ -57,4 +57,8 @@ fn plane_finalize(ray: Ray, hit: ptr<function, Hit>) {
     (*hit).object = p.object;
     (*hit).material = p.material;
     (*hit).prim = 0u;
+    // A plane has no (u, v) of its own: (0, 0), never what a closer candidate it beat
+    // (a triangle's barycentrics) left there.
+    (*hit).u = 0.0;
+    (*hit).v = 0.0;
 }
