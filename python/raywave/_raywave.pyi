@@ -106,7 +106,7 @@ class Tracer:
         number or float32 (N,), None meaning 0 and inf. Returns t (N,) float32, object (N,) int32, prim (N,)
         int32 (triangle index in its mesh, else 0), point, normal, error (N, 3) float32
         (error: a conservative bound on the point's floating-point error), uv (N, 2)
-        float32 (barycentrics on triangles). A miss: t inf, object and prim -1, NaN in
+        float32 (barycentrics on triangles, 0 on planes). A miss: t inf, object and prim -1, NaN in
         the rest. TypeError for a wrong dtype, ValueError for a wrong shape, a
         non-contiguous array or a NaN."""
     def occluded(
