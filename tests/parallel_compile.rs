@@ -31,12 +31,17 @@ fn the_image_is_the_same_whoever_compiles() {
     let (serial, s) = render(&dir.join("a"), &png, &[("RAYWAVE_NO_CACHE", "1"), ("RAYWAVE_PARALLEL_COMPILE", "0")]);
     assert!(!handed(&s), "{s}");
     let (parallel, s) = render(&dir.join("b"), &png, &[("RAYWAVE_NO_CACHE", "1")]);
-    let lavapipe = s.contains("llvmpipe");
-    if lavapipe {
+    // lavapipe of Mesa 24 or later (what the device under test is, not this test's env).
+    let eligible = std::env::var("MESA_SHADER_CACHE_DISABLE").is_err()
+        && std::env::var("RAYWAVE_PARALLEL_COMPILE").is_err()
+        && raywave::gpu::warm_up_helps(&common::context());
+    if eligible {
         // The default scene: generate and intersect here, shade and accumulate there.
         let line = s.lines().find(|l| l.contains("handed to a second device")).unwrap_or_else(|| panic!("{s}"));
         assert!(line.contains("Shade::shade") && line.contains("Accumulate::accumulate"), "{line}");
         assert!(!line.contains("Intersect::intersect") && !line.contains("Generate::generate"), "{line}");
+    } else {
+        assert!(!handed(&s), "no warm-up on this device: {s}");
     }
     assert!(parallel == serial, "the warm-up changed the image");
     let (mesa_off, s) =

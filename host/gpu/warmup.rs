@@ -57,15 +57,23 @@ impl Drop for Warmup {
     }
 }
 
+/// The major version of Mesa in a driver string ("Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)").
+fn mesa_major(driver: &str) -> Option<u32> {
+    let after = &driver[driver.find("Mesa ")? + 5..];
+    after.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+}
+
 /// Whether a warm-up can shorten first dispatches on `ctx`'s device: lavapipe (which
-/// compiles at the first dispatch), Mesa's shader cache on (the code reaches the main
-/// device through it), more than one CPU core, and `RAYWAVE_PARALLEL_COMPILE` not `0`.
+/// compiles at the first dispatch) of Mesa 24 or later (Mesa 22.3 was seen to crash with
+/// two devices driven at once), Mesa's shader cache on (the code reaches the main device
+/// through it), more than one CPU core, and `RAYWAVE_PARALLEL_COMPILE` not `0`.
 pub fn warm_up_helps(ctx: &Context) -> bool {
     let info = ctx.info();
     let off = |var: &str| std::env::var(var).is_ok_and(|v| matches!(v.trim(), "0" | "false" | "no"));
     let cache_off = std::env::var("MESA_SHADER_CACHE_DISABLE").is_ok_and(|v| matches!(v.trim(), "1" | "true" | "yes"));
     info.is_cpu()
         && info.name.starts_with("llvmpipe")
+        && mesa_major(&info.driver).is_some_and(|v| v >= 24)
         && !cache_off
         && !off("RAYWAVE_PARALLEL_COMPILE")
         && std::thread::available_parallelism().is_ok_and(|n| n.get() > 1)
@@ -151,6 +159,14 @@ mod tests {
         for r in &readies {
             r.wait(); // returns: set on the way out
         }
+    }
+
+    #[test]
+    fn mesa_versions_from_driver_strings() {
+        assert_eq!(mesa_major("Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)"), Some(25));
+        assert_eq!(mesa_major("Mesa 22.3.6 (LLVM 15.0.6)"), Some(22));
+        assert_eq!(mesa_major("NVIDIA 550.54"), None);
+        assert_eq!(mesa_major("Mesa"), None);
     }
 
     #[test]
