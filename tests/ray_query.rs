@@ -150,20 +150,7 @@ fn hits_agree_with_the_compute_backend_in_every_example_scene() {
     if !has_ray_query(&ctx) {
         return;
     }
-    let files = [
-        "default.toml",
-        "spheres.toml",
-        "mesh.toml",
-        "shapes.toml",
-        "csg.toml",
-        "blobs.toml",
-        "implicit.toml",
-        "instances.toml",
-        "textured.toml",
-        "whitted.toml",
-        "analytic_plane.toml",
-        "glass_spheres.toml",
-    ];
+    let files = common::EXAMPLE_SCENES;
     let mut table = String::from(
         "| scene | rays | hits | closest hits differ | ties (another surface, same point) | any-hit differs | largest hit-point difference, relative |\n|---|---|---|---|---|---|---|\n",
     );

@@ -74,18 +74,7 @@ fn same_either_way(ctx: &raywave::gpu::Context, scene: &Scene, rays: &[Ray], wha
 #[test]
 fn sorted_and_given_orders_give_the_same_answers() {
     let ctx = common::context();
-    let files = [
-        "default.toml",
-        "spheres.toml",
-        "mesh.toml",
-        "shapes.toml",
-        "csg.toml",
-        "blobs.toml",
-        "implicit.toml",
-        "instances.toml",
-        "whitted.toml",
-        "textured.toml",
-    ];
+    let files = common::EXAMPLE_SCENES;
     let mut rng = Rng(11);
     for file in files {
         let mut scene = common::scene(file);

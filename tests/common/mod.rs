@@ -61,6 +61,23 @@ pub fn on_each_backend(ctx: &Context, scene: &mut Scene, check: impl Fn(&Context
     assert_no_validation_errors();
 }
 
+/// The example scenes under `scenes/` that the every-scene tests (backends, ray order)
+/// trace, each a different mix of kinds.
+pub const EXAMPLE_SCENES: &[&str] = &[
+    "default.toml",
+    "spheres.toml",
+    "mesh.toml",
+    "shapes.toml",
+    "csg.toml",
+    "blobs.toml",
+    "implicit.toml",
+    "instances.toml",
+    "textured.toml",
+    "whitted.toml",
+    "analytic_plane.toml",
+    "glass_spheres.toml",
+];
+
 pub fn scene(name: &str) -> raywave::scene::Scene {
     raywave::scene::load_scene(&root().join("scenes").join(name)).expect("example scene loads")
 }
