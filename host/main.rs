@@ -370,6 +370,7 @@ fn query(args: QueryArgs) -> Result<()> {
     let ctx = Context::new(&ContextOptions {
         device: args.device.clone().unwrap_or_default(),
         validation: None,
+        cpu_lanes: Some(raywave::render::cpu_lanes(&scene)),
         ..Default::default()
     })
     .context("starting Vulkan")?;
@@ -510,6 +511,7 @@ fn render(args: RenderArgs) -> Result<()> {
     let ctx = Context::new(&ContextOptions {
         device: args.device.clone().unwrap_or_default(),
         validation: None,
+        cpu_lanes: Some(raywave::render::cpu_lanes(&scene)),
         ..Default::default()
     })
     .context("starting Vulkan")?;

@@ -56,6 +56,11 @@ pub struct ContextOptions {
     /// array's binding: arrays beyond it are split into parts (tests use it to split
     /// small scenes; per-tile queues keep the device's limit).
     pub max_scene_binding_bytes: Option<u32>,
+    /// SIMD lanes a CPU driver (lavapipe) should compile for in this process, 4 or 8
+    /// (None: 4). A request for the process: honoured at its first Vulkan use, and only
+    /// where `LP_NATIVE_VECTOR_WIDTH` is unset (`lanes`; `render::cpu_lanes` chooses by
+    /// scene).
+    pub cpu_lanes: Option<u32>,
 }
 
 /// What a device is, as `raywave devices` prints it.
@@ -175,7 +180,9 @@ unsafe extern "system" fn debug_callback(
     vk::FALSE
 }
 
-fn load_entry() -> Result<ash::Entry> {
+fn load_entry(cpu_lanes: Option<u32>) -> Result<ash::Entry> {
+    // lavapipe's vector width must be in the environment before the driver loads.
+    super::lanes::choose(cpu_lanes);
     // SAFETY: loading the system Vulkan loader; it is not unloaded while the Entry lives.
     unsafe { ash::Entry::load() }.map_err(|e| Error::NoDevice(format!("no Vulkan loader found ({e}): {INSTALL_HINT}")))
 }
@@ -298,7 +305,7 @@ fn ray_query_supported(instance: &ash::Instance, pd: vk::PhysicalDevice) -> bool
 
 /// Every Vulkan device on this machine, usable or not, in enumeration order.
 pub fn list_devices() -> Result<Vec<DeviceInfo>> {
-    let entry = load_entry()?;
+    let entry = load_entry(None)?;
     let instance = create_instance(&entry, false)?;
     let result = physical_devices(&instance)
         .map(|pds| pds.iter().enumerate().map(|(i, &pd)| describe(&instance, i, pd)).collect());
@@ -353,7 +360,7 @@ impl Context {
     pub fn new(options: &ContextOptions) -> Result<Context> {
         let validation =
             options.validation.unwrap_or_else(|| std::env::var("RAYWAVE_VALIDATION").is_ok_and(|v| v == "1"));
-        let entry = load_entry()?;
+        let entry = load_entry(options.cpu_lanes)?;
         let instance = create_instance(&entry, validation)?;
         // From here on a failure must destroy the instance: build step by step. The entry
         // (the loaded Vulkan loader library) must outlive the instance: dropping it first

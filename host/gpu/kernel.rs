@@ -99,10 +99,19 @@ impl Kernel {
         }
         let entry_c = CString::new(entry)
             .map_err(|_| Error::Shader { file: name.into(), msg: "entry point name contains NUL".into() })?;
+        // On lavapipe the module names the vector width it is compiled for: Mesa's
+        // shader cache does not tell the widths apart (`lanes`).
+        let tagged = match super::lanes::vector_bits() {
+            Some(bits) if ctx.inner.info.name.starts_with("llvmpipe") => {
+                Some(super::lanes::tagged(spirv, &format!("raywave {}={bits}", super::lanes::VAR)))
+            }
+            _ => None,
+        };
+        let module_words = tagged.as_deref().unwrap_or(spirv);
         // SAFETY: handles are created in order and destroyed on each error path.
         unsafe {
             let module = d
-                .create_shader_module(&vk::ShaderModuleCreateInfo::default().code(spirv), None)
+                .create_shader_module(&vk::ShaderModuleCreateInfo::default().code(module_words), None)
                 .map_err(vk_call("vkCreateShaderModule"))?;
             let binding_info: Vec<_> = bindings
                 .iter()

@@ -5,6 +5,7 @@ mod accel;
 mod buffer;
 mod context;
 mod kernel;
+pub mod lanes;
 mod pipeline_cache;
 mod warmup;
 

@@ -874,16 +874,23 @@ pub fn run_scene(ctx: &Context, scene: &Scene, name: &str, args: &TradeoffArgs) 
     Ok(Report { rows, csv: csv_path, markdown: md_path, plot: plot_path })
 }
 
-fn context(device: &Option<DeviceChoice>) -> Result<Context> {
-    Context::new(&ContextOptions { device: device.clone().unwrap_or_default(), validation: None, ..Default::default() })
-        .context("starting Vulkan")
+/// The device; with `scene`, lavapipe's lanes as `render` would choose them for it.
+fn context(device: &Option<DeviceChoice>, scene: Option<&crate::scene::Scene>) -> Result<Context> {
+    let cpu_lanes = scene.map(crate::render::cpu_lanes);
+    let options = ContextOptions {
+        device: device.clone().unwrap_or_default(),
+        validation: None,
+        cpu_lanes,
+        ..Default::default()
+    };
+    Context::new(&options).context("starting Vulkan")
 }
 
 /// `raywave tradeoff SCENE`.
 pub fn run(args: &TradeoffArgs) -> Result<()> {
     ensure!(args.reps >= 1, "--reps must be at least 1");
     let scene = crate::scene::load_scene(&args.scene)?;
-    let ctx = context(&args.device)?;
+    let ctx = context(&args.device, Some(&scene))?;
     let name = args.scene.file_stem().map_or_else(|| "scene".into(), |s| s.to_string_lossy().into_owned());
     let report = run_scene(&ctx, &scene, &name, args)?;
     print!("{}", std::fs::read_to_string(&report.markdown)?);
@@ -946,7 +953,7 @@ pub fn run_folder(scenes: &Path, args: &TradeoffArgs) -> Result<()> {
     if files.is_empty() {
         bail!("no .toml scene in {}", scenes.display());
     }
-    let ctx = context(&args.device)?;
+    let ctx = context(&args.device, None)?;
     let mut summary = String::from(
         "| scene | settings | reference ms | scene settings: ms, FLIP | Pareto front (fastest first) |\n|---|---|---|---|---|\n",
     );

@@ -28,11 +28,24 @@ pub(crate) struct DeviceArgs {
 }
 
 impl DeviceArgs {
+    /// The device, with lavapipe's default SIMD lanes (`gpu::lanes`): for the mesh
+    /// benchmarks.
     pub(crate) fn context(&self) -> Result<Context> {
+        self.context_with(None)
+    }
+
+    /// The device, with lavapipe's lanes as `render` would choose them for `scene`
+    /// (`render::cpu_lanes`), so that a benchmark of one scene times what a render of it runs.
+    pub(crate) fn context_for(&self, scene: &crate::scene::Scene) -> Result<Context> {
+        self.context_with(Some(crate::render::cpu_lanes(scene)))
+    }
+
+    fn context_with(&self, cpu_lanes: Option<u32>) -> Result<Context> {
         Context::new(&ContextOptions {
             device: self.device.clone().unwrap_or_default(),
             validation: None,
             max_scene_binding_bytes: self.split_mib.map(|m| m.saturating_mul(1 << 20)),
+            cpu_lanes,
         })
         .context("starting Vulkan")
     }

@@ -19,6 +19,20 @@ use crate::layout;
 use crate::shaders::{self, Binding, CacheOutcome, Composition, Features, Stage};
 use std::time::{Duration, Instant};
 
+/// The SIMD lanes a CPU driver (lavapipe) should compile this scene's kernels for
+/// (`gpu::lanes`, `ContextOptions::cpu_lanes`): 4 where triangles are traced, whose BVH
+/// traversal's gathers run as fast on 4 lanes as on 8 and whose kernels compile in half
+/// the time; 8 for scenes of analytic shapes only, whose time goes in arithmetic that
+/// 8 lanes do twice as wide (docs/benchmarks.md, "Four or eight SIMD lanes").
+pub fn cpu_lanes(scene: &crate::scene::Scene) -> u32 {
+    let triangles = scene.meshes.iter().chain(&scene.instance_meshes).any(|m| !m.indices.is_empty());
+    if triangles {
+        4
+    } else {
+        8
+    }
+}
+
 /// The scene's constant buffers on the device. Absent kinds have no buffer; a scene
 /// array larger than one storage binding may hold is split into parts
 /// (`shaders::SPLITTABLE`, `Features::splits`).

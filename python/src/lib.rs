@@ -264,8 +264,13 @@ fn device_choice(device: Option<&Bound<'_, PyAny>>) -> PyResult<DeviceChoice> {
     )))
 }
 
-fn context(py: Python<'_>, device: DeviceChoice) -> PyResult<Context> {
-    py.detach(|| Context::new(&ContextOptions { device, validation: None, ..Default::default() })).map_err(to_py)
+/// A context for `scene`: the scene's SIMD
+/// lanes on lavapipe are a request that the process's first context settles
+/// (`raywave::render::cpu_lanes`).
+fn context(py: Python<'_>, device: DeviceChoice, scene: &Scene) -> PyResult<Context> {
+    let cpu_lanes = Some(raywave::render::cpu_lanes(scene));
+    py.detach(|| Context::new(&ContextOptions { device, validation: None, cpu_lanes, ..Default::default() }))
+        .map_err(to_py)
 }
 
 /// Values of a float array of shape (N, cols) or (N,), float32 or float64, any layout,
@@ -629,7 +634,7 @@ impl PyTracer {
         scene.settings.ray_origin = ray_origin.parse::<RayOrigin>().map_err(|e| setting("ray_origin", e))?;
         scene.settings.bvh_layout = bvh_layout.parse::<BvhLayout>().map_err(|e| setting("bvh_layout", e))?;
         scene.settings.backend = backend.parse::<Backend>().map_err(|e| setting("backend", e))?;
-        let ctx = context(py, device_choice(device)?)?;
+        let ctx = context(py, device_choice(device)?, &scene)?;
         let mut tracer = py.detach(|| raywave::Tracer::new(&ctx, &scene, BvhPreset::default())).map_err(to_py)?;
         tracer.reorder = reorder.unwrap_or(tracer.reorder);
         Ok(PyTracer { tracer, device: ctx.info().name.clone(), last_device_seconds: Mutex::new(0.0) })
@@ -956,7 +961,7 @@ fn render<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let scene = &scene.scene;
     let mut options = render_options(scene, spp, width, height, seed, max_depth, tile)?;
-    let ctx = context(py, device_choice(device)?)?;
+    let ctx = context(py, device_choice(device)?, scene)?;
     let with_progress = progress.is_some();
     if with_progress {
         options.progress = Some(render_progress);
@@ -992,7 +997,7 @@ impl PyRenderer {
     #[new]
     #[pyo3(signature = (scene, device=None))]
     fn new(py: Python<'_>, scene: &PyScene, device: Option<&Bound<'_, PyAny>>) -> PyResult<PyRenderer> {
-        let ctx = context(py, device_choice(device)?)?;
+        let ctx = context(py, device_choice(device)?, &scene.scene)?;
         let scene = scene.scene.clone();
         let renderer = py.detach(|| Renderer::new(&ctx, &scene, BvhPreset::default())).map_err(to_py)?;
         Ok(PyRenderer { renderer: Mutex::new(renderer), scene })
