@@ -402,8 +402,8 @@ fn composite_shapes(turn: glam::DAffine3) -> Vec<(String, Scene)> {
 /// Median render time of the Whitted scene per (spp, depth), with rays per second from
 /// the render's own count (camera, secondary and shadow-ray slots) and device time.
 fn whitted(args: &WhittedArgs) -> Result<()> {
-    let ctx = args.gpu.context()?;
     let scene = crate::scene::load_scene(&args.scene)?;
+    let ctx = args.gpu.context_for(&scene)?;
     let mut renderers = Vec::new();
     for &origin in &args.ray_origin {
         for &threads in &args.workgroup_size {
@@ -1084,6 +1084,9 @@ struct Caches {
     no_cache: bool, // RAYWAVE_NO_CACHE=1
     mesa_off: bool, // MESA_SHADER_CACHE_DISABLE=true
     serial: bool,   // RAYWAVE_PARALLEL_COMPILE=0: one device compiles every kernel
+    // LP_NATIVE_VECTOR_WIDTH=256: lavapipe's 8 lanes instead of the 4 raywave asks for
+    // (gpu::lanes); otherwise the variable is passed on as this process has it.
+    eight_lanes: bool,
 }
 
 /// One spawned render: process spawn to exit, and the first dispatch of each kernel (ms)
@@ -1112,7 +1115,7 @@ fn parse_first_dispatches(stdout: &str) -> Vec<(String, f64)> {
 /// (MESA_SHADER_CACHE_DISABLE=true): what raywave's own caches save alone; and without
 /// the second device's compile (`gpu::warm_up`) when `serial`.
 fn timed_render_with(exe: &Path, png: &Path, cache: &Path, caches: Caches, device: Option<&str>) -> Result<Timed> {
-    let Caches { no_cache, mesa_off, serial } = caches;
+    let Caches { no_cache, mesa_off, serial, eight_lanes } = caches;
     if png.exists() {
         std::fs::remove_file(png).with_context(|| format!("removing {}", png.display()))?;
     }
@@ -1138,6 +1141,9 @@ fn timed_render_with(exe: &Path, png: &Path, cache: &Path, caches: Caches, devic
     } else {
         cmd.env_remove("RAYWAVE_PARALLEL_COMPILE");
     }
+    if eight_lanes {
+        cmd.env(crate::gpu::lanes::VAR, "256");
+    }
     let start = Instant::now();
     let output = cmd.output().with_context(|| format!("running {}", exe.display()))?;
     let seconds = start.elapsed().as_secs_f64();
@@ -1155,21 +1161,30 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
     let png = tmp.0.join("cold-start.png");
     let device = args.device.as_deref();
     // Cold: no raywave SPIR-V cache, an empty Mesa shader cache each run; alternated
-    // with the same on one device alone (no second device compiling meanwhile).
+    // with the same on one device alone (no second device compiling meanwhile), and with
+    // lavapipe's 8 lanes (gpu::lanes).
     let mut cold = Vec::new();
     let mut serial = Vec::new();
+    let mut cold8 = Vec::new();
+    let eight = Caches { eight_lanes: true, ..Caches::default() };
     for i in 0..args.runs {
         let cache = tmp.0.join(format!("cold-{i}"));
         cold.push(timed_render(&exe, &png, &cache, true, device)?);
         let one = Caches { no_cache: true, serial: true, ..Caches::default() };
         serial.push(timed_render_with(&exe, &png, &tmp.0.join(format!("serial-{i}")), one, device)?);
+        let cache8 = tmp.0.join(format!("cold8-{i}"));
+        cold8.push(timed_render_with(&exe, &png, &cache8, Caches { no_cache: true, ..eight }, device)?);
     }
-    // Warm: both caches filled by one untimed run, then reused.
+    // Warm: both caches filled by one untimed run, then reused; alternated with 8 lanes.
     let warm_cache = tmp.0.join("warm");
+    let warm8_cache = tmp.0.join("warm8");
     timed_render(&exe, &png, &warm_cache, false, device)?;
+    timed_render_with(&exe, &png, &warm8_cache, eight, device)?;
     let mut warm = Vec::new();
+    let mut warm8 = Vec::new();
     for _ in 0..args.runs {
         warm.push(timed_render(&exe, &png, &warm_cache, false, device)?);
+        warm8.push(timed_render_with(&exe, &png, &warm8_cache, eight, device)?);
     }
     // raywave's caches (SPIR-V and Vulkan pipeline cache) warm, Mesa's shader cache off:
     // what raywave's own caches save; and both off for comparison.
@@ -1192,16 +1207,26 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
     );
     println!();
     let seconds = |runs: &[Timed]| runs.iter().map(|r| r.seconds).collect::<Vec<_>>();
-    let (cold_runs, warm_runs, serial_runs) = (&cold, &warm, &serial);
-    let (cold, warm, own, none, serial) =
-        (seconds(&cold), seconds(&warm), seconds(&own), seconds(&none), seconds(&serial));
+    let (cold_runs, warm_runs, serial_runs, cold8_runs) = (&cold, &warm, &serial, &cold8);
+    let (cold, warm, own, none, serial, cold8, warm8) = (
+        seconds(&cold),
+        seconds(&warm),
+        seconds(&own),
+        seconds(&none),
+        seconds(&serial),
+        seconds(&cold8),
+        seconds(&warm8),
+    );
+    let lanes = crate::gpu::lanes::vector_bits().unwrap_or_else(|| crate::gpu::lanes::DEFAULT_BITS.into());
     let row = |name: &str, t: &[f64]| vec![name.to_string(), ms(median(t)), ms(min(t)), ms(max(t))];
     print_table(
         &["caches", "median ms", "min ms", "max ms"], // process spawn to exit, PNG written
         &[
-            row("cold (RAYWAVE_NO_CACHE=1, empty Mesa cache)", &cold),
+            row(&format!("cold (RAYWAVE_NO_CACHE=1, empty Mesa cache; vector width {lanes} bits)"), &cold),
             row("cold, one device compiling every kernel (RAYWAVE_PARALLEL_COMPILE=0)", &serial),
+            row("cold, lavapipe's 8 lanes (LP_NATIVE_VECTOR_WIDTH=256)", &cold8),
             row("warm (SPIR-V and Mesa caches filled)", &warm),
+            row("warm, 8 lanes (LP_NATIVE_VECTOR_WIDTH=256)", &warm8),
             row("raywave's caches filled, Mesa's off (MESA_SHADER_CACHE_DISABLE=true)", &own),
             row("no cache at all (RAYWAVE_NO_CACHE=1, Mesa's off)", &none),
         ],
@@ -1236,7 +1261,8 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
             .iter()
             .map(|k| {
                 let (cold, serial, warm) = (times(cold_runs, k), times(serial_runs, k), times(warm_runs, k));
-                vec![k.to_string(), spread(&serial), spread(&cold), spread(&warm)]
+                let cold8 = times(cold8_runs, k);
+                vec![k.to_string(), spread(&serial), spread(&cold), spread(&cold8), spread(&warm)]
             })
             .collect();
         print_table(
@@ -1244,6 +1270,7 @@ fn cold_start(args: &ColdStartArgs) -> Result<()> {
                 "kernel",
                 "cold, one device (compile + dispatch)",
                 "cold (a second device compiling meanwhile: the wait and the dispatch)",
+                "cold, 8 lanes",
                 "warm (dispatch)",
             ],
             &rows,
