@@ -93,9 +93,24 @@ fn a_render_runs_on_its_scenes_lanes_unless_the_user_chose() {
     std::fs::remove_dir_all(dir).unwrap();
 }
 
+/// The major version of Mesa that the default device's driver names, if any.
+fn mesa_major() -> Option<u32> {
+    let out = common::raywave().arg("devices").output().unwrap();
+    let listing = String::from_utf8_lossy(&out.stdout);
+    let first = listing.lines().next()?;
+    let after = &first[first.find("Mesa ")? + 5..];
+    after.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+}
+
 #[test]
 fn the_shader_cache_keeps_the_widths_apart() {
     if !on_lavapipe() || std::env::var("MESA_SHADER_CACHE_DISABLE").is_ok() {
+        return;
+    }
+    // Mesa 22.3 (Debian 12's own) keys its cache on the shader after translation, which
+    // the tag does not reach: the widths share its entries (docs/benchmarks.md).
+    if mesa_major().is_none_or(|v| v < 25) {
+        eprintln!("skipped: Mesa before 25 keys its shader cache without the module's tag");
         return;
     }
     let dir = common::temp_dir("lanes-cache");
