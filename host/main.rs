@@ -95,6 +95,10 @@ struct RenderArgs {
     /// RAYWAVE_NO_CACHE=1 does).
     #[arg(long)]
     no_cache: bool,
+    /// Time each kernel's dispatches on the device (timestamps around each, first
+    /// dispatches left out) and print the sums in the summary.
+    #[arg(long)]
+    kernel_times: bool,
 }
 
 /// Adaptive sampling: more samples where the image needs them (docs/adaptive.md).
@@ -525,6 +529,9 @@ fn render(args: RenderArgs) -> Result<()> {
         }
         None => None,
     };
+    if args.kernel_times && !ctx.time_kernels(true) {
+        eprintln!("warning: --kernel-times: device \"{}\" writes no timestamps on its queue", ctx.info().name);
+    }
     let bar = indicatif::ProgressBar::new(u64::from(options.spp));
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} rendering [{bar:30}] {pos}/{len} passes, {elapsed}")
@@ -614,6 +621,18 @@ fn render(args: RenderArgs) -> Result<()> {
         let warmed = renderer.warmed_kernels();
         if !warmed.is_empty() {
             println!("  handed to a second device to compile meanwhile: {}", warmed.join(", "));
+        }
+        let times = ctx.kernel_times();
+        if args.kernel_times && !times.is_empty() {
+            let all: std::time::Duration = times.iter().map(|k| k.time).sum();
+            let each: Vec<String> = times
+                .iter()
+                .map(|k| {
+                    let share = 100.0 * k.time.as_secs_f64() / all.as_secs_f64().max(1e-12);
+                    format!("{} {} in {} dispatches ({share:.0}%)", k.kernel, ms(k.time), k.dispatches)
+                })
+                .collect();
+            println!("  device time per kernel (timestamps, first dispatches apart): {}", each.join(", "));
         }
         println!(
             "  GPU memory: scene {:.2} MiB, queues {:.2} MiB | total {}",

@@ -136,6 +136,19 @@ pub(super) struct Inner {
     pub info: DeviceInfo,
     pub pipeline_cache: Mutex<Option<super::pipeline_cache::PipelineCacheFile>>, // see Context::use_pipeline_cache
     pub scene_binding_bytes: u32,                                                // see Context::scene_binding_bytes
+    /// Whether the queue writes timestamps (its family's timestampValidBits > 0).
+    pub timestamps: bool,
+    /// Device time per kernel name while `Context::time_kernels` is on (None: off).
+    pub kernel_times: Mutex<Option<Vec<KernelTime>>>,
+}
+
+/// The device time of one kernel's dispatches, from timestamps around each
+/// (`Context::time_kernels`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct KernelTime {
+    pub kernel: String,
+    pub time: std::time::Duration,
+    pub dispatches: u64,
 }
 
 impl Drop for Inner {
@@ -432,11 +445,12 @@ impl Context {
             };
             let physical = pds[index];
             let info = infos[index].clone();
-            let queue_family = instance
-                .get_physical_device_queue_family_properties(physical)
+            let families = instance.get_physical_device_queue_family_properties(physical);
+            let queue_family = families
                 .iter()
                 .position(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE))
                 .expect("usable devices have a compute queue") as u32;
+            let timestamps = families[queue_family as usize].timestamp_valid_bits > 0;
             let priorities = [1.0f32];
             let queue_info =
                 [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
@@ -496,9 +510,27 @@ impl Context {
                     scene_binding_bytes: info.max_storage_buffer_range,
                     info,
                     pipeline_cache: Mutex::new(None),
+                    timestamps,
+                    kernel_times: Mutex::new(None),
                 }),
             })
         }
+    }
+
+    /// Time every kernel dispatch on the device from now on (timestamps written around
+    /// each; a kernel's first dispatch, lavapipe's compile, is left out), or stop;
+    /// starting clears what was summed. Recordings begun before the call are not timed. Returns false where the queue
+    /// has no timestamps (nothing is timed then).
+    pub fn time_kernels(&self, on: bool) -> bool {
+        let mut times = self.inner.kernel_times.lock().unwrap_or_else(|e| e.into_inner());
+        *times = (on && self.inner.timestamps).then(Vec::new);
+        times.is_some() || !on
+    }
+
+    /// The device time of each kernel dispatched since `time_kernels(true)`, in the order
+    /// they first ran; empty when timing is off.
+    pub fn kernel_times(&self) -> Vec<KernelTime> {
+        self.inner.kernel_times.lock().unwrap_or_else(|e| e.into_inner()).clone().unwrap_or_default()
     }
 
     pub fn info(&self) -> &DeviceInfo {

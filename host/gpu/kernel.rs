@@ -240,7 +240,13 @@ pub struct Recording {
     descriptors: u32,
     commands: u32,     // recorded since the last flush
     flushed: Duration, // submission to completion of the flushed parts
+    // While the context times kernels: a timestamp pool (two per dispatch) and the
+    // kernel of each timed dispatch since the last submission.
+    timing: Option<(vk::QueryPool, Vec<String>)>,
 }
+
+/// Timestamps one recording's pool holds: two per dispatch.
+const TIMESTAMPS: u32 = 2 * MAX_SETS;
 
 impl Drop for Recording {
     fn drop(&mut self) {
@@ -249,6 +255,9 @@ impl Drop for Recording {
             let d = &self.ctx.inner.device;
             d.destroy_descriptor_pool(self.descriptor_pool, None);
             d.destroy_command_pool(self.pool, None);
+            if let Some((pool, _)) = &self.timing {
+                d.destroy_query_pool(*pool, None);
+            }
         }
     }
 }
@@ -300,7 +309,16 @@ impl Recording {
                 descriptors: 0,
                 commands: 0,
                 flushed: Duration::ZERO,
+                timing: None,
             };
+            let timed = ctx.inner.kernel_times.lock().unwrap_or_else(|e| e.into_inner()).is_some();
+            if timed {
+                let info =
+                    vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(TIMESTAMPS);
+                // Dropped with the recording (Drop destroys it).
+                let pool = d.create_query_pool(&info, None).map_err(vk_call("vkCreateQueryPool"))?;
+                recording.timing = Some((pool, Vec::new()));
+            }
             let cmd = d
                 .allocate_command_buffers(
                     &vk::CommandBufferAllocateInfo::default()
@@ -315,8 +333,56 @@ impl Recording {
             )
             .map_err(vk_call("vkBeginCommandBuffer"))?;
             recording.cmd = cmd;
+            recording.reset_timestamps();
             Ok(recording)
         }
+    }
+
+    /// Record the reset of the timestamp pool, at the start of each command buffer.
+    fn reset_timestamps(&self) {
+        if let Some((pool, _)) = &self.timing {
+            // SAFETY: recording state, outside any render pass.
+            unsafe { self.ctx.inner.device.cmd_reset_query_pool(self.cmd, *pool, 0, TIMESTAMPS) };
+        }
+    }
+
+    /// After a submission completed: add its dispatches' device times to the context's
+    /// sums, by kernel.
+    fn collect_timestamps(&mut self) -> Result<()> {
+        let Some((pool, names)) = &mut self.timing else { return Ok(()) };
+        if names.is_empty() {
+            return Ok(());
+        }
+        let mut ticks = vec![0u64; 2 * names.len()];
+        // SAFETY: the submission that wrote these queries has completed.
+        unsafe {
+            self.ctx
+                .inner
+                .device
+                .get_query_pool_results(
+                    *pool,
+                    0,
+                    &mut ticks,
+                    vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT,
+                )
+                .map_err(vk_call("vkGetQueryPoolResults"))?;
+        }
+        let period = f64::from(self.ctx.inner.info.timestamp_period_ns);
+        let mut sums = self.ctx.inner.kernel_times.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(sums) = sums.as_mut() {
+            for (name, pair) in names.iter().zip(ticks.chunks(2)) {
+                let took = Duration::from_nanos((pair[1].saturating_sub(pair[0]) as f64 * period) as u64);
+                match sums.iter_mut().find(|k| &k.kernel == name) {
+                    Some(k) => {
+                        k.time += took;
+                        k.dispatches += 1;
+                    }
+                    None => sums.push(super::KernelTime { kernel: name.clone(), time: took, dispatches: 1 }),
+                }
+            }
+        }
+        names.clear();
+        Ok(())
     }
 
     /// A memory barrier after compute and transfer writes.
@@ -447,7 +513,18 @@ impl Recording {
             if kernel.push_bytes > 0 {
                 d.cmd_push_constants(self.cmd, kernel.layout, vk::ShaderStageFlags::COMPUTE, 0, push);
             }
+            // A first dispatch is the compile on lavapipe: `first_dispatch` has it, the sums not.
+            let timed = self.timing.as_mut().filter(|_| !first).map(|(pool, names)| {
+                names.push(kernel.name.clone());
+                (*pool, 2 * names.len() as u32 - 2)
+            });
+            if let Some((pool, q)) = timed {
+                d.cmd_write_timestamp(self.cmd, vk::PipelineStageFlags::TOP_OF_PIPE, pool, q);
+            }
             d.cmd_dispatch(self.cmd, gx, gy, 1);
+            if let Some((pool, q)) = timed {
+                d.cmd_write_timestamp(self.cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, q + 1);
+            }
         }
         self.barrier(
             vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
@@ -526,6 +603,7 @@ impl Recording {
     /// buffer; returns the time from submission to completion.
     fn flush(&mut self) -> Result<Duration> {
         let took = self.submit_and_wait()?;
+        self.collect_timestamps()?;
         self.flushed += took;
         self.commands = 0;
         let d = &self.ctx.inner.device;
@@ -539,14 +617,17 @@ impl Recording {
             )
             .map_err(vk_call("vkBeginCommandBuffer"))?;
         }
+        self.reset_timestamps();
         Ok(took)
     }
 
     /// Submit and wait; returns the time from submission to completion (of every part,
     /// where first dispatches were submitted on their own).
-    pub fn submit(self) -> Result<Duration> {
+    pub fn submit(mut self) -> Result<Duration> {
         self.barrier(vk::PipelineStageFlags::HOST, vk::AccessFlags::HOST_READ);
-        Ok(self.flushed + self.submit_and_wait()?)
+        let took = self.submit_and_wait()?;
+        self.collect_timestamps()?;
+        Ok(self.flushed + took)
     }
 }
 

@@ -12,7 +12,9 @@ mod warmup;
 pub use accel::{build as build_acceleration_structures, AccelerationStructures, Geometry, Placement};
 pub use buffer::{Buffer, BufferLocation, RawBuffer};
 use context::Inner;
-pub use context::{list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo};
+pub use context::{
+    list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo, KernelTime,
+};
 pub use kernel::{Bind, BindingKind, Kernel, Recording, MAX_GROUPS_X};
 pub use pipeline_cache::PipelineCacheLoad;
 pub use warmup::{warm_up, warm_up_helps, Warmup};
