@@ -398,7 +398,6 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             v.push(b("child_count", "u32", false));
             v.push(b("child_rays", "Ray", false));
             v.push(b("child_paths", "PathState", false));
-            v.push(b("child_offset", "u32", true));
             v.push(b("block_sums", "u32", true));
             v.push(b("queue_count", "u32", true));
             v.push(b("next_rays", "Ray", true));

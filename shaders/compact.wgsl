@@ -1,23 +1,32 @@
 // The compact stage: pack the children that shade left in fixed slots (2i, 2i + 1; their
 // number in child_count[i]) into the next queue, in parent order, by an exclusive prefix
-// sum: scan_blocks scans each workgroup's counts, scan_sums scans the block totals (one
-// workgroup) and writes the total to queue_count[0], scatter moves the rays. The scan is
-// lib/scan.wgsl's.
+// sum over runs of WORKGROUP_SIZE parents: scan_blocks sums each run's counts (a thread
+// per run), scan_sums turns the run totals into exclusive offsets (one workgroup,
+// lib/scan.wgsl) and writes the total to queue_count[0], and scatter moves each run's
+// children in order (a thread per run). Only scan_sums synchronises a workgroup: on
+// lavapipe every workgroup barrier switches each invocation's coroutine, and a scan of
+// each workgroup's counts by barriers took a third of a Whitted render's device time
+// (docs/benchmarks.md, "Time per kernel").
 
 var<immediate> params: PassParams;
 
+// The parents of run r: [r * WORKGROUP_SIZE, its end), clipped to params.count.
+fn run_end(first: u32) -> u32 {
+    return min(first + WORKGROUP_SIZE, params.count);
+}
+
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn scan_blocks(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
-    let i = thread_index(group, local);
-    let c = select(0u, child_count[i], i < params.count);
-    partial[local] = c;
-    scan_partial(local);
-    if i < params.count {
-        child_offset[i] = partial[local] - c;
+    let r = thread_index(group, local);
+    let first = r * WORKGROUP_SIZE;
+    if first >= params.count {
+        return;
     }
-    if local == WORKGROUP_SIZE - 1u {
-        block_sums[block_index(group)] = partial[local];
+    var sum = 0u;
+    for (var i = first; i < run_end(first); i += 1u) {
+        sum += child_count[i];
     }
+    block_sums[r] = sum;
 }
 
 // One workgroup: the block totals become exclusive offsets (lib/scan.wgsl).
@@ -31,13 +40,18 @@ fn scan_sums(@builtin(local_invocation_index) local: u32) {
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn scatter(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
-    let i = thread_index(group, local);
-    if i >= params.count {
+    let r = thread_index(group, local);
+    let first = r * WORKGROUP_SIZE;
+    if first >= params.count {
         return;
     }
-    let base = block_sums[block_index(group)] + child_offset[i];
-    for (var k = 0u; k < child_count[i]; k += 1u) {
-        next_rays[base + k] = child_rays[2u * i + k];
-        next_paths[base + k] = child_paths[2u * i + k];
+    var base = block_sums[r];
+    for (var i = first; i < run_end(first); i += 1u) {
+        let n = child_count[i];
+        for (var k = 0u; k < n; k += 1u) {
+            next_rays[base + k] = child_rays[2u * i + k];
+            next_paths[base + k] = child_paths[2u * i + k];
+        }
+        base += n;
     }
 }

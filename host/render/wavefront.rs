@@ -474,7 +474,6 @@ impl Renderer {
         let occluded = Buffer::<u32>::new(ctx, if transmit { 0 } else { slots }, "occluded")?;
         let transmittance = Buffer::<[f32; 4]>::new(ctx, if transmit { slots } else { 0 }, "transmittance")?;
         let child_count = Buffer::<u32>::new(ctx, chunk, "child_count")?;
-        let child_offset = Buffer::<u32>::new(ctx, if spawns { chunk } else { 0 }, "child_offset")?;
         let child_rays = Buffer::<Ray>::new(ctx, children, "child_rays")?;
         let child_paths = Buffer::<PathState>::new(ctx, children, "child_paths")?;
         let block_sums =
@@ -603,7 +602,7 @@ impl Renderer {
                     }
                     let p = PassParams { count: m, sample: gen.sample, offset, depth: d as u32, ..base };
                     let (cur, next) = (&levels[d], levels.get(d + 1).unwrap_or(&levels[d]));
-                    let named: [(&str, &dyn Bind); 18] = [
+                    let named: [(&str, &dyn Bind); 17] = [
                         ("rays", &cur.rays),
                         ("paths", &cur.paths),
                         ("hits", &hits),
@@ -614,7 +613,6 @@ impl Renderer {
                         ("occluded", &occluded),
                         ("transmittance", &transmittance),
                         ("child_count", &child_count),
-                        ("child_offset", &child_offset),
                         ("child_rays", &child_rays),
                         ("child_paths", &child_paths),
                         ("block_sums", &block_sums),
@@ -655,16 +653,15 @@ impl Renderer {
                         m,
                     )?;
                     if !last_level {
+                        // A thread per run of threads_per_group parents (compact.wgsl).
                         let c = &self.compact;
                         let pc = PassParams { offset: 0, ..p };
-                        rec.dispatch(&c.kernels[0], &bind_list(&c.composition.bindings, &self.scene, &named), &pc, m)?;
-                        rec.dispatch(
-                            &c.kernels[1],
-                            &bind_list(&c.composition.bindings, &self.scene, &named),
-                            &pc,
-                            self.scene.features.threads_per_group(),
-                        )?;
-                        rec.dispatch(&c.kernels[2], &bind_list(&c.composition.bindings, &self.scene, &named), &pc, m)?;
+                        let tpg = self.scene.features.threads_per_group();
+                        let runs = m.div_ceil(tpg);
+                        let bound = bind_list(&c.composition.bindings, &self.scene, &named);
+                        rec.dispatch(&c.kernels[0], &bound, &pc, runs)?;
+                        rec.dispatch(&c.kernels[1], &bound, &pc, tpg)?;
+                        rec.dispatch(&c.kernels[2], &bound, &pc, runs)?;
                     }
                     stats.trace += rec.submit()?;
                     stats.rays += m as u64 * (1 + lights as u64);
@@ -717,8 +714,7 @@ impl Renderer {
             &child_count,
         ];
         let more = [
-            &child_offset as &dyn Bind,
-            &child_rays,
+            &child_rays as &dyn Bind,
             &child_paths,
             &block_sums,
             &spp_count,
