@@ -1,5 +1,5 @@
-//! lavapipe's SIMD lanes (host/gpu/lanes.rs): 4 for scenes with triangles, 8 for scenes of
-//! analytic shapes, the user's LP_NATIVE_VECTOR_WIDTH over both; Mesa's shader cache kept
+//! lavapipe's SIMD lanes (host/gpu/lanes.rs): 8 for scenes with implicit surfaces or blobs,
+//! 4 for the others, the user's LP_NATIVE_VECTOR_WIDTH over both; Mesa's shader cache kept
 //! apart per width; the same image either way. Each render is a process of its own, as
 //! the width is settled once per process. Times are benchmarks' business
 //! (`raywave bench cold-start`, bench/lanes.sh).
@@ -53,26 +53,21 @@ fn on_lavapipe() -> bool {
 }
 
 #[test]
-fn scenes_with_triangles_get_four_lanes_and_the_others_eight() {
+fn root_finding_scenes_get_eight_lanes_and_the_others_four() {
     use raywave::render::cpu_lanes;
     assert_eq!(cpu_lanes(&raywave::scene::default_scene()), 4);
-    for (name, lanes) in
-        [("mesh.toml", 4), ("instances.toml", 4), ("textured.toml", 4), ("whitted.toml", 8), ("implicit.toml", 8)]
-    {
+    for (name, lanes) in [
+        ("mesh.toml", 4),
+        ("instances.toml", 4),
+        ("whitted.toml", 4),
+        ("csg.toml", 4),
+        ("shapes.toml", 4),
+        ("implicit.toml", 8),
+        ("blobs.toml", 8),
+    ] {
         assert_eq!(cpu_lanes(&common::scene(name)), lanes, "{name}");
     }
-    assert_eq!(cpu_lanes(&common::empty_scene()), 8);
-    // A mesh without triangles traces none.
-    let mut scene = common::empty_scene();
-    scene.meshes.push(raywave::scene::Mesh {
-        name: "empty".into(),
-        positions: Vec::new(),
-        indices: Vec::new(),
-        material: 0,
-        source: None,
-        uvs: Vec::new(),
-    });
-    assert_eq!(cpu_lanes(&scene), 8);
+    assert_eq!(cpu_lanes(&common::empty_scene()), 4);
 }
 
 #[test]
@@ -81,14 +76,14 @@ fn a_render_runs_on_its_scenes_lanes_unless_the_user_chose() {
         return;
     }
     let dir = common::temp_dir("lanes");
-    for (scene, want) in [(None, 128), (Some("mesh.toml"), 128), (Some("whitted.toml"), 256)] {
+    for (scene, want) in [(None, 128), (Some("whitted.toml"), 128), (Some("blobs.toml"), 256)] {
         let (_, s) = render(scene, &dir, &[]);
         assert_eq!(bits(&s), Some(want), "{scene:?}: {s}");
     }
     // The user's own value wins, either way.
     let (_, s) = render(None, &dir, &[("LP_NATIVE_VECTOR_WIDTH", "256")]);
     assert_eq!(bits(&s), Some(256), "{s}");
-    let (_, s) = render(Some("whitted.toml"), &dir, &[("LP_NATIVE_VECTOR_WIDTH", "128")]);
+    let (_, s) = render(Some("blobs.toml"), &dir, &[("LP_NATIVE_VECTOR_WIDTH", "128")]);
     assert_eq!(bits(&s), Some(128), "{s}");
     std::fs::remove_dir_all(dir).unwrap();
 }

@@ -2,14 +2,12 @@
 //!
 //! llvmpipe, the compiler under lavapipe, runs a compute shader over `LP_NATIVE_VECTOR_WIDTH`
 //! bits of lanes (256 on AVX2 machines: 8 f32 lanes). At 128 bits (4 lanes) it compiles
-//! every raywave kernel in about half the time, which is most of a cold start, and
-//! traces meshes as fast or faster (BVH traversal and its gathers); scenes of analytic
-//! shapes, whose time goes in arithmetic (implicit surfaces, blobs, glass and mirrors
-//! shaded over a few spheres), run 3-33% slower (docs/benchmarks.md, "Four or eight SIMD
-//! lanes"). So the process asks for what its scene prefers (`render::cpu_lanes`), or 4
-//! lanes when nothing was asked, before its first Vulkan instance: llvmpipe reads the
-//! variable once, when the driver loads. A user's own value wins
-//! (`LP_NATIVE_VECTOR_WIDTH=256` or `=128`).
+//! every raywave kernel in about half the time, which is most of a cold start, and most
+//! scenes trace as fast or faster; scenes whose time goes in root finding (implicit
+//! surfaces, blobs) run 14-34% slower (docs/benchmarks.md, "Four or eight SIMD lanes").
+//! So the process asks for what its scene prefers (`render::cpu_lanes`), or 4 lanes when
+//! nothing was asked, before its first Vulkan instance: llvmpipe reads the variable once,
+//! when the driver loads. A user's own value wins (`LP_NATIVE_VECTOR_WIDTH=256` or `=128`).
 //!
 //! Mesa's shader cache leaves the width out of its key, so code compiled at one width
 //! would be found by a process at the other. Each kernel's SPIR-V therefore carries the

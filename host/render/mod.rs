@@ -20,13 +20,12 @@ use crate::shaders::{self, Binding, CacheOutcome, Composition, Features, Stage};
 use std::time::{Duration, Instant};
 
 /// The SIMD lanes a CPU driver (lavapipe) should compile this scene's kernels for
-/// (`gpu::lanes`, `ContextOptions::cpu_lanes`): 4 where triangles are traced, whose BVH
-/// traversal's gathers run as fast on 4 lanes as on 8 and whose kernels compile in half
-/// the time; 8 for scenes of analytic shapes only, whose time goes in arithmetic that
-/// 8 lanes do twice as wide (docs/benchmarks.md, "Four or eight SIMD lanes").
+/// (`gpu::lanes`, `ContextOptions::cpu_lanes`): 8 for scenes with implicit surfaces or
+/// blobs, whose root finding is arithmetic that 8 lanes do twice as wide (14-34% faster
+/// there); 4 for every other scene, which traces as fast or faster on 4 and whose kernels
+/// compile in half the time (docs/benchmarks.md, "Four or eight SIMD lanes").
 pub fn cpu_lanes(scene: &crate::scene::Scene) -> u32 {
-    let triangles = scene.meshes.iter().chain(&scene.instance_meshes).any(|m| !m.indices.is_empty());
-    if triangles {
+    if scene.implicits.is_empty() && scene.blobs.is_empty() {
         4
     } else {
         8
