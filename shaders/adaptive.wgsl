@@ -1,10 +1,11 @@
 // The adaptive-sampling stage, composed only for adaptive renders. After generate.wgsl's
 // camera rays, renamed generate_active by the composer, which takes its pixels from the
 // active list: the error estimate and the compaction of the pixels that stay active, as
-// compact.wgsl's prefix sum (lib/scan.wgsl). estimate flags each pixel of the tile and scans each
-// workgroup's flags, active_sums scans the block totals (one workgroup) and writes the
-// total to active_count[0], active_scatter writes the active list in pixel order and the
-// new sample count of each pixel on it. The list is in pixel order whatever the
+// compact.wgsl's prefix sum over runs of WORKGROUP_SIZE pixels (lib/scan.wgsl). estimate
+// flags each pixel of the tile, active_sums counts each run's flags and scans the run
+// totals (one workgroup) and writes the total to active_count[0], active_scatter (a
+// thread per run) writes the active list in pixel order and the new sample count of each
+// pixel on it. The list is in pixel order whatever the
 // workgroup size, and every sample's value depends only on (seed, pixel, sample).
 //
 // params (PassParams) of the three: count = pixels of the tile, sample = the samples
@@ -66,41 +67,54 @@ fn estimated_error(i: u32) -> f32 {
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn estimate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     let i = thread_index(group, local);
+    if i >= params.count {
+        return;
+    }
     var flag = 0u;
-    if i < params.count && spp_count[i] == params.sample {
-        if estimated_error(i) > params.min_weight {
-            flag = 1u;
-        }
+    if spp_count[i] == params.sample && estimated_error(i) > params.min_weight {
+        flag = ACTIVE_BIT;
     }
-    partial[local] = flag;
-    scan_partial(local);
-    if i < params.count {
-        active_offset[i] = (partial[local] - flag) | select(0u, ACTIVE_BIT, flag != 0u);
-    }
-    if local == WORKGROUP_SIZE - 1u {
-        block_sums[block_index(group)] = partial[local];
-    }
+    active_offset[i] = flag;
 }
 
-// One workgroup: the block totals become exclusive offsets (lib/scan.wgsl).
+// One workgroup: each thread counts the flagged pixels of its runs of WORKGROUP_SIZE
+// pixels into block_sums (the runs scan_block_sums gives the same thread), then the run
+// totals become exclusive offsets (lib/scan.wgsl). No barrier per pixel: on lavapipe a
+// workgroup barrier switches every invocation's coroutine (compact.wgsl).
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn active_sums(@builtin(local_invocation_index) local: u32) {
+    let blocks = (params.count + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let per = (blocks + WORKGROUP_SIZE - 1u) / WORKGROUP_SIZE;
+    let start = min(local * per, blocks);
+    let end = min(start + per, blocks);
+    for (var b = start; b < end; b += 1u) {
+        var n = 0u;
+        for (var i = b * WORKGROUP_SIZE; i < min((b + 1u) * WORKGROUP_SIZE, params.count); i += 1u) {
+            n += active_offset[i] >> 31u;
+        }
+        block_sums[b] = n;
+    }
     let total = scan_block_sums(local);
     if local == WORKGROUP_SIZE - 1u {
         active_count[0] = total;
     }
 }
 
+// A thread per run of WORKGROUP_SIZE pixels: its active pixels, in pixel order, from the
+// run's offset on.
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn active_scatter(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
-    let i = thread_index(group, local);
-    if i >= params.count {
+    let r = thread_index(group, local);
+    let first = r * WORKGROUP_SIZE;
+    if first >= params.count {
         return;
     }
-    let o = active_offset[i];
-    if (o & ACTIVE_BIT) == 0u {
-        return;
+    var next = block_sums[r];
+    for (var i = first; i < min(first + WORKGROUP_SIZE, params.count); i += 1u) {
+        if (active_offset[i] & ACTIVE_BIT) != 0u {
+            active_pixels[next] = params.tile_first + i;
+            spp_count[i] = params.depth;
+            next += 1u;
+        }
     }
-    active_pixels[block_sums[block_index(group)] + (o & ~ACTIVE_BIT)] = params.tile_first + i;
-    spp_count[i] = params.depth;
 }

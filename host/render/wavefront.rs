@@ -553,7 +553,8 @@ impl Renderer {
                     let mut rec = Recording::new(ctx)?;
                     rec.dispatch(&k.kernels[1], &bindings, &p, count)?;
                     rec.dispatch(&k.kernels[2], &bindings, &p, tpg)?;
-                    rec.dispatch(&k.kernels[3], &bindings, &p, count)?;
+                    // A thread per run of tpg pixels (adaptive.wgsl).
+                    rec.dispatch(&k.kernels[3], &bindings, &p, count.div_ceil(tpg))?;
                     stats.trace += rec.submit()?;
                     let n = active_count.read(ctx)?[0];
                     if n == 0 {
