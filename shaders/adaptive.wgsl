@@ -89,7 +89,7 @@ fn active_sums(@builtin(local_invocation_index) local: u32) {
     let end = min(start + per, blocks);
     for (var b = start; b < end; b += 1u) {
         var n = 0u;
-        for (var i = b * WORKGROUP_SIZE; i < min((b + 1u) * WORKGROUP_SIZE, params.count); i += 1u) {
+        for (var i = b * WORKGROUP_SIZE; i < run_end(b * WORKGROUP_SIZE); i += 1u) {
             n += active_offset[i] >> 31u;
         }
         block_sums[b] = n;
@@ -110,7 +110,7 @@ fn active_scatter(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invoca
         return;
     }
     var next = block_sums[r];
-    for (var i = first; i < min(first + WORKGROUP_SIZE, params.count); i += 1u) {
+    for (var i = first; i < run_end(first); i += 1u) {
         if (active_offset[i] & ACTIVE_BIT) != 0u {
             active_pixels[next] = params.tile_first + i;
             spp_count[i] = params.depth;

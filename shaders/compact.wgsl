@@ -10,11 +10,6 @@
 
 var<immediate> params: PassParams;
 
-// The parents of run r: [r * WORKGROUP_SIZE, its end), clipped to params.count.
-fn run_end(first: u32) -> u32 {
-    return min(first + WORKGROUP_SIZE, params.count);
-}
-
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn scan_blocks(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) local: u32) {
     let r = thread_index(group, local);

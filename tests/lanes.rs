@@ -91,10 +91,7 @@ fn a_render_runs_on_its_scenes_lanes_unless_the_user_chose() {
 /// The major version of Mesa that the default device's driver names, if any.
 fn mesa_major() -> Option<u32> {
     let out = common::raywave().arg("devices").output().unwrap();
-    let listing = String::from_utf8_lossy(&out.stdout);
-    let first = listing.lines().next()?;
-    let after = &first[first.find("Mesa ")? + 5..];
-    after.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+    raywave::gpu::mesa_major(String::from_utf8_lossy(&out.stdout).lines().next()?)
 }
 
 #[test]

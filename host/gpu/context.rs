@@ -106,6 +106,11 @@ impl DeviceInfo {
         self.device_type == vk::PhysicalDeviceType::CPU
     }
 
+    /// Mesa's lavapipe, whose compiler (llvmpipe) compiles at the first dispatch.
+    pub fn is_lavapipe(&self) -> bool {
+        self.name.starts_with("llvmpipe")
+    }
+
     pub fn api_version_string(&self) -> String {
         let v = self.api_version;
         format!("{}.{}.{}", vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v))
@@ -519,8 +524,8 @@ impl Context {
 
     /// Time every kernel dispatch on the device from now on (timestamps written around
     /// each; a kernel's first dispatch, lavapipe's compile, is left out), or stop;
-    /// starting clears what was summed. Recordings begun before the call are not timed. Returns false where the queue
-    /// has no timestamps (nothing is timed then).
+    /// starting clears what was summed. Recordings begun before the call are not timed.
+    /// Returns false where the queue has no timestamps (nothing is timed then).
     pub fn time_kernels(&self, on: bool) -> bool {
         let mut times = self.inner.kernel_times.lock().unwrap_or_else(|e| e.into_inner());
         *times = (on && self.inner.timestamps).then(Vec::new);

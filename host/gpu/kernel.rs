@@ -102,7 +102,7 @@ impl Kernel {
         // On lavapipe the module names the vector width it is compiled for: Mesa's
         // shader cache does not tell the widths apart (`lanes`).
         let tagged = match super::lanes::vector_bits() {
-            Some(bits) if ctx.inner.info.name.starts_with("llvmpipe") => {
+            Some(bits) if ctx.inner.info.is_lavapipe() => {
                 Some(super::lanes::tagged(spirv, &format!("raywave {}={bits}", super::lanes::VAR)))
             }
             _ => None,

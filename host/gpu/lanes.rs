@@ -22,9 +22,9 @@ pub const DEFAULT_BITS: &str = "128";
 
 static CHOOSE: Once = Once::new();
 
-/// Set the variable for `lanes` f32 lanes (8 or more: 256 bits; else `DEFAULT_BITS`) if the process has
-/// none; once, at raywave's first Vulkan loader call (`load_entry`): the driver reads it
-/// when it loads, with the first instance. Later requests change nothing.
+/// Set the variable for `lanes` f32 lanes (8 or more: 256 bits; else `DEFAULT_BITS`) if
+/// the process has none; once, at raywave's first Vulkan loader call (`load_entry`): the
+/// driver reads it when it loads, with the first instance. Later requests change nothing.
 pub(super) fn choose(lanes: Option<u32>) {
     CHOOSE.call_once(|| {
         if std::env::var_os(VAR).is_none() {

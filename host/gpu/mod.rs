@@ -17,7 +17,7 @@ pub use context::{
 };
 pub use kernel::{Bind, BindingKind, Kernel, Recording, MAX_GROUPS_X};
 pub use pipeline_cache::PipelineCacheLoad;
-pub use warmup::{warm_up, warm_up_helps, Warmup};
+pub use warmup::{mesa_major, warm_up, warm_up_helps, Warmup};
 
 use crate::error::Error;
 use ash::vk;

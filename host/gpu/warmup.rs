@@ -58,7 +58,7 @@ impl Drop for Warmup {
 }
 
 /// The major version of Mesa in a driver string ("Mesa 25.0.7-2~bpo12+1 (LLVM 15.0.6)").
-fn mesa_major(driver: &str) -> Option<u32> {
+pub fn mesa_major(driver: &str) -> Option<u32> {
     let after = &driver[driver.find("Mesa ")? + 5..];
     after.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
 }
@@ -72,7 +72,7 @@ pub fn warm_up_helps(ctx: &Context) -> bool {
     let off = |var: &str| std::env::var(var).is_ok_and(|v| matches!(v.trim(), "0" | "false" | "no"));
     let cache_off = std::env::var("MESA_SHADER_CACHE_DISABLE").is_ok_and(|v| matches!(v.trim(), "1" | "true" | "yes"));
     info.is_cpu()
-        && info.name.starts_with("llvmpipe")
+        && info.is_lavapipe()
         && mesa_major(&info.driver).is_some_and(|v| v >= 24)
         && !cache_off
         && !off("RAYWAVE_PARALLEL_COMPILE")

@@ -1,11 +1,14 @@
-// The workgroup prefix sum shared by the compact stage (queue children) and the adaptive
-// stage (active pixels): a Hillis-Steele scan of each workgroup's values, then one
-// workgroup scanning the block totals in place.
+// The prefix sum shared by the compact stage (queue children) and the adaptive stage
+// (active pixels): a thread sums each run of WORKGROUP_SIZE values (run_end), then one
+// workgroup scans the run totals in place (scan_block_sums, by a Hillis-Steele scan of
+// its threads' partial sums: the only workgroup barriers of either stage).
 
 var<workgroup> partial: array<u32, WORKGROUP_SIZE>;
 
-fn block_index(group: vec3<u32>) -> u32 {
-    return group.y * MAX_GROUPS_X + group.x;
+// The end of the run of WORKGROUP_SIZE values starting at `first`, clipped to
+// params.count: the runs that a thread each sums and scatters (compact, adaptive).
+fn run_end(first: u32) -> u32 {
+    return min(first + WORKGROUP_SIZE, params.count);
 }
 
 // Hillis-Steele inclusive scan of `partial` across the workgroup.
