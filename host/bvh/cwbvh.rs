@@ -41,7 +41,7 @@ pub fn build(boxes: &[([f32; 3], [f32; 3])], preset: BvhPreset) -> FlatCwbvh {
     let start = Instant::now();
     assert!(!boxes.is_empty(), "build a BVH only for a kind that is present");
     // obvhs keeps leaves of at most 3 primitives (the node's 3-bit unary count).
-    let bvh = obvhs::cwbvh::builder::build_cwbvh(&super::bounded(boxes), preset.params(), &mut Duration::default());
+    let bvh = obvhs::cwbvh::builder::build_cwbvh(super::bounded(boxes), preset.params(), &mut Duration::default());
     let slots: Vec<([f32; 3], [f32; 3])> = bvh.primitive_indices.iter().map(|&i| boxes[i as usize]).collect();
     let mut nodes = bvh.nodes;
     requantize(&mut nodes, 0, &slots);

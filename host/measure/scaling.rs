@@ -13,7 +13,7 @@
 use super::workloads::{encode_plot, make_rays, median, mesh_scene, register_font, uv_sphere, RaySet};
 use crate::bvh::FlatBvh;
 use crate::gpu::{Context, ContextOptions, DeviceChoice};
-use crate::layout::{Ray, Triangle, LEAF_BIT, LEAF_COUNT_SHIFT, MAX_LEAF_FIRST};
+use crate::layout::{Ray, Triangle, LEAF_BIT};
 use crate::render::{RenderOptions, Renderer, SceneData};
 use crate::Tracer;
 use anyhow::{anyhow, ensure, Context as _, Result};
@@ -243,8 +243,8 @@ fn traversal_work(bvh: &FlatBvh, tris: &[Triangle], ray: &Ray) -> (u32, u32) {
     let mut word = bvh.root;
     loop {
         if word & LEAF_BIT != 0 {
-            let first = (word & (MAX_LEAF_FIRST - 1)) as usize;
-            let count = ((word >> LEAF_COUNT_SHIFT) & 15) as usize + 1;
+            let (first, count) = crate::bvh::leaf_range(word);
+            let (first, count) = (first as usize, count as usize);
             for t in &tris[first..first + count] {
                 tested += 1;
                 let tri = obvhs::triangle::Triangle { v0: t.v0.into(), v1: t.v1.into(), v2: t.v2.into() };
