@@ -4,12 +4,15 @@ package) and compare: throughput, and hit for hit against raywave's exported hit
 
     embree_bench.py run DIR/sphere-100000-coherent.json [--reps 3] [--threads 2] [--out R.json]
     embree_bench.py table R1.json R2.json ...
+    embree_bench.py build DIR/sphere-1000000-coherent.json [--reps 3]
 
 `run` loads the mesh and rays named by the header, builds the Embree scene, traces all rays
 `--reps` times with `--threads` Python threads over equal slices of the rays (embreex
 4.4's `EmbreeScene.run` lets them run in parallel: 2 threads measured 2.1x one), and writes one result file holding Embree's figures, raywave's
 figures as the header had them at that moment, and the per-ray agreement of the two.
 `table` prints a Markdown table of medians over every rep of every result file of a set.
+`build` times Embree's BVH build of the header's mesh alone: `--reps` fresh scenes, each
+committed (by tracing one ray) on TBB's default threads.
 """
 
 import argparse
@@ -28,14 +31,22 @@ NO_HIT = 0xFFFFFFFF
 T_TIE = 1e-4
 
 
-def load(header_path):
+def load_mesh(header_path):
+    """The header and its mesh: (header, vertices, indices as uint32)."""
     header = json.loads(Path(header_path).read_text())
     base = Path(header_path).parent
-    mesh, rays = header["mesh"], header["rays"]
+    mesh = header["mesh"]
     vertices = np.fromfile(base / mesh["vertices_file"], dtype="<f4").reshape(-1, 3)
     indices = np.fromfile(base / mesh["indices_file"], dtype="<u4").reshape(-1, 3)
     if len(vertices) != mesh["vertices"] or len(indices) != mesh["triangles"]:
         sys.exit(f"{header_path}: mesh files do not match the header's counts")
+    return header, vertices, indices
+
+
+def load(header_path):
+    header, vertices, indices = load_mesh(header_path)
+    base = Path(header_path).parent
+    rays = header["rays"]
     ray_data = np.fromfile(base / rays["file"], dtype="<f4").reshape(-1, 6)
     if len(ray_data) != rays["count"]:
         sys.exit(f"{header_path}: ray file does not match the header's count")
@@ -157,6 +168,27 @@ def cmd_run(args):
     )
 
 
+def commit(vertices, indices, origin, direction, robust):
+    """Seconds to build a fresh scene's BVH: embreex commits at the first trace."""
+    scene = rtcore_scene.EmbreeScene(robust=robust)
+    mesh_construction.TriangleMesh(scene, vertices, indices)
+    start = time.perf_counter()
+    scene.run(origin, direction)
+    return time.perf_counter() - start
+
+
+def cmd_build(args):
+    header, vertices, indices = load_mesh(args.header)
+    indices = indices.astype(np.int32)
+    origin = np.array([[0.0, 0.0, -10.0]], dtype=np.float32)
+    direction = np.array([[0.0, 0.0, 1.0]], dtype=np.float32)
+    ms = [commit(vertices, indices, origin, direction, args.robust) * 1e3 for _ in range(args.reps)]
+    print(
+        f"Embree BVH build of {len(indices)} triangles, robust={args.robust}: median {statistics.median(ms):.1f} ms "
+        f"({min(ms):.1f}-{max(ms):.1f}) over {args.reps} builds: {' '.join(f'{m:.1f}' for m in ms)}"
+    )
+
+
 def traced_seconds(rw):
     """Seconds of each rep of raywave's trace: the host's reordering of the rays (exports
     from before it have none) plus the device time of the intersect dispatch."""
@@ -233,6 +265,12 @@ def main():
     run.add_argument("--tag", default="", help="a label stored in the result (e.g. the round)")
     run.add_argument("--out", help="write the result JSON here")
     run.set_defaults(func=cmd_run)
+    build = sub.add_parser("build", help="time Embree's BVH build of an exported mesh")
+    build.add_argument("header", help="a ray set's JSON header written by `raywave bench rays --export`")
+    build.add_argument("--reps", type=int, default=3, help="builds to time, each of a fresh scene")
+    build.add_argument("--robust", action=argparse.BooleanOptionalAction, default=True,
+                       help="RTC_SCENE_FLAG_ROBUST, as in `run`")
+    build.set_defaults(func=cmd_build)
     table = sub.add_parser("table", help="Markdown table of result files")
     table.add_argument("results", nargs="+", help="result JSON files written by `run --out`")
     table.set_defaults(func=cmd_table)

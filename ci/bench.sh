@@ -13,7 +13,9 @@
 # TRIS comma-separated triangle counts (100000,1000000), RAYS per set (1000000),
 # MESH a mesh file (OBJ, PLY or glTF) raced instead of the UV spheres (fitted into the
 # unit sphere the rays aim at; raywave exports it, so Embree traces the same triangles),
-# EXTRAS=0 skips the build, memory and cold-start benchmarks, EMBREE=0 the Embree rounds,
+# EXTRAS=0 skips the build, memory and cold-start benchmarks, EMBREE=0 the Embree rounds
+# (and the build's Embree rounds: ROUNDS rounds of REPS builds each, Embree's then raywave's
+# for each preset in BUILD_PRESETS, comma-separated, default very-fast-build,medium-build),
 # RAYWAVE a prebuilt raywave binary used instead of `cargo build --release`,
 # BACKENDS the raywave backends raced against Embree, comma-separated (default
 # compute,ray-query where the device has VK_KHR_ray_query, else compute): each backend's
@@ -44,6 +46,7 @@ extras=${EXTRAS:-1}
 embree=${EMBREE:-1}
 mitsuba=${MITSUBA:-1}
 raywave=${RAYWAVE:-}
+build_presets=${BUILD_PRESETS:-very-fast-build,medium-build}
 out=bench-out
 data=$out/data
 results=$out/results
@@ -134,6 +137,17 @@ if [ "$mitsuba" = 1 ]; then
 fi
 
 if [ "$extras" = 1 ]; then
+  if [ "$embree" = 1 ]; then
+    echo
+    echo "== BVH build of 1M triangles: Embree and raywave's presets ($build_presets), alternated"
+    "$raywave" bench rays --tris 1000000 --sets coherent --rays 1024 --reps 1 --export "$data/build" >/dev/null
+    for round in $(seq 1 "$rounds"); do
+      "$venv/bin/python" bench/embree_bench.py build "$data/build/sphere-1000000-coherent.json" --reps "$reps"
+      for preset in ${build_presets//,/ }; do
+        echo "$preset: $("$raywave" bench build --tris 1000000 --reps "$reps" --bvh "$preset" | tail -n 1)"
+      done
+    done
+  fi
   echo
   "$raywave" bench build --tris 1000000 --reps 3 --backend "$backends"
   echo
