@@ -100,18 +100,23 @@ pub fn build(boxes: &[([f32; 3], [f32; 3])], preset: BvhPreset) -> FlatBvh {
         // obvhs collapsed the leaves already: flatten merges nothing more.
         flatten(&obvhs::bvh2::builder::build_bvh2(prims, params, &mut Duration::default()), 1, 0.0)
     } else {
-        let mut bvh = obvhs::ploc::PlocBuilder::with_capacity(prims.len()).build(
-            params.ploc_search_distance,
-            prims,
-            (0..prims.len() as u32).collect(),
-            params.sort_precision,
-            params.search_depth_threshold,
-        );
-        obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(&mut bvh, params.reinsertion_batch_ratio, None);
-        flatten(&bvh, params.max_prims_per_leaf, params.collapse_traversal_cost)
+        flatten(&uncollapsed(prims, &params), params.max_prims_per_leaf, params.collapse_traversal_cost)
     };
     flat.build_time = start.elapsed();
     flat
+}
+
+/// obvhs's pipeline up to the leaf collapse: PLOC, then reinsertion.
+fn uncollapsed(prims: &[Bounded], params: &BvhBuildParams) -> Bvh2 {
+    let mut bvh = obvhs::ploc::PlocBuilder::with_capacity(prims.len()).build(
+        params.ploc_search_distance,
+        prims,
+        (0..prims.len() as u32).collect(),
+        params.sort_precision,
+        params.search_depth_threshold,
+    );
+    obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(&mut bvh, params.reinsertion_batch_ratio, None);
+    bvh
 }
 
 /// What a subtree became while flattening: primitives that may still merge into a leaf
@@ -328,33 +333,18 @@ fn flatten_split(bvh: &Bvh2, max_prims: u32, traversal_cost: f32, split: u32) ->
         }
         n
     };
-    let depth = parts.iter().map(|(p, _)| p.depth).chain([top.depth]).max().unwrap_or(0);
-    let primitive_order = if max_prims <= 1 {
-        bvh.primitive_indices.clone()
-    } else {
-        parts.par_iter().flat_map_iter(|(p, _)| p.prims.iter().copied()).collect()
-    };
-    let nodes = if parts.len() == 1 {
-        debug_assert!(top.nodes.is_empty());
-        // One walk: reverse its nodes where they are, which touches no new memory.
-        let mut nodes = parts.into_iter().next().expect("one part").0.nodes;
-        nodes.reverse();
-        nodes.par_iter_mut().for_each(|n| {
-            n.left = reverse(n.left);
-            n.right = reverse(n.right);
-        });
-        nodes
-    } else {
-        (0..total).into_par_iter().map(node_at).collect()
-    };
     FlatBvh {
-        nodes,
+        nodes: (0..total).into_par_iter().map(node_at).collect(),
         root: match root {
             Flattened::Leaf { first, count } => leaf_word(first, count),
             Flattened::Inner(w) => reverse(w),
         },
-        depth,
-        primitive_order,
+        depth: parts.iter().map(|(p, _)| p.depth).chain([top.depth]).max().unwrap_or(0),
+        primitive_order: if max_prims <= 1 {
+            bvh.primitive_indices.clone()
+        } else {
+            parts.par_iter().flat_map_iter(|(p, _)| p.prims.iter().copied()).collect()
+        },
         build_time: Duration::ZERO,
     }
 }
@@ -462,19 +452,7 @@ mod tests {
         for boxes in [grid(20_000), uneven] {
             for preset in [BvhPreset::FastestBuild, BvhPreset::VeryFastBuild, BvhPreset::FastBuild] {
                 let p = preset.params();
-                let prims = bounded(&boxes);
-                let mut bvh = obvhs::ploc::PlocBuilder::with_capacity(prims.len()).build(
-                    p.ploc_search_distance,
-                    prims,
-                    (0..prims.len() as u32).collect(),
-                    p.sort_precision,
-                    p.search_depth_threshold,
-                );
-                obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(
-                    &mut bvh,
-                    p.reinsertion_batch_ratio,
-                    None,
-                );
+                let mut bvh = uncollapsed(bounded(&boxes), &p);
                 let walks: Vec<_> = [0, 1, 5, 30]
                     .map(|split| flatten_split(&bvh, p.max_prims_per_leaf, p.collapse_traversal_cost, split))
                     .into();
