@@ -74,6 +74,8 @@ pub struct BvhNode {
     pub pad1: u32,
 }
 const _: () = assert!(size_of::<BvhNode>() == 64);
+// The WGSL struct is four vec4s (layout.wgsl): the child words are the w lanes of the first two.
+const _: () = assert!(std::mem::offset_of!(BvhNode, left) == 12 && std::mem::offset_of!(BvhNode, right) == 28);
 
 /// A node of the compressed 8-wide BVH (Ylitie, Karras and Laine 2017, "Efficient
 /// incoherent ray traversal on GPUs through compressed wide BVHs"), byte for byte obvhs's
@@ -356,7 +358,17 @@ pub fn shared_structs() -> Vec<StructLayout> {
     vec![
         layout!(Ray { origin, tmin, dir, tmax }),
         layout!(Hit { t, prim, object, material, point, u, normal, v, error, pad0 }),
-        layout!(BvhNode { left_min, left, left_max, right, right_min, pad0, right_max, pad1 }),
+        // WGSL's BvhNode is four vec4s, named after the first field of each 16 bytes.
+        (
+            "BvhNode",
+            size_of::<BvhNode>(),
+            vec![
+                ("left_min", offset_of!(BvhNode, left_min)),
+                ("left_max", offset_of!(BvhNode, left_max)),
+                ("right_min", offset_of!(BvhNode, right_min)),
+                ("right_max", offset_of!(BvhNode, right_max)),
+            ],
+        ),
         layout!(CwNode { p, e_imask, child_base, prim_base, child_meta, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z }),
         layout!(Triangle { v0, prim, v1, object, v2, material }),
         layout!(Sphere { center, radius, object, material, pad0, pad1 }),

@@ -6,7 +6,7 @@
 // The stack holds far children; STACK_SIZE is the deepest BVH's depth, so it cannot
 // overflow. Nearest child first. Returns true when any_hit and a hit was found.
 fn traverse_KIND(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
-        let inv_dir = safe_inverse(ray.dir);
+    let inv_dir = safe_inverse(ray.dir);
     var stack: array<u32, STACK_SIZE>;
     var sp = 0u;
     var word = KIND_ROOT;
@@ -25,19 +25,21 @@ fn traverse_KIND(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
             continue;
         }
         let node = KIND_nodes_at(word);
-        let tl = ray_box(ray.origin, inv_dir, ray.tmin, (*hit).t, node.left_min, node.left_max);
-        let tr = ray_box(ray.origin, inv_dir, ray.tmin, (*hit).t, node.right_min, node.right_max);
+        let tl = ray_box(ray.origin, inv_dir, ray.tmin, (*hit).t, bvh_box(node.left_min), bvh_box(node.left_max));
+        let tr = ray_box(ray.origin, inv_dir, ray.tmin, (*hit).t, bvh_box(node.right_min), bvh_box(node.right_max));
+        let left = bvh_left(node);
+        let right = bvh_right(node);
         let hit_l = tl != BOX_MISS;
         let hit_r = tr != BOX_MISS;
         if hit_l && hit_r {
             let left_first = tl <= tr;
-            stack[sp] = select(node.left, node.right, left_first);
+            stack[sp] = select(left, right, left_first);
             sp += 1u;
-            word = select(node.right, node.left, left_first);
+            word = select(right, left, left_first);
         } else if hit_l {
-            word = node.left;
+            word = left;
         } else if hit_r {
-            word = node.right;
+            word = right;
         } else {
             if sp == 0u {
                 break;

@@ -23,15 +23,29 @@ struct Hit {
 }
 
 // Child words: inner child = node index; leaf = LEAF_BIT | (count - 1) << LEAF_COUNT_SHIFT | first.
+// Four vec4<u32>s over host layout::BvhNode's bytes: xyz the boxes' f32 bits, w of
+// left_min the left child word, w of left_max the right one (bvh_box, bvh_left,
+// bvh_right). Child words stay integers: node indices below 2^23 are denormals as f32.
+// llvmpipe (lavapipe) loads a storage buffer lane by lane, with a bounds test per
+// component and a lane test per load instruction, so one vec4 load costs less than a
+// vec3 and a u32 (docs/benchmarks.md, "Where the intersect kernel's time goes").
 struct BvhNode {
-    left_min: vec3<f32>,
-    left: u32,
-    left_max: vec3<f32>,
-    right: u32,
-    right_min: vec3<f32>,
-    pad0: u32,
-    right_max: vec3<f32>,
-    pad1: u32,
+    left_min: vec4<u32>,
+    left_max: vec4<u32>,
+    right_min: vec4<u32>,
+    right_max: vec4<u32>,
+}
+
+fn bvh_box(lanes: vec4<u32>) -> vec3<f32> {
+    return bitcast<vec3<f32>>(lanes.xyz);
+}
+
+fn bvh_left(n: BvhNode) -> u32 {
+    return n.left_min.w;
+}
+
+fn bvh_right(n: BvhNode) -> u32 {
+    return n.left_max.w;
 }
 
 // A compressed 8-wide BVH node (host layout::CwNode, lib/cwbvh.wgsl): child c's box is

@@ -6,18 +6,40 @@ fn no_hit() -> Hit {
 }
 
 // Slab test of the box [lo, hi] against a ray given by origin and 1/dir, within (tmin, tmax).
-// Returns the entry distance, or a value > tmax on a miss. Directions with a zero
-// component give +-inf in inv_dir (IEEE), which the min/max order handles. Each slab's
-// exit distance is enlarged by 1 + 2 gamma(3) (Ize 2013; pbrt-v4 6.1.2), which bounds the
-// rounding of the subtraction and the multiplication: a ray through a box's corner or
-// edge, where a primitive's vertex lies, is never culled by rounding.
+// Returns the entry distance, or a value > tmax on a miss. inv_dir is finite
+// (safe_inverse), so no slab distance is NaN. Each slab's exit distance is enlarged by
+// 1 + 2 gamma(3) (Ize 2013; pbrt-v4 6.1.2), which bounds the rounding of the subtraction
+// and the multiplication: a ray through a box's corner or edge, where a primitive's vertex
+// lies, is never culled by rounding. The min and max are lt_min/lt_max: see there.
 fn ray_box(origin: vec3<f32>, inv_dir: vec3<f32>, tmin: f32, tmax: f32, lo: vec3<f32>, hi: vec3<f32>) -> f32 {
     let t0 = (lo - origin) * inv_dir;
     let t1 = (hi - origin) * inv_dir;
-    let exit = max(t0, t1) * ROBUST_EXIT;
-    let near = max(max(min(t0.x, t1.x), min(t0.y, t1.y)), max(min(t0.z, t1.z), tmin));
-    let far = min(min(exit.x, exit.y), min(exit.z, tmax));
+    let entry = lt_min3(t0, t1);
+    let exit = lt_max3(t0, t1) * ROBUST_EXIT;
+    let near = lt_max(lt_max(entry.x, entry.y), lt_max(entry.z, tmin));
+    let far = lt_min(lt_min(exit.x, exit.y), lt_min(exit.z, tmax));
     return select(BOX_MISS, near, near <= far);
+}
+
+// min and max written as a comparison and a select, for operands that are never NaN: the
+// same values as min/max there. WGSL's min/max may not return NaN for one NaN operand,
+// which llvmpipe (lavapipe) builds as a min, a NaN test and a blend, three instructions;
+// `a < b ? a : b` is x86's single minps. The slab test, the hot loop of every traversal,
+// has twelve per box.
+fn lt_min(a: f32, b: f32) -> f32 {
+    return select(b, a, a < b);
+}
+
+fn lt_max(a: f32, b: f32) -> f32 {
+    return select(b, a, a > b);
+}
+
+fn lt_min3(a: vec3<f32>, b: vec3<f32>) -> vec3<f32> {
+    return select(b, a, a < b);
+}
+
+fn lt_max3(a: vec3<f32>, b: vec3<f32>) -> vec3<f32> {
+    return select(b, a, a > b);
 }
 
 // 1 + 2 gamma(3), gamma(n) = n eps / (1 - n eps), eps = 2^-24.
