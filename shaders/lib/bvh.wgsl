@@ -31,11 +31,15 @@ fn traverse_KIND(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
         let right = bvh_right(node);
         let hit_l = tl != BOX_MISS;
         let hit_r = tr != BOX_MISS;
-        let left_first = tl <= tr;
-        stack[sp] = select(left, right, left_first);
-        sp += select(0u, 1u, hit_l && hit_r);
-        if hit_l || hit_r {
-            word = select(right, left, hit_l && (!hit_r || left_first));
+        if hit_l && hit_r {
+            let left_first = tl <= tr;
+            stack[sp] = select(left, right, left_first);
+            sp += 1u;
+            word = select(right, left, left_first);
+        } else if hit_l {
+            word = left;
+        } else if hit_r {
+            word = right;
         } else {
             if sp == 0u {
                 break;
