@@ -3,25 +3,33 @@
 
     python3 bench/jit_profile.py count [--raywave BIN] [BENCH-RAYS ARGS...]
     python3 bench/jit_profile.py profile [--raywave BIN] [--out DIR] [BENCH-RAYS ARGS...]
+    python3 bench/jit_profile.py profile [--raywave BIN] [--out DIR] -- RAYWAVE ARGS...
 
 `count` runs `raywave bench rays ARGS --reps 1` and `--reps 3` under valgrind's cachegrind
 and reports the kernel's instructions per ray: the difference in instructions executed in
 code without symbols (llvmpipe's JIT code) between the two runs, over the two extra
-traversals of every ray (after a run that fills the shader caches, so that neither
-counted run compiles). The count is exact and repeatable on a machine whose timings are
+traversals of every ray (after a run under valgrind that fills the shader caches, so that
+neither counted run compiles: a native run does not do, since under valgrind's emulated CPU
+llvmpipe compiles again). The code counted is the code llvmpipe compiles for that CPU. The count is exact and repeatable on a machine whose timings are
 not (shared cores, no hardware counters in the VM), so it tells two versions of a kernel
 apart where alternated timings cannot; it does not see memory stalls, so incoherent rays
 on large scenes still need the timings. Needs valgrind (`apt-get install valgrind`). Give
 one set (`--sets coherent`): the count is over all sets run.
 
 `profile` runs the same command once under `perf record`, with GALLIVM_DEBUG=asm (llvmpipe
-prints the machine code of every shader it compiles) and the shader caches off. The JIT
-code has no symbols, so the script finds where the kernel was loaded: the base address at
-which the sampled addresses fall on the listing's instruction boundaries (99% or more of
-them for the right base, about a fifth for a wrong one). It writes DIR/annotated.txt (the
-kernel's listing with each instruction's share of the samples) and prints the shares of
-the storage-buffer load sequences per binding, the vector arithmetic, spills and the rest.
-Needs perf (`apt-get install linux-perf`).
+prints the machine code of every shader it compiles), the shader caches off and one device
+compiling (RAYWAVE_PARALLEL_COMPILE=0, so that two listings do not interleave). After `--`
+it runs any raywave command instead, such as `render scenes/whitted.toml -o /tmp/w.png`.
+The JIT code has no symbols, so the script finds where each kernel was loaded: the base
+address at which the sampled addresses fall on a listing's instruction boundaries (99% or
+more of them for the right base, about a fifth for a wrong one). It does so kernel by
+kernel, hottest first, each time setting the matched samples aside, down to kernels with 2%
+of the samples. Listings are named by compile order (`cs_co_variant#N`: the Nth function
+of the listing), not by raywave's kernel names; `render --kernel-times` gives the kernels'
+shares to match them by. For each kernel it writes DIR/kernel-N.txt (the listing with each
+instruction's share of that kernel's samples) and prints the shares of the storage-buffer
+load sequences per binding, the vector arithmetic, spills and the rest. Needs perf
+(`apt-get install linux-perf`).
 
 Defaults: `--tris 100000 --rays 262144 --sets coherent`, BIN target/release/raywave.
 """
@@ -37,9 +45,12 @@ DEFAULT_ARGS = ["--tris", "100000", "--rays", "262144", "--sets", "coherent"]
 
 
 def parse(argv):
+    """(binary, out, raywave command line): `bench rays ARGS`, or what follows `--`."""
     binary, out, rest = "target/release/raywave", "bench-out/jit-profile", []
     i = 0
     while i < len(argv):
+        if argv[i] == "--":
+            return binary, out, argv[i + 1:]
         if argv[i] == "--raywave":
             binary, i = argv[i + 1], i + 2
         elif argv[i] == "--out":
@@ -47,7 +58,7 @@ def parse(argv):
         else:
             rest.append(argv[i])
             i += 1
-    return binary, out, rest or DEFAULT_ARGS
+    return binary, out, ["bench", "rays", *(rest or DEFAULT_ARGS)]
 
 
 def arg_value(args, name, default):
@@ -59,7 +70,7 @@ def unsymbolised_instructions(binary, args, reps):
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "cg.out")
         cmd = ["valgrind", "--tool=cachegrind", "--cache-sim=no", f"--cachegrind-out-file={out}",
-               binary, "bench", "rays", *args, "--reps", str(reps)]
+               binary, *args, "--reps", str(reps)]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         report = subprocess.run(["cg_annotate", out], check=True, capture_output=True, text=True).stdout
     for line in report.splitlines():
@@ -73,14 +84,14 @@ def count(binary, args):
         sys.exit("valgrind is not installed: apt-get install valgrind")
     rays = arg_value(args, "--rays", 1000000)
     side = int(round(rays ** 0.5))  # bench rays rounds to a square image
-    # Warm the shader caches first: a run that compiles counts the compile's unsymbolised
-    # code (Mesa's NIR passes) too, and the difference would come out short by it.
-    subprocess.run([binary, "bench", "rays", *args, "--reps", "1"], check=True, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL)
+    # Warm the shader caches first, under valgrind: a run that compiles counts the compile's
+    # unsymbolised code (Mesa's NIR passes) too, and the difference would come out short by
+    # it. A native run does not do: under valgrind's emulated CPU llvmpipe compiles again.
+    unsymbolised_instructions(binary, args, 1)
     one = unsymbolised_instructions(binary, args, 1)
     three = unsymbolised_instructions(binary, args, 3)
     per_ray = (three - one) / (2 * side * side)
-    print(f"{binary} bench rays {' '.join(args)}: {per_ray:.0f} JIT instructions per ray")
+    print(f"{binary} {' '.join(args)}: {per_ray:.0f} JIT instructions per ray")
 
 
 def listing(text):
@@ -99,21 +110,25 @@ def listing(text):
     return funcs, order
 
 
-def locate(funcs, order, samples):
-    """The (function, base address) that puts the most samples on instruction boundaries."""
+def locate(funcs, names, samples):
+    """(samples, function, base address): the listing and load address that put the most
+    samples on instruction boundaries. Candidates are scored on the 200 hottest addresses."""
+    top = [a for a, _ in samples.most_common(200)]
     best = (0, None, 0)
-    top = [ip for ip, _ in samples.most_common(3)]
-    for f in order:
+    for f in names:
         offsets = funcs[f]
         if len(offsets) < 200:
             continue  # texture-sampling trampolines and the like
-        for ip in top:
+        for ip in top[:3]:
             for off in offsets:
                 base = ip - off
-                hits = sum(c for a, c in samples.items() if (a - base) in offsets)
-                if hits > best[0]:
-                    best = (hits, f, base)
-    return best
+                score = sum(1 for a in top if (a - base) in offsets)
+                if score > best[0]:
+                    best = (score, f, base)
+    if best[1] is None:
+        return 0, None, 0
+    _, f, base = best
+    return sum(c for a, c in samples.items() if (a - base) in funcs[f]), f, base
 
 
 LANE_LOAD = re.compile(r"^(testb|vpextrb|vpextrd|sarl|cmpl|jae|movslq|cltq|vpinsrd|orl|jmp|je|jne|"
@@ -156,10 +171,12 @@ def profile(binary, args, out):
         sys.exit("perf is not installed: apt-get install linux-perf")
     os.makedirs(out, exist_ok=True)
     data = os.path.join(out, "perf.data")
-    env = dict(os.environ, GALLIVM_DEBUG="asm", RAYWAVE_NO_CACHE="1", MESA_SHADER_CACHE_DISABLE="1")
-    cmd = ["perf", "record", "-F", "4000", "-o", data, binary, "bench", "rays", *args]
+    env = dict(os.environ, GALLIVM_DEBUG="asm", RAYWAVE_NO_CACHE="1", MESA_SHADER_CACHE_DISABLE="1",
+               RAYWAVE_PARALLEL_COMPILE="0")
+    cmd = ["perf", "record", "-F", "4000", "-o", data, binary, *args]
     run = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     funcs, order = listing(run.stderr)
+    kernels = [f for f in order if f.startswith("cs_co_variant")]  # the shader bodies
     ips = subprocess.run(["perf", "script", "-i", data, "-F", "ip,dso"], capture_output=True, text=True,
                          check=True).stdout
     samples, total = collections.Counter(), 0
@@ -170,18 +187,26 @@ def profile(binary, args, out):
         if len(parts) >= 2 and "perf-" in parts[1]:
             samples[int(parts[0], 16)] += 1
     jit = sum(samples.values())
-    hits, func, base = locate(funcs, order, samples)
-    if func is None or hits < 0.9 * jit:
-        sys.exit(f"no listing matched the samples ({hits} of {jit}): was the kernel compiled in this run?")
-    offsets = funcs[func]
-    rows = [(offsets[o], samples.get(base + o, 0) / hits) for o in sorted(offsets)]
-    with open(os.path.join(out, "annotated.txt"), "w") as f:
-        for o, (ins, share) in zip(sorted(offsets), rows):
-            f.write(f"{100 * share:6.2f}% {o:6x}: {ins}\n")
-    print(f"{jit} of {total} samples in JIT code; {hits} ({100 * hits / jit:.1f}%) on the instructions of "
-          f"{func.split('#')[0]} loaded at {base:#x}; listing in {out}/annotated.txt")
-    for kind, share in classify(rows).most_common():
-        print(f"{100 * share:6.1f}%  {kind}")
+    print(f"{jit} of {total} samples in JIT code, {len(kernels)} kernels in the listing")
+    left = collections.Counter(samples)
+    while kernels:
+        hits, func, base = locate(funcs, kernels, left)
+        if func is None or hits < 0.02 * jit:
+            break
+        offsets = funcs[func]
+        on_boundaries = hits / sum(c for a, c in left.items() if base <= a <= base + max(offsets))
+        rows = [(offsets[o], left.get(base + o, 0) / hits) for o in sorted(offsets)]
+        name = f"kernel-{func.split('#')[1]}.txt"
+        with open(os.path.join(out, name), "w") as f:
+            for o, (ins, share) in zip(sorted(offsets), rows):
+                f.write(f"{100 * share:6.2f}% {o:6x}: {ins}\n")
+        print(f"\n{func} ({len(offsets)} instructions, loaded at {base:#x}): {100 * hits / jit:.1f}% of the "
+              f"JIT samples, {100 * on_boundaries:.1f}% of those in its range on its boundaries; {out}/{name}")
+        for kind, share in classify(rows).most_common():
+            print(f"{100 * share:6.1f}%  {kind}")
+        for o in offsets:
+            left.pop(base + o, None)
+        kernels.remove(func)
 
 
 def main():
