@@ -31,7 +31,8 @@ instruction's share of that kernel's samples) and prints the shares of the stora
 load sequences per binding, the vector arithmetic, spills and the rest. Needs perf
 (`apt-get install linux-perf`).
 
-Defaults: `--tris 100000 --rays 262144 --sets coherent`, BIN target/release/raywave.
+Defaults (each standing unless given): `--tris 100000 --rays 262144 --sets coherent`, BIN
+target/release/raywave. `count` takes one value per list option (one mesh, one set).
 """
 import collections
 import os
@@ -58,7 +59,11 @@ def parse(argv):
         else:
             rest.append(argv[i])
             i += 1
-    return binary, out, ["bench", "rays", *(rest or DEFAULT_ARGS)]
+    for k in range(0, len(DEFAULT_ARGS), 2):  # each default stands unless given
+        name = DEFAULT_ARGS[k]
+        if name not in rest and not (name == "--tris" and "--mesh" in rest):
+            rest += DEFAULT_ARGS[k:k + 2]
+    return binary, out, ["bench", "rays", *rest]
 
 
 def arg_value(args, name, default):
@@ -79,9 +84,18 @@ def unsymbolised_instructions(binary, args, reps):
     sys.exit("cg_annotate listed no code without symbols: did the kernel run?")
 
 
+# Options of `bench rays` that take lists: each value past the first adds rows, and so rays.
+LIST_OPTIONS = ("--tris", "--sets", "--bvh-layout", "--workgroup-size", "--backend", "--ray-order")
+
+
 def count(binary, args):
     if shutil.which("valgrind") is None:
         sys.exit("valgrind is not installed: apt-get install valgrind")
+    if args[:2] != ["bench", "rays"]:
+        sys.exit("count measures `bench rays` (give its options, without `--`)")
+    for name in LIST_OPTIONS:
+        if name in args and "," in args[args.index(name) + 1]:
+            sys.exit(f"count divides by one set's rays: give {name} one value")
     rays = arg_value(args, "--rays", 1000000)
     side = int(round(rays ** 0.5))  # bench rays rounds to a square image
     # Warm the shader caches first, under valgrind: a run that compiles counts the compile's
