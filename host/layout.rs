@@ -99,6 +99,14 @@ pub struct CwNode {
     pub hi_z: [u32; 2],
 }
 const _: () = assert!(size_of::<CwNode>() == 80);
+// The WGSL struct is five vec4s (layout.wgsl): each 16 bytes must hold the fields it is read as.
+const _: () = assert!(
+    std::mem::offset_of!(CwNode, e_imask) == 12
+        && std::mem::offset_of!(CwNode, child_meta) == 24
+        && std::mem::offset_of!(CwNode, hi_x) == 40
+        && std::mem::offset_of!(CwNode, hi_y) == 56
+        && std::mem::offset_of!(CwNode, hi_z) == 72
+);
 
 /// A triangle, vertices in world space. repr(C), Pod, 48 bytes.
 #[repr(C)]
@@ -369,7 +377,18 @@ pub fn shared_structs() -> Vec<StructLayout> {
                 ("right_max", offset_of!(BvhNode, right_max)),
             ],
         ),
-        layout!(CwNode { p, e_imask, child_base, prim_base, child_meta, lo_x, hi_x, lo_y, hi_y, lo_z, hi_z }),
+        // WGSL's CwNode is five vec4s, likewise.
+        (
+            "CwNode",
+            size_of::<CwNode>(),
+            vec![
+                ("p", offset_of!(CwNode, p)),
+                ("child_base", offset_of!(CwNode, child_base)),
+                ("lo_x", offset_of!(CwNode, lo_x)),
+                ("lo_y", offset_of!(CwNode, lo_y)),
+                ("lo_z", offset_of!(CwNode, lo_z)),
+            ],
+        ),
         layout!(Triangle { v0, prim, v1, object, v2, material }),
         layout!(Sphere { center, radius, object, material, pad0, pad1 }),
         layout!(Plane { point, object, normal, material }),

@@ -23,20 +23,21 @@ fn KIND_cw_bytes(w: u32) -> vec4<u32> {
 // is decoded in world space as p + q * step (q * step is exact, so one rounding: the f32
 // box the host made contain the child), then the same operations as ray_box, lane by lane.
 fn KIND_cw_quad(n: CwNode, h: u32, ray: Ray, inv_dir: vec3<f32>, tmax: f32, step: vec3<f32>, oct_inv: u32) -> u32 {
-    let lo_x = (n.p.x + vec4<f32>(KIND_cw_bytes(n.lo_x[h])) * step.x - ray.origin.x) * inv_dir.x;
-    let hi_x = (n.p.x + vec4<f32>(KIND_cw_bytes(n.hi_x[h])) * step.x - ray.origin.x) * inv_dir.x;
-    let lo_y = (n.p.y + vec4<f32>(KIND_cw_bytes(n.lo_y[h])) * step.y - ray.origin.y) * inv_dir.y;
-    let hi_y = (n.p.y + vec4<f32>(KIND_cw_bytes(n.hi_y[h])) * step.y - ray.origin.y) * inv_dir.y;
-    let lo_z = (n.p.z + vec4<f32>(KIND_cw_bytes(n.lo_z[h])) * step.z - ray.origin.z) * inv_dir.z;
-    let hi_z = (n.p.z + vec4<f32>(KIND_cw_bytes(n.hi_z[h])) * step.z - ray.origin.z) * inv_dir.z;
+    let p = cw_p(n);
+    let lo_x = (p.x + vec4<f32>(KIND_cw_bytes(n.lo_x[h])) * step.x - ray.origin.x) * inv_dir.x;
+    let hi_x = (p.x + vec4<f32>(KIND_cw_bytes(n.lo_x[2u + h])) * step.x - ray.origin.x) * inv_dir.x;
+    let lo_y = (p.y + vec4<f32>(KIND_cw_bytes(n.lo_y[h])) * step.y - ray.origin.y) * inv_dir.y;
+    let hi_y = (p.y + vec4<f32>(KIND_cw_bytes(n.lo_y[2u + h])) * step.y - ray.origin.y) * inv_dir.y;
+    let lo_z = (p.z + vec4<f32>(KIND_cw_bytes(n.lo_z[h])) * step.z - ray.origin.z) * inv_dir.z;
+    let hi_z = (p.z + vec4<f32>(KIND_cw_bytes(n.lo_z[2u + h])) * step.z - ray.origin.z) * inv_dir.z;
     let near = max(max(min(lo_x, hi_x), min(lo_y, hi_y)), max(min(lo_z, hi_z), vec4<f32>(ray.tmin)));
     let exit_x = max(lo_x, hi_x) * ROBUST_EXIT;
     let exit_y = max(lo_y, hi_y) * ROBUST_EXIT;
     let exit_z = max(lo_z, hi_z) * ROBUST_EXIT;
     let far = min(min(exit_x, exit_y), min(exit_z, vec4<f32>(tmax)));
-    let child_meta = KIND_cw_bytes(n.child_meta[h]);
+    let child_meta = KIND_cw_bytes(cw_child_meta(n, h));
     let slot = vec4<u32>(0u, 1u, 2u, 3u) + 4u * h;
-    let inner = ((vec4<u32>(n.e_imask >> 24u) >> slot) & vec4<u32>(1u)) != vec4<u32>(0u);
+    let inner = ((vec4<u32>(cw_e_imask(n) >> 24u) >> slot) & vec4<u32>(1u)) != vec4<u32>(0u);
     let inner_bits = vec4<u32>(1u) << (vec4<u32>(24u) + (slot ^ vec4<u32>(oct_inv)));
     let leaf_bits = (child_meta >> vec4<u32>(5u)) << (child_meta & vec4<u32>(31u));
     let hit = (near <= far) & (child_meta != vec4<u32>(0u)); // empty slots are never hit
@@ -47,9 +48,9 @@ fn KIND_cw_quad(n: CwNode, h: u32, ray: Ray, inv_dir: vec3<f32>, tmax: f32, step
 // The hit mask of a node's eight children.
 fn KIND_cw_intersect(n: CwNode, ray: Ray, inv_dir: vec3<f32>, tmax: f32, oct_inv: u32) -> u32 {
     let step = vec3<f32>(
-        bitcast<f32>((n.e_imask & 255u) << 23u),
-        bitcast<f32>(((n.e_imask >> 8u) & 255u) << 23u),
-        bitcast<f32>(((n.e_imask >> 16u) & 255u) << 23u),
+        bitcast<f32>((cw_e_imask(n) & 255u) << 23u),
+        bitcast<f32>(((cw_e_imask(n) >> 8u) & 255u) << 23u),
+        bitcast<f32>(((cw_e_imask(n) >> 16u) & 255u) << 23u),
     );
     return KIND_cw_quad(n, 0u, ray, inv_dir, tmax, step, oct_inv) | KIND_cw_quad(n, 1u, ray, inv_dir, tmax, step, oct_inv);
 }
@@ -91,8 +92,8 @@ fn traverse_KIND_cw(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
         }
         let n = KIND_cwnodes_at(index);
         let mask = KIND_cw_intersect(n, ray, inv_dir, (*hit).t, oct_inv);
-        group = vec2<u32>(n.child_base, (mask & 0xff000000u) | (n.e_imask >> 24u));
-        prims = vec2<u32>(n.prim_base, mask & 0x00ffffffu);
+        group = vec2<u32>(cw_child_base(n), (mask & 0xff000000u) | (cw_e_imask(n) >> 24u));
+        prims = vec2<u32>(cw_prim_base(n), mask & 0x00ffffffu);
     }
     return false;
 }

@@ -50,18 +50,37 @@ fn bvh_right(n: BvhNode) -> u32 {
 
 // A compressed 8-wide BVH node (host layout::CwNode, lib/cwbvh.wgsl): child c's box is
 // p + q * 2^(e - 127) per axis, q its bytes in lo_* / hi_* (byte c % 4 of word c / 4).
+// Five vec4<u32>s over the host's 80 bytes, each named after the host field it starts
+// with, for five loads instead of eleven (the reason is BvhNode's): p is xyz p's f32 bits,
+// w e_imask; child_base is child_base, prim_base, child_meta[0], child_meta[1]; lo_x is
+// lo_x[0], lo_x[1], hi_x[0], hi_x[1], and so for y and z. Read through the cw_* functions.
 struct CwNode {
-    p: vec3<f32>,
-    e_imask: u32,
-    child_base: u32,
-    prim_base: u32,
-    child_meta: vec2<u32>,
-    lo_x: vec2<u32>,
-    hi_x: vec2<u32>,
-    lo_y: vec2<u32>,
-    hi_y: vec2<u32>,
-    lo_z: vec2<u32>,
-    hi_z: vec2<u32>,
+    p: vec4<u32>,
+    child_base: vec4<u32>,
+    lo_x: vec4<u32>,
+    lo_y: vec4<u32>,
+    lo_z: vec4<u32>,
+}
+
+fn cw_p(n: CwNode) -> vec3<f32> {
+    return bitcast<vec3<f32>>(n.p.xyz);
+}
+
+fn cw_e_imask(n: CwNode) -> u32 {
+    return n.p.w;
+}
+
+fn cw_child_base(n: CwNode) -> u32 {
+    return n.child_base.x;
+}
+
+fn cw_prim_base(n: CwNode) -> u32 {
+    return n.child_base.y;
+}
+
+// child_meta word h (children 4h..4h+4); hi_*[h] is likewise lo_*[2u + h].
+fn cw_child_meta(n: CwNode, h: u32) -> u32 {
+    return n.child_base[2u + h];
 }
 
 struct Triangle {
