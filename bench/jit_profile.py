@@ -2,6 +2,7 @@
 """Where the intersect kernel's time goes on lavapipe, measured in the code llvmpipe JITs.
 
     python3 bench/jit_profile.py count [--raywave BIN] [BENCH-RAYS ARGS...]
+    python3 bench/jit_profile.py count [--raywave BIN] -- RAYWAVE ARGS...
     python3 bench/jit_profile.py profile [--raywave BIN] [--out DIR] [BENCH-RAYS ARGS...]
     python3 bench/jit_profile.py profile [--raywave BIN] [--out DIR] -- RAYWAVE ARGS...
 
@@ -14,7 +15,10 @@ llvmpipe compiles again). The code counted is the code llvmpipe compiles for tha
 not (shared cores, no hardware counters in the VM), so it tells two versions of a kernel
 apart where alternated timings cannot; it does not see memory stalls, so incoherent rays
 on large scenes still need the timings. Needs valgrind (`apt-get install valgrind`). Give
-one set (`--sets coherent`): the count is over all sets run.
+one set (`--sets coherent`): the count is over all sets run. After `--` it counts any
+raywave command instead (such as `render scenes/whitted.toml -o /tmp/w.png`): the JIT
+instructions of one run with warm caches, in total, to compare two binaries or options on
+the same command.
 
 `profile` runs the same command once under `perf record`, with GALLIVM_DEBUG=asm (llvmpipe
 prints the machine code of every shader it compiles), the shader caches off and one device
@@ -74,8 +78,9 @@ def unsymbolised_instructions(binary, args, reps):
     """Instructions executed in code without symbols, from one cachegrind run."""
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "cg.out")
+        reps_args = [] if reps is None else ["--reps", str(reps)]
         cmd = ["valgrind", "--tool=cachegrind", "--cache-sim=no", f"--cachegrind-out-file={out}",
-               binary, *args, "--reps", str(reps)]
+               binary, *args, *reps_args]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         report = subprocess.run(["cg_annotate", out], check=True, capture_output=True, text=True).stdout
     for line in report.splitlines():
@@ -92,7 +97,11 @@ def count(binary, args):
     if shutil.which("valgrind") is None:
         sys.exit("valgrind is not installed: apt-get install valgrind")
     if args[:2] != ["bench", "rays"]:
-        sys.exit("count measures `bench rays` (give its options, without `--`)")
+        # Any command: the total of one warm run, after a run that fills the caches.
+        unsymbolised_instructions(binary, args, None)
+        total = unsymbolised_instructions(binary, args, None)
+        print(f"{binary} {' '.join(args)}: {total / 1e6:.1f} M JIT instructions")
+        return
     for name in LIST_OPTIONS:
         if name in args and "," in args[args.index(name) + 1]:
             sys.exit(f"count divides by one set's rays: give {name} one value")

@@ -131,6 +131,12 @@ impl Tracer {
         &self.scene.features.splits
     }
 
+    /// The scene arrays bound as uniform buffers, with their lengths (small read-only
+    /// arrays, on CPU devices: `gpu::ContextOptions::uniform_tables`).
+    pub fn uniforms(&self) -> &[(&'static str, u32)] {
+        &self.scene.features.uniforms
+    }
+
     pub fn context(&self) -> &Context {
         &self.ctx
     }

@@ -112,7 +112,10 @@ pub struct Features {
     // digits: exactly-zero watertight edge functions, plane tests, sphere hit points).
     pub device_f64: bool,
     pub splits: Vec<(&'static str, Split)>, // scene arrays split over several bindings (SPLITTABLE)
-    pub workgroup_size: u32,                // threads per workgroup (0: scene::DEFAULT_WORKGROUP_SIZE)
+    // Read-only scene arrays bound as uniform buffers, with their lengths: small ones, on
+    // devices where that pays (gpu::Context::scene_uniform_bytes).
+    pub uniforms: Vec<(&'static str, u32)>,
+    pub workgroup_size: u32, // threads per workgroup (0: scene::DEFAULT_WORKGROUP_SIZE)
     pub shading: ShadingFeatures,
     // The ray-query backend: the driver's acceleration structure (binding `tlas`) finds the
     // triangles and the candidate boxes of every other kind but planes; no BVH of ours.
@@ -185,7 +188,7 @@ impl Stage {
     }
 }
 
-/// One storage buffer a kernel binds, in binding order.
+/// One buffer a kernel binds, in binding order: a storage buffer, or a uniform one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Binding {
     pub name: &'static str, // the host's buffer name (and the WGSL variable's, unsplit)
@@ -193,13 +196,14 @@ pub struct Binding {
     pub write: bool,        // read_write, else read
     pub part: u32,          // which part of a split scene array (0 unsplit)
     pub parts: u32,         // how many parts its array has (1 unsplit)
+    pub uniform: u32,       // a uniform buffer of this many elements (Features::uniforms), or 0
 }
 
 /// The type of the ray-query backend's binding: not a storage buffer.
 pub const ACCELERATION_STRUCTURE: &str = "acceleration_structure";
 
 const fn b(name: &'static str, ty: &'static str, write: bool) -> Binding {
-    Binding { name, ty, write, part: 0, parts: 1 }
+    Binding { name, ty, write, part: 0, parts: 1, uniform: 0 }
 }
 
 impl Binding {
@@ -404,11 +408,12 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             v.push(b("next_paths", "PathState", true));
         }
     }
-    // A split array is one binding per part.
+    // A split array is one binding per part; a small one may be a uniform buffer.
     v.into_iter()
         .flat_map(|bd| {
             let parts = f.splits.iter().find(|(n, _)| *n == bd.name).map_or(1, |(_, s)| s.parts);
-            (0..parts).map(move |part| Binding { part, parts, ..bd })
+            let uniform = f.uniforms.iter().find(|(n, _)| *n == bd.name && !bd.write).map_or(0, |(_, len)| *len);
+            (0..parts).map(move |part| Binding { part, parts, uniform, ..bd })
         })
         .collect()
 }
@@ -535,6 +540,16 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
     for (i, bd) in bindings.iter().enumerate() {
         if bd.ty == ACCELERATION_STRUCTURE {
             let _ = writeln!(header, "@group(0) @binding({i}) var {}: acceleration_structure;", bd.var());
+            continue;
+        }
+        if bd.uniform > 0 {
+            let _ = writeln!(
+                header,
+                "@group(0) @binding({i}) var<uniform> {}: array<{}, {}>;",
+                bd.var(),
+                bd.ty,
+                bd.uniform
+            );
             continue;
         }
         let access = if bd.write { "read_write" } else { "read" };
@@ -1349,6 +1364,25 @@ mod tests {
             f64: true,
             device_f64: true,
             splits: vec![("tri_prims", Split { parts: 3, shift: 4 }), ("texels", Split { parts: 2, shift: 20 })],
+            // Every array of a 16-byte multiple stride but the split ones, as uniform tables.
+            uniforms: [
+                "tri_nodes",
+                "sphere_nodes",
+                "sphere_prims",
+                "plane_prims",
+                "shape_nodes",
+                "shape_prims",
+                "inst_nodes",
+                "inst_prims",
+                "blas_nodes",
+                "blas_prims",
+                "materials",
+                "lights",
+                "texture_infos",
+            ]
+            .iter()
+            .map(|n| (*n, 7))
+            .collect(),
             workgroup_size: 128,
             shading: ShadingFeatures {
                 lit: true,

@@ -18,6 +18,10 @@ pub fn validation_error_count() -> u32 {
     VALIDATION_ERRORS.load(Ordering::SeqCst)
 }
 
+/// The most bytes a scene array bound as a uniform buffer holds, whatever the device
+/// allows: lavapipe's maxUniformBufferRange, and the size of a GPU's constant caches.
+pub const MAX_UNIFORM_TABLE_BYTES: u32 = 1 << 16;
+
 const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
 
 const INSTALL_HINT: &str = "install a Vulkan loader and driver; on Debian or Ubuntu without a GPU: \
@@ -56,6 +60,11 @@ pub struct ContextOptions {
     /// array's binding: arrays beyond it are split into parts (tests use it to split
     /// small scenes; per-tile queues keep the device's limit).
     pub max_scene_binding_bytes: Option<u32>,
+    /// Whether small read-only scene arrays are bound as uniform buffers
+    /// (`Context::scene_uniform_bytes`). None: on CPU devices (lavapipe), where a uniform
+    /// buffer's load at a per-lane index is a gather and a storage buffer's a loop over the
+    /// lanes (docs/benchmarks.md, "Uniform tables"); tests turn it off to compare.
+    pub uniform_tables: Option<bool>,
     /// SIMD lanes a CPU driver (lavapipe) should compile for in this process, 4 or 8
     /// (None: 4). A request for the process: honoured at its first Vulkan use, and only
     /// where `LP_NATIVE_VECTOR_WIDTH` is unset (`lanes`; `render::cpu_lanes` chooses by
@@ -73,6 +82,8 @@ pub struct DeviceInfo {
     pub driver: String,
     pub max_storage_buffer_range: u32,
     pub max_per_stage_storage_buffers: u32,
+    pub max_uniform_buffer_range: u32,
+    pub max_per_stage_uniform_buffers: u32,
     pub max_compute_workgroup_count: [u32; 3],
     pub max_workgroup_threads: u32, // maxComputeWorkGroupInvocations, capped by maxComputeWorkGroupSize[0]
     pub timestamp_period_ns: f32,
@@ -141,6 +152,7 @@ pub(super) struct Inner {
     pub info: DeviceInfo,
     pub pipeline_cache: Mutex<Option<super::pipeline_cache::PipelineCacheFile>>, // see Context::use_pipeline_cache
     pub scene_binding_bytes: u32,                                                // see Context::scene_binding_bytes
+    pub scene_uniform_bytes: u32,                                                // see Context::scene_uniform_bytes
     /// Whether the queue writes timestamps (its family's timestampValidBits > 0).
     pub timestamps: bool,
     /// Device time per kernel name while `Context::time_kernels` is on (None: off).
@@ -279,6 +291,8 @@ fn describe(instance: &ash::Instance, index: usize, pd: vk::PhysicalDevice) -> D
             driver: driver_name,
             max_storage_buffer_range: props.limits.max_storage_buffer_range,
             max_per_stage_storage_buffers: props.limits.max_per_stage_descriptor_storage_buffers,
+            max_uniform_buffer_range: props.limits.max_uniform_buffer_range,
+            max_per_stage_uniform_buffers: props.limits.max_per_stage_descriptor_uniform_buffers,
             max_compute_workgroup_count: props.limits.max_compute_work_group_count,
             max_workgroup_threads: props
                 .limits
@@ -386,9 +400,12 @@ impl Context {
         // path, as a bad --device once showed).
         match Self::with_instance(&entry, instance.clone(), validation, &options.device) {
             Ok(mut ctx) => {
+                let inner = Arc::get_mut(&mut ctx.inner).expect("a context just made is not shared");
                 if let Some(max) = options.max_scene_binding_bytes {
-                    let inner = Arc::get_mut(&mut ctx.inner).expect("a context just made is not shared");
                     inner.scene_binding_bytes = inner.scene_binding_bytes.min(max.max(16));
+                }
+                if !options.uniform_tables.unwrap_or_else(|| inner.info.is_cpu()) {
+                    inner.scene_uniform_bytes = 0;
                 }
                 Ok(ctx)
             }
@@ -513,6 +530,7 @@ impl Context {
                     queue_family,
                     allocator: ManuallyDrop::new(Mutex::new(allocator)),
                     scene_binding_bytes: info.max_storage_buffer_range,
+                    scene_uniform_bytes: info.max_uniform_buffer_range.min(MAX_UNIFORM_TABLE_BYTES),
                     info,
                     pipeline_cache: Mutex::new(None),
                     timestamps,
@@ -546,6 +564,14 @@ impl Context {
     /// device's maxStorageBufferRange, or less (`ContextOptions::max_scene_binding_bytes`).
     pub fn scene_binding_bytes(&self) -> u32 {
         self.inner.scene_binding_bytes
+    }
+
+    /// The most bytes of a read-only scene array bound as a uniform buffer (a WGSL
+    /// `var<uniform>` array of fixed length), or 0 where none is
+    /// (`ContextOptions::uniform_tables`): the device's maxUniformBufferRange, at most
+    /// `MAX_UNIFORM_TABLE_BYTES`.
+    pub fn scene_uniform_bytes(&self) -> u32 {
+        self.inner.scene_uniform_bytes
     }
 
     /// Whether the validation layer is on for this context.

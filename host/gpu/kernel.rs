@@ -12,6 +12,9 @@ use std::time::{Duration, Instant};
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BindingKind {
     StorageBuffer,
+    /// A read-only array of fixed length (WGSL `var<uniform>`): on lavapipe a load at a
+    /// per-lane index is a gather, where a storage buffer's is a loop over the lanes.
+    UniformBuffer,
     /// A top-level acceleration structure (WGSL `acceleration_structure`, the ray-query backend).
     AccelerationStructure,
 }
@@ -20,12 +23,13 @@ impl BindingKind {
     fn descriptor_type(self) -> vk::DescriptorType {
         match self {
             BindingKind::StorageBuffer => vk::DescriptorType::STORAGE_BUFFER,
+            BindingKind::UniformBuffer => vk::DescriptorType::UNIFORM_BUFFER,
             BindingKind::AccelerationStructure => vk::DescriptorType::ACCELERATION_STRUCTURE_KHR,
         }
     }
 }
 
-/// A compute pipeline whose interface is `bindings` (storage buffers, and at most an
+/// A compute pipeline whose interface is `bindings` (storage and uniform buffers, and at most an
 /// acceleration structure) at set 0, bindings 0.., and `push_bytes` bytes of push
 /// constants (WGSL `var<immediate>`).
 pub struct Kernel {
@@ -89,6 +93,14 @@ impl Kernel {
             return Err(Error::Unsupported(format!(
                 "kernel {name} binds {storage} storage buffers, more than the device's \
                  maxPerStageDescriptorStorageBuffers of {most} (scene arrays split into parts count one each)"
+            )));
+        }
+        let most = ctx.inner.info.max_per_stage_uniform_buffers;
+        let uniform = bindings.iter().filter(|b| **b == BindingKind::UniformBuffer).count() as u32;
+        if uniform > most {
+            return Err(Error::Unsupported(format!(
+                "kernel {name} binds {uniform} uniform buffers, more than the device's \
+                 maxPerStageDescriptorUniformBuffers of {most}"
             )));
         }
         if bindings.contains(&BindingKind::AccelerationStructure) && ctx.inner.accel.is_none() {
@@ -280,9 +292,14 @@ impl Recording {
                     None,
                 )
                 .map_err(vk_call("vkCreateCommandPool"))?;
-            let mut sizes = vec![vk::DescriptorPoolSize::default()
-                .ty(vk::DescriptorType::STORAGE_BUFFER)
-                .descriptor_count(MAX_DESCRIPTORS)];
+            let mut sizes = vec![
+                vk::DescriptorPoolSize::default()
+                    .ty(vk::DescriptorType::STORAGE_BUFFER)
+                    .descriptor_count(MAX_DESCRIPTORS),
+                vk::DescriptorPoolSize::default()
+                    .ty(vk::DescriptorType::UNIFORM_BUFFER)
+                    .descriptor_count(MAX_DESCRIPTORS),
+            ];
             if ctx.inner.accel.is_some() {
                 sizes.push(
                     vk::DescriptorPoolSize::default()
@@ -491,6 +508,9 @@ impl Recording {
                 writes.push(match kernel.bindings[i] {
                     BindingKind::StorageBuffer => {
                         write.descriptor_type(vk::DescriptorType::STORAGE_BUFFER).buffer_info(info)
+                    }
+                    BindingKind::UniformBuffer => {
+                        write.descriptor_type(vk::DescriptorType::UNIFORM_BUFFER).buffer_info(info)
                     }
                     BindingKind::AccelerationStructure => {
                         assert!(

@@ -14,6 +14,7 @@ pub use buffer::{Buffer, BufferLocation, RawBuffer};
 use context::Inner;
 pub use context::{
     list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo, KernelTime,
+    MAX_UNIFORM_TABLE_BYTES,
 };
 pub use kernel::{Bind, BindingKind, Kernel, Recording, MAX_GROUPS_X};
 pub use pipeline_cache::PipelineCacheLoad;

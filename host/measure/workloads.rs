@@ -25,6 +25,10 @@ pub(crate) struct DeviceArgs {
     /// maxStorageBufferRange (what splitting costs, measured on scenes that fit).
     #[arg(long, value_name = "MIB")]
     pub(crate) split_mib: Option<u32>,
+    /// Bind every scene array as a storage buffer, also the small read-only ones that a
+    /// CPU device gets as uniform buffers (what those save, side by side).
+    #[arg(long)]
+    pub(crate) no_uniform_tables: bool,
 }
 
 impl DeviceArgs {
@@ -45,6 +49,7 @@ impl DeviceArgs {
             device: self.device.clone().unwrap_or_default(),
             validation: None,
             max_scene_binding_bytes: self.split_mib.map(|m| m.saturating_mul(1 << 20)),
+            uniform_tables: self.no_uniform_tables.then_some(false),
             cpu_lanes,
         })
         .context("starting Vulkan")

@@ -86,15 +86,28 @@ struct Uploader<'a> {
     ctx: &'a Context,
     arrays: Vec<(&'static str, Vec<Box<dyn Bind>>)>,
     splits: Vec<(&'static str, shaders::Split)>,
+    uniforms: Vec<(&'static str, u32)>,
 }
 
 impl Uploader<'_> {
     fn add<T: bytemuck::Pod>(&mut self, name: &'static str, data: &[T]) -> Result<()> {
+        // Small arrays as uniform buffers where the device gains by it: WGSL's uniform
+        // arrays need a stride of a multiple of 16 bytes, and at most
+        // maxPerStageDescriptorUniformBuffers of them (a kernel binds a subset).
         let max = self.ctx.scene_binding_bytes() as u64;
         let split = shaders::SPLITTABLE
             .contains(&name)
             .then(|| shaders::Split::of(data.len() as u64, size_of::<T>() as u64, max))
             .flatten();
+        let bytes = std::mem::size_of_val(data) as u64;
+        if split.is_none()
+            && size_of::<T>().is_multiple_of(16)
+            && !data.is_empty()
+            && bytes <= self.ctx.scene_uniform_bytes() as u64
+            && (self.uniforms.len() as u32) < self.ctx.info().max_per_stage_uniform_buffers
+        {
+            self.uniforms.push((name, data.len() as u32));
+        }
         let parts: Vec<Box<dyn Bind>> = match split {
             None => vec![Box::new(Buffer::from_slice(self.ctx, data, name)?)],
             Some(split) => {
@@ -132,7 +145,7 @@ impl GpuScene {
                 ctx.info().name
             )));
         }
-        let mut up = Uploader { ctx, arrays: Vec::new(), splits: Vec::new() };
+        let mut up = Uploader { ctx, arrays: Vec::new(), splits: Vec::new(), uniforms: Vec::new() };
         // A BVH whose root is a leaf has no nodes; kernels never read the buffer then (it
         // is bound all the same, as Vulkan's smallest buffer). The ray-query backend has
         // the driver's structure instead of our BVHs: no nodes at all.
@@ -184,7 +197,8 @@ impl GpuScene {
             up.add("tri_uvs", &data.tri_uvs)?;
             up.add("object_uv_base", &data.object_uv_base)?;
         }
-        let features = Features { device_f64: ctx.info().shader_float64, splits: up.splits, ..features };
+        let features =
+            Features { device_f64: ctx.info().shader_float64, splits: up.splits, uniforms: up.uniforms, ..features };
         Ok(GpuScene { features, arrays: up.arrays, accel_build })
     }
 
@@ -262,6 +276,8 @@ impl StageKernels {
             .map(|b| {
                 if b.ty == shaders::ACCELERATION_STRUCTURE {
                     BindingKind::AccelerationStructure
+                } else if b.uniform > 0 {
+                    BindingKind::UniformBuffer
                 } else {
                     BindingKind::StorageBuffer
                 }

@@ -391,8 +391,9 @@ impl SceneData {
             lights: self.lights.len() as u32,
             ray_origin: self.ray_origin,
             f64: self.precision == crate::scene::Precision::F64,
-            device_f64: false,  // a property of the device: GpuScene::upload sets it
-            splits: Vec::new(), // a property of the device too
+            device_f64: false,    // a property of the device: GpuScene::upload sets it
+            splits: Vec::new(),   // a property of the device too
+            uniforms: Vec::new(), // and so is this
             workgroup_size: self.workgroup_size,
             shading: self.shading.clone(),
             ray_query: self.backend == crate::scene::Backend::RayQuery,

@@ -377,6 +377,12 @@ impl Renderer {
         &self.scene.features.splits
     }
 
+    /// The scene arrays bound as uniform buffers, with their lengths (small read-only
+    /// arrays, on CPU devices: `gpu::ContextOptions::uniform_tables`).
+    pub fn uniforms(&self) -> &[(&'static str, u32)] {
+        &self.scene.features.uniforms
+    }
+
     /// The composed modules of each stage (what the scene pulled in).
     pub fn modules(&self) -> Vec<(Stage, Vec<String>)> {
         [&self.generate, &self.intersect, &self.shade, &self.accumulate, &self.compact]
