@@ -29,6 +29,8 @@ static SOURCES: &[(&str, &str)] = &[
     ("lib/rng.wgsl", include_str!("../shaders/lib/rng.wgsl")),
     ("lib/ray.wgsl", include_str!("../shaders/lib/ray.wgsl")),
     ("lib/bvh.wgsl", include_str!("../shaders/lib/bvh.wgsl")),
+    ("lib/bvh_while.wgsl", include_str!("../shaders/lib/bvh_while.wgsl")),
+    ("lib/bvh_step.wgsl", include_str!("../shaders/lib/bvh_step.wgsl")),
     ("lib/cwbvh.wgsl", include_str!("../shaders/lib/cwbvh.wgsl")),
     ("lib/triangle.wgsl", include_str!("../shaders/lib/triangle.wgsl")),
     ("lib/triangle_mt.wgsl", include_str!("../shaders/lib/triangle_mt.wgsl")),
@@ -115,6 +117,9 @@ pub struct Features {
     // Read-only scene arrays bound as uniform buffers, with their lengths: small ones, on
     // devices where that pays (gpu::Context::scene_uniform_bytes).
     pub uniforms: Vec<(&'static str, u32)>,
+    // Kinds ("tri", "sphere", "shape") whose BVH2 has WHILE_WHILE_NODES nodes or more: their
+    // traversal is lib/bvh_while.wgsl's loop, the others lib/bvh.wgsl's.
+    pub while_while: Vec<&'static str>,
     pub workgroup_size: u32, // threads per workgroup (0: scene::DEFAULT_WORKGROUP_SIZE)
     pub shading: ShadingFeatures,
     // The ray-query backend: the driver's acceleration structure (binding `tlas`) finds the
@@ -215,6 +220,35 @@ impl Binding {
             self.name.to_string()
         }
     }
+}
+
+/// Inner nodes from which a BVH2 is traversed as while-while (lib/bvh_while.wgsl). Counted
+/// with `bench/jit_profile.py count` on lavapipe, JIT instructions per ray against
+/// lib/bvh.wgsl's loop: +1.8% at 2 000 triangles (some 450 nodes), -0.5% at 20 000, -2.7%
+/// (coherent) and -6.6% (incoherent) at 100 000 (22 000 nodes); renders of small trees lost
+/// 5-12% (docs/benchmarks.md, "Uniform tables and while-while traversal").
+pub const WHILE_WHILE_NODES: usize = 8192;
+
+/// The traversal of `kind`'s BVH2: its loop's template with lib/bvh_step.wgsl's lines
+/// (comments left out) at `// NODE_STEP`, instantiated for `kind`. Error messages count
+/// lines in the module so made, the step's lines included.
+fn bvh_templates(modules: &mut Vec<(String, String)>, kind: &str, f: &Features) {
+    let file = if f.while_while.contains(&kind) { "lib/bvh_while.wgsl" } else { "lib/bvh.wgsl" };
+    let step = source("lib/bvh_step.wgsl").expect("embedded");
+    let mut template = String::new();
+    for line in source(file).expect("embedded").lines() {
+        match line.strip_suffix("// NODE_STEP") {
+            Some(indent) if indent.trim().is_empty() => {
+                for l in step.lines().filter(|l| !l.starts_with("//")) {
+                    let _ = writeln!(template, "{indent}{l}");
+                }
+            }
+            _ => {
+                let _ = writeln!(template, "{line}");
+            }
+        }
+    }
+    modules.push((format!("{file}[{kind}]"), template.replace("KIND", kind)));
 }
 
 /// The scene arrays that grow with the scene: shaders read them only through a generated
@@ -638,7 +672,9 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                     BvhLayout::Cwbvh if kind == "tri" => ("lib/cwbvh.wgsl", format!("traverse_{kind}_cw")),
                     _ => ("lib/bvh.wgsl", format!("traverse_{kind}")),
                 };
-                if !rq {
+                if !rq && file == "lib/bvh.wgsl" {
+                    bvh_templates(&mut modules, kind, f);
+                } else if !rq {
                     let template = source(file).expect("embedded").replace("KIND", kind);
                     modules.push((format!("{file}[{kind}]"), template));
                 }
@@ -665,8 +701,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                 }
                 header.push_str(&shape_dispatch(&present, csg));
                 if !rq {
-                    let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", "shape");
-                    modules.push(("lib/bvh.wgsl[shape]".to_string(), template));
+                    bvh_templates(&mut modules, "shape", f);
                 }
                 traverse_call(&mut trace, "traverse_shape");
                 let _ = writeln!(
@@ -687,8 +722,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
                         .replace("KIND_TRI", "KIND_INST");
                     modules.push((format!("{test}[blas]"), blas_test));
                     for kind in ["blas", "inst"] {
-                        let template = source("lib/bvh.wgsl").expect("embedded").replace("KIND", kind);
-                        modules.push((format!("lib/bvh.wgsl[{kind}]"), template));
+                        bvh_templates(&mut modules, kind, f);
                     }
                     modules.push(lib("lib/instance.wgsl"));
                 }
@@ -1383,6 +1417,7 @@ mod tests {
             .iter()
             .map(|n| (*n, 7))
             .collect(),
+            while_while: vec!["tri", "shape"],
             workgroup_size: 128,
             shading: ShadingFeatures {
                 lit: true,
@@ -1526,6 +1561,24 @@ mod tests {
             assert_eq!(source(name), Some(on_disk.as_str()), "{name} is not embedded or differs");
         }
         assert_eq!(found.len(), SOURCES.len());
+    }
+
+    /// Kinds in Features::while_while get lib/bvh_while.wgsl's loop, the others lib/bvh.wgsl's,
+    /// each with the node step in place.
+    #[test]
+    fn while_while_is_composed_per_kind() {
+        let f = all_features();
+        let c = compose(Stage::Intersect, &f).unwrap();
+        for (kind, file) in [("tri", "lib/bvh_while.wgsl"), ("shape", "lib/bvh_while.wgsl"), ("sphere", "lib/bvh.wgsl")]
+        {
+            assert!(c.modules.contains(&format!("{file}[{kind}]")), "{kind}: {:?}", c.modules);
+            assert!(c.source.contains(&format!("let node = {kind}_nodes_at(word);")), "{kind}");
+        }
+        assert!(!c.source.contains("// NODE_STEP\n") && !c.source.contains("KIND_nodes_at"));
+        let plain = Features { while_while: vec![], ..all_features() };
+        let c = compose(Stage::Intersect, &plain).unwrap();
+        assert!(!c.modules.iter().any(|m| m.starts_with("lib/bvh_while.wgsl")));
+        compile(&c).unwrap();
     }
 
     #[test]

@@ -107,6 +107,18 @@ fn check_mesh(name: &str, scene: &Scene, min_hits: usize) {
     common::assert_no_validation_errors();
 }
 
+/// A BVH2 of more than `shaders::WHILE_WHILE_NODES` nodes is traversed by
+/// lib/bvh_while.wgsl's loop: against the CWBVH's traversal on the same rays.
+#[test]
+fn large_mesh_agrees_in_the_while_while_loop() {
+    let (positions, indices) = icosphere(6, Vec3::ZERO, 1.0); // 81 920 triangles
+    let scene = mesh_scene(positions, indices);
+    let renderer = raywave::render::Renderer::new(&common::context(), &scene, BvhPreset::MediumBuild).unwrap();
+    let modules = renderer.modules();
+    assert!(modules.iter().any(|(_, m)| m.iter().any(|n| n == "lib/bvh_while.wgsl[tri]")), "{modules:?}");
+    check_mesh("icosphere(6)", &scene, ray_count() / 10);
+}
+
 #[test]
 fn obj_scene_agrees() {
     let mut scene = common::scene("mesh.toml");

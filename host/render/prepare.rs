@@ -394,6 +394,15 @@ impl SceneData {
             device_f64: false,    // a property of the device: GpuScene::upload sets it
             splits: Vec::new(),   // a property of the device too
             uniforms: Vec::new(), // and so is this
+            while_while: [
+                ("tri", self.triangles.as_ref().map(|(b, _)| b.nodes.len())),
+                ("sphere", self.spheres.as_ref().map(|(b, _)| b.nodes.len())),
+                ("shape", self.shapes.as_ref().map(|(b, _)| b.nodes.len())),
+            ]
+            .into_iter()
+            .filter(|(_, nodes)| nodes.is_some_and(|n| n >= crate::shaders::WHILE_WHILE_NODES))
+            .map(|(kind, _)| kind)
+            .collect(),
             workgroup_size: self.workgroup_size,
             shading: self.shading.clone(),
             ray_query: self.backend == crate::scene::Backend::RayQuery,
