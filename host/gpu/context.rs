@@ -63,7 +63,8 @@ pub struct ContextOptions {
     /// Whether small read-only scene arrays are bound as uniform buffers
     /// (`Context::scene_uniform_bytes`). None: on CPU devices (lavapipe), where a uniform
     /// buffer's load at a per-lane index is a gather and a storage buffer's a loop over the
-    /// lanes (docs/benchmarks.md, "Uniform tables"); tests turn it off to compare.
+    /// lanes (docs/benchmarks.md, "Uniform tables and while-while traversal"); tests turn
+    /// it off to compare.
     pub uniform_tables: Option<bool>,
     /// SIMD lanes a CPU driver (lavapipe) should compile for in this process, 4 or 8
     /// (None: 4). A request for the process: honoured at its first Vulkan use, and only
