@@ -366,6 +366,17 @@ pub fn shared_structs() -> Vec<StructLayout> {
     vec![
         layout!(Ray { origin, tmin, dir, tmax }),
         layout!(Hit { t, prim, object, material, point, u, normal, v, error, pad0 }),
+        // WGSL's HitWords, the hits buffer's element, is four vec4s over Hit's bytes.
+        (
+            "HitWords",
+            size_of::<Hit>(),
+            vec![
+                ("t", offset_of!(Hit, t)),
+                ("point", offset_of!(Hit, point)),
+                ("normal", offset_of!(Hit, normal)),
+                ("error", offset_of!(Hit, error)),
+            ],
+        ),
         // WGSL's BvhNode is four vec4s, named after the first field of each 16 bytes.
         (
             "BvhNode",
@@ -480,6 +491,6 @@ mod tests {
             }
             checked += 1;
         }
-        assert_eq!(checked, 16);
+        assert_eq!(checked, 17);
     }
 }

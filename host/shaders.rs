@@ -330,7 +330,7 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
         }
         Stage::Intersect => {
             v.push(b("rays", "Ray", false));
-            v.push(b("hits", "Hit", true));
+            v.push(b("hits", "HitWords", true));
             v.push(b("occluded", "u32", true));
             if f.shading.transmit_shadows {
                 v.push(b("materials", "Material", false));
@@ -382,7 +382,7 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
         Stage::Shade => {
             v.push(b("rays", "Ray", false));
             v.push(b("paths", "PathState", false));
-            v.push(b("hits", "Hit", false));
+            v.push(b("hits", "HitWords", false));
             v.push(b("materials", "Material", false));
             v.push(b("contrib", "vec4<f32>", true));
             v.push(b("child_count", "u32", true));
@@ -417,7 +417,7 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             }
         }
         Stage::Spawn => {
-            v.push(b("hits", "Hit", false));
+            v.push(b("hits", "HitWords", false));
             v.push(b("spawn_to", "vec4<f32>", false));
             v.push(b("spawned", "Ray", true));
         }

@@ -20,6 +20,6 @@ fn intersect(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_
     if any_hit {
         occluded[slot] = select(0u, 1u, hit.object != NO_HIT);
     } else {
-        hits[slot] = hit;
+        hits[slot] = hit_words(hit);
     }
 }

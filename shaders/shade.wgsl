@@ -25,7 +25,7 @@ fn shade(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_inde
     let ray = rays[params.offset + i];
     var weight = paths[params.offset + i].weight;
     let pixel = paths[params.offset + i].pixel;
-    let hit = hits[i];
+    let hit = hit_from_words(hits[i]);
     child_n = 0u;
     let d = normalize(ray.dir);
     var radiance: vec3<f32>;

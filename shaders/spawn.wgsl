@@ -12,7 +12,7 @@ fn spawn(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_inde
     if i >= params.count {
         return;
     }
-    let hit = hits[i];
+    let hit = hit_from_words(hits[i]);
     let to = spawn_to[i];
     if hit.object == NO_HIT {
         spawned[i] = Ray(vec3<f32>(0.0), 1.0, vec3<f32>(0.0, 0.0, 1.0), 0.0);

@@ -22,6 +22,36 @@ struct Hit {
     pad0: u32,
 }
 
+// A Hit as the hits buffer holds it: four vec4<u32>s over the same 64 bytes, each named
+// after the Hit field it starts with (t: t, prim, object, material; point: point, u;
+// normal: normal, v; error: error, pad0). llvmpipe stores and loads a storage buffer lane
+// by lane, per store or load instruction, so four of them cost less than Hit's ten
+// (docs/benchmarks.md, "Where the intersect kernel's time goes").
+struct HitWords {
+    t: vec4<u32>,
+    point: vec4<u32>,
+    normal: vec4<u32>,
+    error: vec4<u32>,
+}
+
+fn hit_words(h: Hit) -> HitWords {
+    return HitWords(
+        vec4<u32>(bitcast<u32>(h.t), h.prim, h.object, h.material),
+        vec4<u32>(bitcast<vec3<u32>>(h.point), bitcast<u32>(h.u)),
+        vec4<u32>(bitcast<vec3<u32>>(h.normal), bitcast<u32>(h.v)),
+        vec4<u32>(bitcast<vec3<u32>>(h.error), h.pad0),
+    );
+}
+
+fn hit_from_words(w: HitWords) -> Hit {
+    return Hit(
+        bitcast<f32>(w.t.x), w.t.y, w.t.z, w.t.w,
+        bitcast<vec3<f32>>(w.point.xyz), bitcast<f32>(w.point.w),
+        bitcast<vec3<f32>>(w.normal.xyz), bitcast<f32>(w.normal.w),
+        bitcast<vec3<f32>>(w.error.xyz), w.error.w,
+    );
+}
+
 // Child words: inner child = node index; leaf = LEAF_BIT | (count - 1) << LEAF_COUNT_SHIFT | first.
 // Four vec4<u32>s over host layout::BvhNode's bytes: xyz the boxes' f32 bits, w of
 // left_min the left child word, w of left_max the right one (bvh_box, bvh_left,
