@@ -229,21 +229,30 @@ impl Binding {
 /// 5-12% (docs/benchmarks.md, "Uniform tables and while-while traversal").
 pub const WHILE_WHILE_NODES: usize = 8192;
 
-/// The traversal of `kind`'s BVH2: its loop's template with lib/bvh_step.wgsl's lines
-/// (comments left out) at `// NODE_STEP`, instantiated for `kind`. Error messages count
-/// lines in the module so made, the step's lines included.
+/// The traversal of `kind`'s BVH2: its loop's template with each of lib/bvh_step.wgsl's
+/// steps (its lines after `// STEP NAME`, comments left out) at `// NAME`, instantiated
+/// for `kind`. Error messages count lines in the module so made, the steps' included.
 fn bvh_templates(modules: &mut Vec<(String, String)>, kind: &str, f: &Features) {
     let file = if f.while_while.contains(&kind) { "lib/bvh_while.wgsl" } else { "lib/bvh.wgsl" };
-    let step = source("lib/bvh_step.wgsl").expect("embedded");
+    let mut steps: Vec<(&str, Vec<&str>)> = Vec::new();
+    for line in source("lib/bvh_step.wgsl").expect("embedded").lines() {
+        if let Some(name) = line.strip_prefix("// STEP ") {
+            steps.push((name, Vec::new()));
+        } else if let (Some((_, lines)), false) = (steps.last_mut(), line.starts_with("//")) {
+            lines.push(line);
+        }
+    }
     let mut template = String::new();
     for line in source(file).expect("embedded").lines() {
-        match line.strip_suffix("// NODE_STEP") {
-            Some(indent) if indent.trim().is_empty() => {
-                for l in step.lines().filter(|l| !l.starts_with("//")) {
+        let trimmed = line.trim_start();
+        let indent = &line[..line.len() - trimmed.len()];
+        match steps.iter().find(|(name, _)| trimmed.strip_prefix("// ") == Some(name)) {
+            Some((_, lines)) => {
+                for l in lines {
                     let _ = writeln!(template, "{indent}{l}");
                 }
             }
-            _ => {
+            None => {
                 let _ = writeln!(template, "{line}");
             }
         }
@@ -1398,25 +1407,14 @@ mod tests {
             f64: true,
             device_f64: true,
             splits: vec![("tri_prims", Split { parts: 3, shift: 4 }), ("texels", Split { parts: 2, shift: 20 })],
-            // Every array of a 16-byte multiple stride but the split ones, as uniform tables.
-            uniforms: [
-                "tri_nodes",
-                "sphere_nodes",
-                "sphere_prims",
-                "plane_prims",
-                "shape_nodes",
-                "shape_prims",
-                "inst_nodes",
-                "inst_prims",
-                "blas_nodes",
-                "blas_prims",
-                "materials",
-                "lights",
-                "texture_infos",
-            ]
-            .iter()
-            .map(|n| (*n, 7))
-            .collect(),
+            // Every scene array of a 16-byte multiple stride but the split ones, as uniform
+            // tables (tri_uvs' stride is 24).
+            uniforms: SPLITTABLE
+                .iter()
+                .chain(&["materials", "lights", "texture_infos"])
+                .filter(|n| !["tri_prims", "texels", "tri_uvs"].contains(n))
+                .map(|n| (*n, 7))
+                .collect(),
             while_while: vec!["tri", "shape"],
             workgroup_size: 128,
             shading: ShadingFeatures {
@@ -1574,7 +1572,8 @@ mod tests {
             assert!(c.modules.contains(&format!("{file}[{kind}]")), "{kind}: {:?}", c.modules);
             assert!(c.source.contains(&format!("let node = {kind}_nodes_at(word);")), "{kind}");
         }
-        assert!(!c.source.contains("// NODE_STEP\n") && !c.source.contains("KIND_nodes_at"));
+        assert!(!c.source.contains("// NODE_STEP\n") && !c.source.contains("// LEAF_STEP\n"));
+        assert!(!c.source.contains("KIND_nodes_at"));
         let plain = Features { while_while: vec![], ..all_features() };
         let c = compose(Stage::Intersect, &plain).unwrap();
         assert!(!c.modules.iter().any(|m| m.starts_with("lib/bvh_while.wgsl")));

@@ -2,7 +2,7 @@
 // BvhNode). A template: the composer instantiates it once per kind present in the scene,
 // replacing KIND by the kind's name (tri, sphere); the kind module provides
 // KIND_nodes, KIND_ROOT and KIND_leaf(first, count, ray, any_hit, hit) -> bool, and the
-// composer puts lib/bvh_step.wgsl at NODE_STEP. One node or one leaf per step; trees of
+// composer puts lib/bvh_step.wgsl's steps in. One node or one leaf per step; trees of
 // shaders::WHILE_WHILE_NODES nodes or more get lib/bvh_while.wgsl's loop instead.
 //
 // The stack holds far children; STACK_SIZE is the deepest BVH's depth, so it cannot
@@ -15,16 +15,7 @@ fn traverse_KIND(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
     var done = false; // set by the node step as it breaks out, the stack empty
     loop {
         if (word & LEAF_BIT) != 0u {
-            let first = word & LEAF_FIRST_MASK;
-            let count = ((word >> LEAF_COUNT_SHIFT) & 15u) + 1u;
-            if KIND_leaf(first, count, ray, any_hit, hit) {
-                return true;
-            }
-            if sp == 0u {
-                break;
-            }
-            sp -= 1u;
-            word = stack[sp];
+            // LEAF_STEP
             continue;
         }
         // NODE_STEP

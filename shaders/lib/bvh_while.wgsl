@@ -2,7 +2,7 @@
 // and Laine 2009): inner nodes until the ray's next word is a leaf, then the leaf test.
 // The same visits in the same order as lib/bvh.wgsl's loop, which the composer takes
 // instead for trees below shaders::WHILE_WHILE_NODES nodes; the same template contract
-// (KIND_nodes, KIND_ROOT, KIND_leaf; lib/bvh_step.wgsl at NODE_STEP).
+// (KIND_nodes, KIND_ROOT, KIND_leaf; lib/bvh_step.wgsl's steps).
 //
 // A SIMD device (lavapipe) runs both sides of a branch its lanes take apart. In
 // lib/bvh.wgsl's loop the leaf test runs in most steps for the few lanes at a leaf; here
@@ -22,16 +22,7 @@ fn traverse_KIND(ray: Ray, any_hit: bool, hit: ptr<function, Hit>) -> bool {
         if done {
             break;
         }
-        let first = word & LEAF_FIRST_MASK;
-        let count = ((word >> LEAF_COUNT_SHIFT) & 15u) + 1u;
-        if KIND_leaf(first, count, ray, any_hit, hit) {
-            return true;
-        }
-        if sp == 0u {
-            break;
-        }
-        sp -= 1u;
-        word = stack[sp];
+        // LEAF_STEP
     }
     return false;
 }
