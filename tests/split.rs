@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{context, Rng};
+use common::context;
 use raywave::gpu::{Context, ContextOptions};
 use raywave::render::{RenderOptions, Renderer};
 use raywave::Tracer;
@@ -64,29 +64,14 @@ fn spheres_split() {
 /// The query API on a split mesh (576 triangles) in `layout`: closest and any hits of
 /// random rays agree bit for bit with the whole mesh's, and `split` are split.
 fn split_mesh_traces_the_same(layout: &str, bytes: u32, split: &[&str]) {
-    let src = format!(
-        "[camera]\neye = [0, 0, 5]\nlook_at = [0, 0, 0]\nfov = 40\n\n[render]\nbvh_layout = \"{layout}\"\n\n\
-         [[material]]\nname = \"m\"\nalbedo = [1, 1, 1]\n\n[[mesh]]\nfile = \"meshes/torus_knot.obj\"\nmaterial = \"m\"\n"
-    );
-    let scene = raywave::scene::parse_scene(&src, &common::root().join("scenes/split.toml")).unwrap();
+    let scene = common::torus_knot_scene(layout);
     let whole = Tracer::new(&context(), &scene, Default::default()).unwrap();
     let parts = Tracer::new(&capped(bytes), &scene, Default::default()).unwrap();
     for array in split {
         let s = parts.splits().iter().find(|(n, _)| n == array);
         assert!(s.is_some_and(|(_, s)| s.parts >= 2), "{layout}: {array} is not split: {:?}", parts.splits());
     }
-    let mut rng = Rng(7);
-    let rays: Vec<_> = (0..20_000)
-        .map(|_| {
-            let o = rng.in_ball(1.0) + rng.unit() * 6.0;
-            common::to_ray(o, rng.in_ball(1.5) - o)
-        })
-        .collect();
-    let (a, b) = (whole.trace(&rays).unwrap(), parts.trace(&rays).unwrap());
-    assert!(a.iter().filter(|h| h.is_hit()).count() > 1000, "the rays find the mesh");
-    assert!(a == b, "{layout}: closest hits differ when split");
-    assert_eq!(whole.occluded(&rays).unwrap(), parts.occluded(&rays).unwrap(), "{layout}: any hits differ when split");
-    common::assert_no_validation_errors();
+    common::assert_traces_alike(&whole, &parts, 7, &format!("{layout} split"));
 }
 
 #[test]

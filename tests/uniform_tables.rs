@@ -69,11 +69,7 @@ fn instances_and_textures_render_the_same() {
 /// The query API on a mesh of 576 triangles (28 KiB of them, uniform) in `layout`: closest
 /// and any hits of random rays agree bit for bit with storage buffers.
 fn mesh_traces_the_same(layout: &str, uniform: &[&str]) {
-    let src = format!(
-        "[camera]\neye = [0, 0, 5]\nlook_at = [0, 0, 0]\nfov = 40\n\n[render]\nbvh_layout = \"{layout}\"\n\n\
-         [[material]]\nname = \"m\"\nalbedo = [1, 1, 1]\n\n[[mesh]]\nfile = \"meshes/torus_knot.obj\"\nmaterial = \"m\"\n"
-    );
-    let scene = raywave::scene::parse_scene(&src, &common::root().join("scenes/uniform.toml")).unwrap();
+    let scene = common::torus_knot_scene(layout);
     let storage = Tracer::new(&with_uniform_tables(false), &scene, Default::default()).unwrap();
     let tables = Tracer::new(&with_uniform_tables(true), &scene, Default::default()).unwrap();
     for array in uniform {
@@ -83,18 +79,7 @@ fn mesh_traces_the_same(layout: &str, uniform: &[&str]) {
             tables.uniforms()
         );
     }
-    let mut rng = Rng(11);
-    let rays: Vec<_> = (0..20_000)
-        .map(|_| {
-            let o = rng.in_ball(1.0) + rng.unit() * 6.0;
-            common::to_ray(o, rng.in_ball(1.5) - o)
-        })
-        .collect();
-    let (a, b) = (storage.trace(&rays).unwrap(), tables.trace(&rays).unwrap());
-    assert!(a.iter().filter(|h| h.is_hit()).count() > 1000, "the rays find the mesh");
-    assert!(a == b, "{layout}: closest hits differ with uniform tables");
-    assert_eq!(storage.occluded(&rays).unwrap(), tables.occluded(&rays).unwrap(), "{layout}: any hits differ");
-    common::assert_no_validation_errors();
+    common::assert_traces_alike(&storage, &tables, 11, &format!("{layout} with uniform tables"));
 }
 
 #[test]

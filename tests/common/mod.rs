@@ -185,6 +185,33 @@ pub fn to_ray(o: DVec3, d: DVec3) -> Ray {
     Ray { origin: o.as_vec3().to_array(), tmin: 0.0, dir: d.as_vec3().to_array(), tmax: f32::INFINITY }
 }
 
+/// scenes/meshes/torus_knot.obj (576 triangles) alone, in BVH layout `layout` ("bvh2",
+/// "cwbvh"), for the query API.
+pub fn torus_knot_scene(layout: &str) -> Scene {
+    let src = format!(
+        "[camera]\neye = [0, 0, 5]\nlook_at = [0, 0, 0]\nfov = 40\n\n[render]\nbvh_layout = \"{layout}\"\n\n\
+         [[material]]\nname = \"m\"\nalbedo = [1, 1, 1]\n\n[[mesh]]\nfile = \"meshes/torus_knot.obj\"\nmaterial = \"m\"\n"
+    );
+    raywave::scene::parse_scene(&src, &root().join("scenes/torus_knot.toml")).unwrap()
+}
+
+/// Two tracers of one scene (`torus_knot_scene`) give the same closest and any hits, bit for
+/// bit, to 20 000 random rays from a shell of radius 5-7 at the unit ball (seed `seed`).
+pub fn assert_traces_alike(a: &raywave::Tracer, b: &raywave::Tracer, seed: u64, what: &str) {
+    let mut rng = Rng(seed);
+    let rays: Vec<_> = (0..20_000)
+        .map(|_| {
+            let o = rng.in_ball(1.0) + rng.unit() * 6.0;
+            to_ray(o, rng.in_ball(1.5) - o)
+        })
+        .collect();
+    let (x, y) = (a.trace(&rays).unwrap(), b.trace(&rays).unwrap());
+    assert!(x.iter().filter(|h| h.is_hit()).count() > 1000, "the rays find the mesh");
+    assert!(x == y, "{what}: closest hits differ");
+    assert_eq!(a.occluded(&rays).unwrap(), b.occluded(&rays).unwrap(), "{what}: any hits differ");
+    assert_no_validation_errors();
+}
+
 /// Whether no field of a hit is NaN.
 pub fn no_nan(hit: &Hit) -> bool {
     let h = *hit;
