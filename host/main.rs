@@ -9,6 +9,11 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+/// Large host allocations on transparent huge pages: the BVH build's page faults were
+/// 42% of its time (docs/benchmarks.md, "Huge pages").
+#[global_allocator]
+static ALLOCATOR: raywave::gpu::HostAllocator = raywave::gpu::HostAllocator;
+
 #[derive(Parser)]
 #[command(name = "raywave", version, about = "A ray tracer running as Vulkan compute shaders")]
 struct Cli {

@@ -1,9 +1,12 @@
 //! The Vulkan facade: every `unsafe` block of raywave lives in this module, behind safe
 //! types ([`Context`], [`Buffer`], [`Kernel`], [`Recording`]). It knows nothing of scenes.
+//! Its one part below the host rather than the device is [`HostAllocator`], the binaries'
+//! global allocator (huge pages for large host allocations), for the same reason: `unsafe`.
 
 mod accel;
 mod buffer;
 mod context;
+mod host_memory;
 mod kernel;
 pub mod lanes;
 mod pipeline_cache;
@@ -16,6 +19,7 @@ pub use context::{
     list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo, KernelTime,
     MAX_UNIFORM_TABLE_BYTES,
 };
+pub use host_memory::{HostAllocator, HUGE_PAGE_ALLOCATION_BYTES};
 pub use kernel::{Bind, BindingKind, Kernel, Recording, MAX_GROUPS_X};
 pub use pipeline_cache::PipelineCacheLoad;
 pub use warmup::{mesa_major, warm_up, warm_up_helps, Warmup};

@@ -25,6 +25,11 @@ use std::ops::Range;
 use std::path::PathBuf;
 use std::sync::Mutex;
 
+/// The host allocator of the `raywave` binary: large allocations (BVH builds, ray and hit
+/// arrays) on transparent huge pages.
+#[global_allocator]
+static ALLOCATOR: raywave::gpu::HostAllocator = raywave::gpu::HostAllocator;
+
 /// Rays per call into the device between two progress reports (and Ctrl-C checks).
 const PROGRESS_CHUNK: usize = 1 << 20;
 
