@@ -365,6 +365,8 @@ pub fn shared_structs() -> Vec<StructLayout> {
     }
     vec![
         layout!(Ray { origin, tmin, dir, tmax }),
+        // WGSL's RayWords, the ray queues' element, is two vec4s over Ray's bytes.
+        ("RayWords", size_of::<Ray>(), vec![("origin", offset_of!(Ray, origin)), ("dir", offset_of!(Ray, dir))]),
         layout!(Hit { t, prim, object, material, point, u, normal, v, error, pad0 }),
         // WGSL's HitWords, the hits buffer's element, is four vec4s over Hit's bytes.
         (
@@ -421,6 +423,8 @@ pub fn shared_structs() -> Vec<StructLayout> {
         layout!(TriangleUv { uv0, uv1, uv2 }),
         layout!(Light { position, kind, intensity, cos_inner, direction, cos_outer }),
         layout!(PathState { weight, pixel }),
+        // WGSL's PathWords, the path queues' element, is one vec4 over PathState's bytes.
+        ("PathWords", size_of::<PathState>(), vec![("weight_pixel", offset_of!(PathState, weight))]),
         layout!(Shape {
             to_object0,
             to_object1,
@@ -491,6 +495,6 @@ mod tests {
             }
             checked += 1;
         }
-        assert_eq!(checked, 17);
+        assert_eq!(checked, 19);
     }
 }

@@ -334,11 +334,11 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
     match stage {
         Stage::Generate => {
             v.push(b("camera", "CameraParams", false));
-            v.push(b("rays", "Ray", true));
-            v.push(b("paths", "PathState", true));
+            v.push(b("rays", "RayWords", true));
+            v.push(b("paths", "PathWords", true));
         }
         Stage::Intersect => {
-            v.push(b("rays", "Ray", false));
+            v.push(b("rays", "RayWords", false));
             v.push(b("hits", "HitWords", true));
             v.push(b("occluded", "u32", true));
             if f.shading.transmit_shadows {
@@ -389,17 +389,17 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
             }
         }
         Stage::Shade => {
-            v.push(b("rays", "Ray", false));
-            v.push(b("paths", "PathState", false));
+            v.push(b("rays", "RayWords", false));
+            v.push(b("paths", "PathWords", false));
             v.push(b("hits", "HitWords", false));
             v.push(b("materials", "Material", false));
             v.push(b("contrib", "vec4<f32>", true));
             v.push(b("child_count", "u32", true));
-            v.push(b("child_rays", "Ray", true));
-            v.push(b("child_paths", "PathState", true));
+            v.push(b("child_rays", "RayWords", true));
+            v.push(b("child_paths", "PathWords", true));
             if f.lights > 0 {
                 v.push(b("lights", "Light", false));
-                v.push(b("shadow_rays", "Ray", true));
+                v.push(b("shadow_rays", "RayWords", true));
                 v.push(b("shadow_contrib", "vec4<f32>", true));
             }
             if f.shading.textures {
@@ -413,7 +413,7 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
         }
         Stage::Accumulate => {
             v.push(b("camera", "CameraParams", false));
-            v.push(b("paths", "PathState", false));
+            v.push(b("paths", "PathWords", false));
             v.push(b("contrib", "vec4<f32>", false));
             v.push(b("accum", "vec4<f32>", true));
             if f.lights > 0 {
@@ -428,12 +428,12 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
         Stage::Spawn => {
             v.push(b("hits", "HitWords", false));
             v.push(b("spawn_to", "vec4<f32>", false));
-            v.push(b("spawned", "Ray", true));
+            v.push(b("spawned", "RayWords", true));
         }
         Stage::Adaptive => {
             v.push(b("camera", "CameraParams", false));
-            v.push(b("rays", "Ray", true));
-            v.push(b("paths", "PathState", true));
+            v.push(b("rays", "RayWords", true));
+            v.push(b("paths", "PathWords", true));
             v.push(b("active_pixels", "u32", true));
             v.push(b("accum", "vec4<f32>", false));
             v.push(b("spp_count", "u32", true));
@@ -443,12 +443,12 @@ pub fn bindings(stage: Stage, f: &Features) -> Vec<Binding> {
         }
         Stage::Compact => {
             v.push(b("child_count", "u32", false));
-            v.push(b("child_rays", "Ray", false));
-            v.push(b("child_paths", "PathState", false));
+            v.push(b("child_rays", "RayWords", false));
+            v.push(b("child_paths", "PathWords", false));
             v.push(b("block_sums", "u32", true));
             v.push(b("queue_count", "u32", true));
-            v.push(b("next_rays", "Ray", true));
-            v.push(b("next_paths", "PathState", true));
+            v.push(b("next_rays", "RayWords", true));
+            v.push(b("next_paths", "PathWords", true));
         }
     }
     // A split array is one binding per part; a small one may be a uniform buffer.
@@ -798,7 +798,7 @@ pub fn compose(stage: Stage, f: &Features) -> Result<Composition> {
             } else {
                 // No light, or no surface that a light could light: no shadow rays.
                 let slots = if f.lights > 0 {
-                    "    for (var l = 0u; l < LIGHT_COUNT; l += 1u) {\n        shadow_rays[i * LIGHT_COUNT + l] = Ray(vec3<f32>(0.0), 1.0, vec3<f32>(0.0, 0.0, 1.0), 0.0);\n        shadow_contrib[i * LIGHT_COUNT + l] = vec4<f32>(0.0);\n    }\n"
+                    "    for (var l = 0u; l < LIGHT_COUNT; l += 1u) {\n        shadow_rays[i * LIGHT_COUNT + l] = ray_words(Ray(vec3<f32>(0.0), 1.0, vec3<f32>(0.0, 0.0, 1.0), 0.0));\n        shadow_contrib[i * LIGHT_COUNT + l] = vec4<f32>(0.0);\n    }\n"
                 } else {
                     ""
                 };

@@ -16,13 +16,14 @@ fn accumulate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation
     if i >= params.count {
         return;
     }
-    let pixel = paths[params.offset + i].pixel;
-    if i > 0u && paths[params.offset + i - 1u].pixel == pixel {
+    let pixel = paths[params.offset + i].weight_pixel.w;
+    if i > 0u && paths[params.offset + i - 1u].weight_pixel.w == pixel {
         return;
     }
     let slot = params.depth * camera[0].accum_stride + pixel - params.tile_first;
-    var sum = accum[slot].xyz;
-    for (var j = i; j < params.count && paths[params.offset + j].pixel == pixel; j += 1u) {
+    // Ray i is the run's first: its pixel is known, so the loop tests from i + 1 on.
+    var sum = accum[slot].xyz + (contrib[i].xyz + light_sum(i));
+    for (var j = i + 1u; j < params.count && paths[params.offset + j].weight_pixel.w == pixel; j += 1u) {
         sum += contrib[j].xyz + light_sum(j);
     }
     accum[slot] = vec4<f32>(sum, 0.0);

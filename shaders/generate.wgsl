@@ -24,8 +24,8 @@ fn generate(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_i
     let sx = 2.0 * (f32(x) + offset.x) / f32(cam.width) - 1.0;
     let sy = 2.0 * (f32(y) + offset.y) / f32(cam.height) - 1.0;
     let dir = normalize(cam.forward + sx * cam.right - sy * cam.up);
-    rays[i] = Ray(cam.eye, 0.0, dir, MAX_F32);
-    paths[i] = PathState(vec3<f32>(1.0), local_pixel);
+    rays[i] = ray_words(Ray(cam.eye, 0.0, dir, MAX_F32));
+    paths[i] = path_words(PathState(vec3<f32>(1.0), local_pixel));
 }
 
 const MAX_F32: f32 = 3.40282347e38;

@@ -16,7 +16,7 @@ fn intersect(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_
     }
     let any_hit = (params.query & QUERY_ANY) != 0u;
     let slot = query_slot(i);
-    let hit = trace(rays[params.offset + slot], any_hit);
+    let hit = trace(ray_from_words(rays[params.offset + slot]), any_hit);
     if any_hit {
         occluded[slot] = select(0u, 1u, hit.object != NO_HIT);
     } else {

@@ -22,9 +22,10 @@ fn shade(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_inde
     if i >= params.count {
         return;
     }
-    let ray = rays[params.offset + i];
-    var weight = paths[params.offset + i].weight;
-    let pixel = paths[params.offset + i].pixel;
+    let ray = ray_from_words(rays[params.offset + i]);
+    let path = path_from_words(paths[params.offset + i]);
+    var weight = path.weight;
+    let pixel = path.pixel;
     let hit = hit_from_words(hits[i]);
     child_n = 0u;
     let d = normalize(ray.dir);
@@ -60,8 +61,8 @@ fn shade(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_inde
     let p = PointError(hit.point, hit.error);
     for (var k = 0u; k < child_n; k += 1u) {
         let first = k == 0u;
-        child_rays[2u * i + k] = spawn_ray(p, hit.normal, select(child1_dir, child0_dir, first));
-        child_paths[2u * i + k] = PathState(select(child1_weight, child0_weight, first), pixel);
+        child_rays[2u * i + k] = ray_words(spawn_ray(p, hit.normal, select(child1_dir, child0_dir, first)));
+        child_paths[2u * i + k] = path_words(PathState(select(child1_weight, child0_weight, first), pixel));
     }
     child_count[i] = child_n;
 }

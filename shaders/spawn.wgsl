@@ -15,13 +15,13 @@ fn spawn(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_inde
     let hit = hit_from_words(hits[i]);
     let to = spawn_to[i];
     if hit.object == NO_HIT {
-        spawned[i] = Ray(vec3<f32>(0.0), 1.0, vec3<f32>(0.0, 0.0, 1.0), 0.0);
+        spawned[i] = ray_words(Ray(vec3<f32>(0.0), 1.0, vec3<f32>(0.0, 0.0, 1.0), 0.0));
         return;
     }
     let p = PointError(hit.point, hit.error);
     if to.w == 0.0 {
-        spawned[i] = spawn_ray(p, hit.normal, to.xyz);
+        spawned[i] = ray_words(spawn_ray(p, hit.normal, to.xyz));
     } else {
-        spawned[i] = spawn_ray_to(p, hit.normal, to.xyz);
+        spawned[i] = ray_words(spawn_ray_to(p, hit.normal, to.xyz));
     }
 }

@@ -12,7 +12,7 @@ fn transmit(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_i
     if i >= params.count {
         return;
     }
-    var ray = rays[params.offset + i];
+    var ray = ray_from_words(rays[params.offset + i]);
     var weight = vec3<f32>(1.0);
     // A shadow ray that ends (towards a point or spot light) ends at origin + dir; one to
     // a directional light runs to infinity. Past each glass surface a new ray leaves the

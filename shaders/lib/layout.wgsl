@@ -8,6 +8,23 @@ struct Ray {
     tmax: f32,
 }
 
+// A Ray as the ray queues hold it: two vec4<f32>s over the same 32 bytes, named after the
+// Ray field each starts with (origin: origin, tmin; dir: dir, tmax). llvmpipe loads and
+// stores a storage buffer lane by lane, per load or store instruction, so two cost less
+// than Ray's four (as HitWords below).
+struct RayWords {
+    origin: vec4<f32>,
+    dir: vec4<f32>,
+}
+
+fn ray_words(r: Ray) -> RayWords {
+    return RayWords(vec4<f32>(r.origin, r.tmin), vec4<f32>(r.dir, r.tmax));
+}
+
+fn ray_from_words(w: RayWords) -> Ray {
+    return Ray(w.origin.xyz, w.origin.w, w.dir.xyz, w.dir.w);
+}
+
 // object == NO_HIT marks a miss.
 struct Hit {
     t: f32,
@@ -241,6 +258,22 @@ const LIGHT_SPOT: u32 = 2u;
 struct PathState {
     weight: vec3<f32>,
     pixel: u32,
+}
+
+// A PathState as the path queues hold it: one vec4<u32> over its 16 bytes, the weight's
+// f32 bits in xyz and the pixel in w (one load or store instead of two on llvmpipe; the
+// pixel stays an integer: small ones are denormals as f32). A pixel alone is read as
+// `.weight_pixel.w`, one component.
+struct PathWords {
+    weight_pixel: vec4<u32>,
+}
+
+fn path_words(p: PathState) -> PathWords {
+    return PathWords(vec4<u32>(bitcast<vec3<u32>>(p.weight), p.pixel));
+}
+
+fn path_from_words(w: PathWords) -> PathState {
+    return PathState(bitcast<vec3<f32>>(w.weight_pixel.xyz), w.weight_pixel.w);
 }
 
 struct CameraParams {

@@ -47,7 +47,7 @@ fn shade_lights(i: u32, hit: Hit, m: Material, n: vec3<f32>, d: vec3<f32>, weigh
             c = vec4<f32>(weight * brdf * s.irradiance, 0.0);
         }
         let slot = i * LIGHT_COUNT + l;
-        shadow_rays[slot] = ray;
+        shadow_rays[slot] = ray_words(ray);
         shadow_contrib[slot] = c;
     }
 }
