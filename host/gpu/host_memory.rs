@@ -98,6 +98,49 @@ unsafe impl GlobalAlloc for HostAllocator {
 mod tests {
     use super::*;
 
+    /// The kernel's flags of the mapping holding `addr` (`VmFlags` in /proc/self/smaps).
+    #[cfg(target_os = "linux")]
+    fn vm_flags(addr: usize) -> Option<String> {
+        let smaps = std::fs::read_to_string("/proc/self/smaps").ok()?;
+        let mut inside = false;
+        for line in smaps.lines() {
+            let first = line.split_whitespace().next().unwrap_or("");
+            if let Some((lo, hi)) = first.split_once('-').filter(|_| !line.ends_with(':')) {
+                if let (Ok(lo), Ok(hi)) = (usize::from_str_radix(lo, 16), usize::from_str_radix(hi, 16)) {
+                    inside = (lo..hi).contains(&addr);
+                    continue;
+                }
+            }
+            if inside {
+                if let Some(flags) = line.strip_prefix("VmFlags:") {
+                    return Some(flags.trim().to_string());
+                }
+            }
+        }
+        None
+    }
+
+    /// A large block's mapping carries the huge-page advice (`hg`), a small one's does not
+    /// need to; skipped on kernels without transparent huge pages.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn large_blocks_are_advised() {
+        if !std::path::Path::new("/sys/kernel/mm/transparent_hugepage").exists() {
+            eprintln!("skipped: this kernel has no transparent huge pages");
+            return;
+        }
+        let a = HostAllocator;
+        let layout = Layout::from_size_align(2 * HUGE_PAGE_ALLOCATION_BYTES, 64).unwrap();
+        unsafe {
+            let p = a.alloc(layout);
+            assert!(!p.is_null());
+            let middle = p as usize + layout.size() / 2;
+            let flags = vm_flags(middle).expect("the block's mapping is in /proc/self/smaps");
+            a.dealloc(p, layout);
+            assert!(flags.split_whitespace().any(|f| f == "hg"), "VmFlags {flags:?} lack hg");
+        }
+    }
+
     /// Every path of the allocator keeps the bytes: small and large blocks, zeroed blocks,
     /// and reallocations below, across and above the threshold, both ways.
     #[test]
