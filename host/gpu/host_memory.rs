@@ -125,8 +125,10 @@ mod tests {
     #[cfg(target_os = "linux")]
     #[test]
     fn large_blocks_are_advised() {
-        if !std::path::Path::new("/sys/kernel/mm/transparent_hugepage").exists() {
-            eprintln!("skipped: this kernel has no transparent huge pages");
+        if !std::path::Path::new("/sys/kernel/mm/transparent_hugepage").exists()
+            || std::fs::metadata("/proc/self/smaps").is_err()
+        {
+            eprintln!("skipped: no transparent huge pages, or no /proc/self/smaps to read the advice from");
             return;
         }
         let a = HostAllocator;
