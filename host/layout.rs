@@ -362,46 +362,28 @@ pub fn shared_structs() -> Vec<StructLayout> {
         ($t:ident { $($f:ident),* }) => {
             (stringify!($t), size_of::<$t>(), vec![$((stringify!($f), offset_of!($t, $f))),*])
         };
+        // A WGSL struct of vec4s over a Rust struct's bytes: each member named after the
+        // field it starts at (`member: field` where the names differ).
+        ($name:literal over $t:ident { $($m:ident $(: $f:ident)?),* }) => {
+            ($name, size_of::<$t>(), vec![$((stringify!($m), offset!($t, $($f)? $m))),*])
+        };
+    }
+    macro_rules! offset {
+        ($t:ident, $f:ident $m:ident) => {
+            offset_of!($t, $f)
+        };
+        ($t:ident, $m:ident) => {
+            offset_of!($t, $m)
+        };
     }
     vec![
         layout!(Ray { origin, tmin, dir, tmax }),
-        // WGSL's RayWords, the ray queues' element, is two vec4s over Ray's bytes.
-        ("RayWords", size_of::<Ray>(), vec![("origin", offset_of!(Ray, origin)), ("dir", offset_of!(Ray, dir))]),
+        // The queues' and trees' elements as WGSL reads them: vec4s over the same bytes.
+        layout!("RayWords" over Ray { origin, dir }),
         layout!(Hit { t, prim, object, material, point, u, normal, v, error, pad0 }),
-        // WGSL's HitWords, the hits buffer's element, is four vec4s over Hit's bytes.
-        (
-            "HitWords",
-            size_of::<Hit>(),
-            vec![
-                ("t", offset_of!(Hit, t)),
-                ("point", offset_of!(Hit, point)),
-                ("normal", offset_of!(Hit, normal)),
-                ("error", offset_of!(Hit, error)),
-            ],
-        ),
-        // WGSL's BvhNode is four vec4s, named after the first field of each 16 bytes.
-        (
-            "BvhNode",
-            size_of::<BvhNode>(),
-            vec![
-                ("left_min", offset_of!(BvhNode, left_min)),
-                ("left_max", offset_of!(BvhNode, left_max)),
-                ("right_min", offset_of!(BvhNode, right_min)),
-                ("right_max", offset_of!(BvhNode, right_max)),
-            ],
-        ),
-        // WGSL's CwNode is five vec4s, likewise.
-        (
-            "CwNode",
-            size_of::<CwNode>(),
-            vec![
-                ("p", offset_of!(CwNode, p)),
-                ("child_base", offset_of!(CwNode, child_base)),
-                ("lo_x", offset_of!(CwNode, lo_x)),
-                ("lo_y", offset_of!(CwNode, lo_y)),
-                ("lo_z", offset_of!(CwNode, lo_z)),
-            ],
-        ),
+        layout!("HitWords" over Hit { t, point, normal, error }),
+        layout!("BvhNode" over BvhNode { left_min, left_max, right_min, right_max }),
+        layout!("CwNode" over CwNode { p, child_base, lo_x, lo_y, lo_z }),
         layout!(Triangle { v0, prim, v1, object, v2, material }),
         layout!(Sphere { center, radius, object, material, pad0, pad1 }),
         layout!(Plane { point, object, normal, material }),
@@ -423,8 +405,7 @@ pub fn shared_structs() -> Vec<StructLayout> {
         layout!(TriangleUv { uv0, uv1, uv2 }),
         layout!(Light { position, kind, intensity, cos_inner, direction, cos_outer }),
         layout!(PathState { weight, pixel }),
-        // WGSL's PathWords, the path queues' element, is one vec4 over PathState's bytes.
-        ("PathWords", size_of::<PathState>(), vec![("weight_pixel", offset_of!(PathState, weight))]),
+        layout!("PathWords" over PathState { weight_pixel: weight }),
         layout!(Shape {
             to_object0,
             to_object1,
