@@ -4,8 +4,9 @@
 //! arrays, the tree, the flattened nodes) and touches each 4 KiB page once: on 2 cores
 //! `perf` put 42% of a `bench build --bvh very-fast-build` run in the kernel's page faults
 //! and page zeroing. Advising the kernel to back such an allocation with 2 MiB pages before
-//! it is first written makes one fault of 512: the build took 150-168 ms instead of 317
-//! (docs/benchmarks.md, "Huge pages"). The memory is the same; on a system without
+//! it is first written makes one fault of 512: in four alternated rounds of repeated
+//! builds, 161-169 ms instead of 235-262 (docs/benchmarks.md, "Huge pages"; a process's
+//! first build gained nothing measurable). The memory is the same; on a system without
 //! transparent huge pages, or with them set to `never`, the advice does nothing.
 //!
 //! This is a global allocator, so the binaries choose it (`#[global_allocator]` in
@@ -60,8 +61,9 @@ unsafe impl GlobalAlloc for HostAllocator {
 
     #[inline]
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        // A large calloc is a fresh mapping whose pages are not yet touched: the advice
-        // comes in time for them.
+        // Where the block is a fresh mapping (glibc's large calloc skips the memset), its
+        // pages are untouched and the advice comes in time; a reused block's pages are
+        // there already, and keep their size.
         let ptr = System.alloc_zeroed(layout);
         Self::advise(ptr, layout.size());
         ptr
@@ -120,8 +122,8 @@ mod tests {
         None
     }
 
-    /// A large block's mapping carries the huge-page advice (`hg`), a small one's does not
-    /// need to; skipped on kernels without transparent huge pages.
+    /// A large block's mapping carries the huge-page advice (`hg`); skipped on kernels
+    /// without transparent huge pages or where /proc/self/smaps cannot be read.
     #[cfg(target_os = "linux")]
     #[test]
     fn large_blocks_are_advised() {

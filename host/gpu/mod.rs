@@ -19,7 +19,7 @@ pub use context::{
     list_devices, validation_error_count, Context, ContextOptions, DeviceChoice, DeviceInfo, KernelTime,
     MAX_UNIFORM_TABLE_BYTES,
 };
-pub use host_memory::{HostAllocator, HUGE_PAGE_ALLOCATION_BYTES};
+pub use host_memory::HostAllocator;
 pub use kernel::{Bind, BindingKind, Kernel, Recording, MAX_GROUPS_X};
 pub use pipeline_cache::PipelineCacheLoad;
 pub use warmup::{mesa_major, warm_up, warm_up_helps, Warmup};
